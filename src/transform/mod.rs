@@ -1,0 +1,113 @@
+//! Geometric maps of the plane: similarity, affine and radial-basis maps
+//! (DESIGN.md §1), their fitting, composition and inversion.
+//!
+//! A [`Transform`] maps points; the warp engine evaluates it per pixel. The
+//! radial-basis system is solved in f64 with a pivoted factorisation, and
+//! every degenerate input returns an [`Error`](crate::Error), never a NaN.
+
+pub mod affine;
+pub mod inverse;
+pub mod kernel;
+pub mod rbf;
+
+pub use affine::Affine2;
+pub use kernel::Kernel;
+pub use rbf::{merge_coincident, Merged, PerAnchor, RbfMap, RbfParams, Units};
+
+use crate::error::Result;
+use crate::landmarks::Point;
+use nalgebra::Matrix2;
+
+/// Which family of map to fit.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Model {
+    /// Rotation, uniform scale and translation (4 dof): exact from 2 points,
+    /// Umeyama least squares from more; never a reflection.
+    Similarity,
+    /// General affine (6 dof): exact from 3 points, least squares from more.
+    Affine,
+    /// Affine part plus radial terms, with the given kernel and parameters.
+    Rbf(RbfParams),
+}
+
+/// A fitted map of the plane.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Transform {
+    /// A similarity or affine map.
+    Affine(Affine2),
+    /// A radial-basis map.
+    Rbf(RbfMap),
+    /// `Compose(vec![a, b])` applies `a` first, then `b`.
+    Compose(Vec<Transform>),
+}
+
+impl Transform {
+    /// Maps one point.
+    pub fn apply(&self, p: Point) -> Point {
+        match self {
+            Transform::Affine(a) => a.apply(p),
+            Transform::Rbf(r) => r.apply(p),
+            Transform::Compose(ts) => ts.iter().fold(p, |q, t| t.apply(q)),
+        }
+    }
+
+    /// The Jacobian matrix `∂T/∂(x, y)` at `p` (rows: output u, v).
+    pub fn jacobian(&self, p: Point) -> Matrix2<f64> {
+        match self {
+            Transform::Affine(a) => a.linear(),
+            Transform::Rbf(r) => r.jacobian(p),
+            Transform::Compose(ts) => {
+                let mut q = p;
+                let mut j = Matrix2::identity();
+                for t in ts {
+                    j = t.jacobian(q) * j;
+                    q = t.apply(q);
+                }
+                j
+            }
+        }
+    }
+
+    /// `self` then `next`.
+    pub fn then(self, next: Transform) -> Transform {
+        let mut v = match self {
+            Transform::Compose(v) => v,
+            t => vec![t],
+        };
+        match next {
+            Transform::Compose(w) => v.extend(w),
+            t => v.push(t),
+        }
+        Transform::Compose(v)
+    }
+
+    /// The inverse map, where it has a closed form (affine maps and
+    /// compositions of them). Radial maps are inverted point by point with
+    /// [`Transform::invert_point`].
+    pub fn inverse(&self) -> Result<Transform> {
+        inverse::inverse(self)
+    }
+
+    /// Finds `p` with `T(p) = q` by damped Newton iteration (exact for affine
+    /// maps). Returns [`crate::Error::NotConverged`] where it does not converge.
+    pub fn invert_point(&self, q: Point) -> Result<Point> {
+        inverse::invert_point(self, q)
+    }
+
+    /// The affine part, if this map is affine.
+    pub fn as_affine(&self) -> Option<&Affine2> {
+        match self {
+            Transform::Affine(a) => Some(a),
+            _ => None,
+        }
+    }
+}
+
+/// Fits a map of family `model` sending `src[i]` to `dst[i]`.
+pub fn fit(model: &Model, src: &[Point], dst: &[Point]) -> Result<Transform> {
+    match model {
+        Model::Similarity => Affine2::fit_similarity(src, dst).map(Transform::Affine),
+        Model::Affine => Affine2::fit_affine(src, dst).map(Transform::Affine),
+        Model::Rbf(params) => RbfMap::fit(src, dst, params).map(Transform::Rbf),
+    }
+}
