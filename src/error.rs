@@ -16,11 +16,17 @@ pub struct Location {
 impl Location {
     /// A whole file.
     pub fn file(path: impl AsRef<Path>) -> Self {
-        Location { path: path.as_ref().to_path_buf(), line: None }
+        Location {
+            path: path.as_ref().to_path_buf(),
+            line: None,
+        }
     }
     /// One line of a file (1-based).
     pub fn line(path: impl AsRef<Path>, line: usize) -> Self {
-        Location { path: path.as_ref().to_path_buf(), line: Some(line) }
+        Location {
+            path: path.as_ref().to_path_buf(),
+            line: Some(line),
+        }
     }
 }
 
@@ -80,15 +86,24 @@ pub enum Error {
 impl Error {
     /// An I/O error on `path`.
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
-        Error::Io { path: path.as_ref().to_path_buf(), source }
+        Error::Io {
+            path: path.as_ref().to_path_buf(),
+            source,
+        }
     }
     /// A parse error at `at`.
     pub fn parse(at: Location, msg: impl Into<String>) -> Self {
-        Error::Parse { at, msg: msg.into() }
+        Error::Parse {
+            at,
+            msg: msg.into(),
+        }
     }
     /// An image error on `path`.
     pub fn image(path: impl AsRef<Path>, msg: impl Into<String>) -> Self {
-        Error::Image { path: path.as_ref().to_path_buf(), msg: msg.into() }
+        Error::Image {
+            path: path.as_ref().to_path_buf(),
+            msg: msg.into(),
+        }
     }
 }
 

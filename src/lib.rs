@@ -12,6 +12,8 @@ pub mod composite;
 pub mod error;
 pub mod fsutil;
 pub mod landmarks;
+pub mod pipeline;
+pub mod template;
 pub mod transform;
 pub mod warp;
 

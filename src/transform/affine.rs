@@ -15,13 +15,18 @@ pub struct Affine2 {
 impl Affine2 {
     /// The identity map.
     pub fn identity() -> Self {
-        Affine2 { m: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]] }
+        Affine2 {
+            m: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        }
     }
     /// Maps a point.
     #[inline]
     pub fn apply(&self, p: Point) -> Point {
         let m = &self.m;
-        Point::new(m[0][0] * p.x + m[0][1] * p.y + m[0][2], m[1][0] * p.x + m[1][1] * p.y + m[1][2])
+        Point::new(
+            m[0][0] * p.x + m[0][1] * p.y + m[0][2],
+            m[1][0] * p.x + m[1][1] * p.y + m[1][2],
+        )
     }
     /// The linear part.
     pub fn linear(&self) -> Matrix2<f64> {

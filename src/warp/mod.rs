@@ -44,7 +44,10 @@ pub struct WarpOptions {
 
 impl Default for WarpOptions {
     fn default() -> Self {
-        WarpOptions { sampling: Sampling::Bilinear, max_map_error: 0.01 }
+        WarpOptions {
+            sampling: Sampling::Bilinear,
+            max_map_error: 0.01,
+        }
     }
 }
 

@@ -1,0 +1,250 @@
+//! `facenorm align` and `facenorm run`: the pipeline over a batch.
+
+use super::args::{background, size, KernelArg, KernelArgs};
+use super::{usage, Outcome};
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use facenorm::composite::Background;
+use facenorm::pipeline::{self, AlignedFormat, Exif, Job, LoadOptions, TemplateSpec};
+use facenorm::transform::{Model, Units};
+use facenorm::warp::{Direction, Sampling, WarpOptions};
+use std::path::PathBuf;
+
+/// Alignment modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Rotation, uniform scale, translation: exact from 2 points (Galton), least squares from more.
+    Similarity,
+    /// Affine: exact from 3 points, least squares from more.
+    Affine,
+    /// Thin-plate spline through the points (exact, or smoothed by --lambda).
+    Tps,
+    /// Radial-basis map with --kernel and its parameters.
+    Rbf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    Nearest,
+    Bilinear,
+    Bicubic,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DirectionArg {
+    /// Each output pixel samples the source (default).
+    Backward,
+    /// Source pixels are splatted into the output.
+    Forward,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FormatArg {
+    Png,
+    Jpg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ExifArg {
+    Apply,
+    Ignore,
+}
+
+/// Inputs and alignment options shared by `align` and `run`.
+#[derive(Args, Debug, Clone)]
+pub struct PipelineArgs {
+    /// Landmarks: a CSV (wide, long or split layout), a .tem/.pts file, or a
+    /// folder where each image has a .tem or .pts beside it.
+    #[arg(long, value_name = "CSV|DIR")]
+    pub landmarks: PathBuf,
+    /// Folder the CSV's image names are relative to [default: the CSV's folder].
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Template: built-in (frl189, ibug68, fpp106, arcface), a landmark or
+    /// template file, or `mean` (Procrustes mean of the inputs).
+    #[arg(long, value_name = "NAME|FILE|mean", default_value = "mean")]
+    pub template: String,
+    /// Alignment mode.
+    #[arg(long, value_enum, default_value = "similarity")]
+    pub mode: ModeArg,
+    /// Kernel for --mode rbf.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    pub kernel: KernelArg,
+    #[command(flatten)]
+    pub params: KernelArgs,
+    /// Units of λ, σ and c (normalized: relative to the output canvas).
+    #[arg(long, value_enum, default_value = "normalized")]
+    pub units: super::args::UnitsArg,
+    /// Points that drive the alignment: `all`, a named set of the template
+    /// (eyes, eyes-mouth, ...), or indices `0,1,5-9`, `mean(36-41)`.
+    #[arg(long, value_name = "SET", default_value = "all")]
+    pub points: String,
+    /// Output canvas [default: the template's canvas].
+    #[arg(long, value_name = "WxH", value_parser = size)]
+    pub size: Option<(u32, u32)>,
+    /// Mapping direction.
+    #[arg(long, value_enum, default_value = "backward")]
+    pub direction: DirectionArg,
+    /// Source sampling.
+    #[arg(long, value_enum, default_value = "bilinear")]
+    pub sampling: SamplingArg,
+    /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
+    #[arg(long, value_name = "PX", default_value = "0.01")]
+    pub max_map_error: f64,
+    /// Radial-basis anchors closer than this (canvas px) are merged, targets averaged.
+    #[arg(long, value_name = "PX", default_value = "0.5")]
+    pub merge_distance: f64,
+    /// Output folder (report.csv, aligned/).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Format of aligned images (PNG has alpha = coverage).
+    #[arg(long, value_enum, default_value = "png")]
+    pub format: FormatArg,
+    /// JPEG quality (1-100).
+    #[arg(long, default_value = "92", value_parser = clap::value_parser!(u8).range(1..=100))]
+    pub quality: u8,
+    /// Refuse images with more pixels than this.
+    #[arg(long, value_name = "N", default_value = "100000000")]
+    pub max_pixels: u64,
+    /// EXIF orientation: apply (default) or ignore.
+    #[arg(long, value_enum, default_value = "apply")]
+    pub exif: ExifArg,
+    /// Background of composite pixels nothing covers: mean, black, white, grey, #rrggbb, r,g,b.
+    #[arg(long, value_parser = background, default_value = "mean")]
+    pub background: Background,
+}
+
+/// Align faces onto a template; write aligned/<name>.png (alpha = coverage),
+/// aligned/landmarks.csv (landmarks in the output frame) and report.csv.
+#[derive(Args, Debug)]
+pub struct AlignArgs {
+    #[command(flatten)]
+    pub common: PipelineArgs,
+    /// Also average the aligned faces into this composite image.
+    #[arg(long, value_name = "PATH")]
+    pub composite: Option<PathBuf>,
+}
+
+/// Align and average in one streamed pass. Writes the composite (PNG 8/16-bit
+/// or JPEG by extension), its mean landmarks beside it, and report.csv.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub common: PipelineArgs,
+    /// Composite output [default: OUT/composite.png].
+    #[arg(long, value_name = "PATH")]
+    pub composite: Option<PathBuf>,
+    /// Also write the aligned images, as `align` does.
+    #[arg(long)]
+    pub keep_aligned: bool,
+}
+
+fn job(
+    a: &PipelineArgs,
+    write_aligned: bool,
+    composite: Option<PathBuf>,
+    progress: bool,
+) -> Result<Job> {
+    if !(a.max_map_error >= 0.0 && a.max_map_error.is_finite()) {
+        return Err(usage("--max-map-error must be a number ≥ 0"));
+    }
+    if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
+        return Err(usage("--merge-distance must be a number ≥ 0"));
+    }
+    // Normalized units are resolved against the output canvas by the
+    // pipeline once the template is known.
+    let units = match a.units {
+        super::args::UnitsArg::Raw => Units::Raw,
+        super::args::UnitsArg::Normalized => Units::Normalized { w: 1.0, h: 1.0 },
+    };
+    let model = match a.mode {
+        ModeArg::Similarity => Model::Similarity,
+        ModeArg::Affine => Model::Affine,
+        ModeArg::Tps => a.params.model(KernelArg::ThinPlate, units)?,
+        ModeArg::Rbf => {
+            if matches!(a.kernel, KernelArg::Similarity | KernelArg::Affine) {
+                return Err(usage(
+                    "--mode rbf needs a radial --kernel; use --mode similarity or affine instead",
+                ));
+            }
+            a.params.model(a.kernel, units)?
+        }
+    };
+    Ok(Job {
+        landmarks: a.landmarks.clone(),
+        images: a.images.clone(),
+        template: TemplateSpec::parse(&a.template),
+        size: a.size,
+        points: a.points.clone(),
+        model,
+        direction: match a.direction {
+            DirectionArg::Backward => Direction::Backward,
+            DirectionArg::Forward => Direction::Forward,
+        },
+        warp: WarpOptions {
+            sampling: match a.sampling {
+                SamplingArg::Nearest => Sampling::Nearest,
+                SamplingArg::Bilinear => Sampling::Bilinear,
+                SamplingArg::Bicubic => Sampling::Bicubic,
+            },
+            max_map_error: a.max_map_error,
+        },
+        merge_distance: a.merge_distance,
+        out: a.out.clone(),
+        write_aligned,
+        aligned_format: match a.format {
+            FormatArg::Png => AlignedFormat::Png,
+            FormatArg::Jpg => AlignedFormat::Jpg,
+        },
+        jpeg_quality: a.quality,
+        composite,
+        background: a.background,
+        load: LoadOptions {
+            max_pixels: a.max_pixels,
+            exif: match a.exif {
+                ExifArg::Apply => Exif::Apply,
+                ExifArg::Ignore => Exif::Ignore,
+            },
+        },
+        progress,
+    })
+}
+
+fn finish(j: &Job) -> Result<Outcome> {
+    let s = pipeline::run(j).map_err(|e| match e {
+        facenorm::Error::Invalid(m) => usage(m),
+        e => e.into(),
+    })?;
+    for n in &s.notes {
+        eprintln!("note: {n}");
+    }
+    for r in s
+        .rows
+        .iter()
+        .filter(|r| r.status == pipeline::Status::Error)
+    {
+        eprintln!("failed: {}: {}", r.image, r.message);
+    }
+    for w in &s.written {
+        eprintln!("wrote {}", w.display());
+    }
+    println!("{} aligned, {} failed", s.ok, s.failed);
+    Ok(if s.failed == 0 {
+        Outcome::Ok
+    } else if s.ok > 0 {
+        Outcome::Partial
+    } else {
+        Outcome::Failed
+    })
+}
+
+pub fn run_align(a: AlignArgs, progress: bool) -> Result<Outcome> {
+    finish(&job(&a.common, true, a.composite, progress)?)
+}
+
+pub fn run_run(a: RunArgs, progress: bool) -> Result<Outcome> {
+    let composite = a
+        .composite
+        .unwrap_or_else(|| a.common.out.join("composite.png"));
+    finish(&job(&a.common, a.keep_aligned, Some(composite), progress)?)
+}

@@ -1,0 +1,156 @@
+//! Arguments shared by several subcommands: the map family and its
+//! parameters, numbers given inline or as per-anchor files, sizes, colours.
+
+use super::usage;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use facenorm::composite::Background;
+use facenorm::transform::{Kernel, Model, PerAnchor, RbfParams, Units};
+use std::path::Path;
+
+/// Radial kernels and, for `map`, the two linear families.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum KernelArg {
+    /// r² log r (thin-plate spline).
+    ThinPlate,
+    /// exp(−r²/σ²), local support.
+    Gaussian,
+    /// (r² + c²)^α.
+    Multiquadric,
+    /// ½ log(r² + c²).
+    ShiftedLog,
+    /// r^α.
+    Power,
+    /// Rotation + uniform scale + translation (no radial terms).
+    Similarity,
+    /// Affine (no radial terms).
+    Affine,
+}
+
+/// Units of λ, σ and c.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum UnitsArg {
+    /// Pixels, as scipy's RBFInterpolator (λ = smoothing, σ = 1/epsilon).
+    Raw,
+    /// Canvas-independent: λ_raw = λ·N·1e-4·w·h, σ_raw = σ·√(w·h), c_raw = c·√(w·h).
+    Normalized,
+}
+
+/// Kernel parameters.
+#[derive(Args, Debug, Clone)]
+pub struct KernelArgs {
+    /// Regularisation λ (0 = exact): a number, or a file with one number per anchor.
+    #[arg(long, value_name = "L|FILE", default_value = "0")]
+    pub lambda: String,
+    /// Gaussian σ: a number, or a file with one per anchor [default: 0.1 normalized, 100 raw].
+    #[arg(long, value_name = "S|FILE")]
+    pub sigma: Option<String>,
+    /// Exponent α of the multiquadric [default 0.5] or power [default 1.5] kernel.
+    #[arg(long, value_name = "A")]
+    pub alpha: Option<f64>,
+    /// Shift c of the multiquadric or shifted-log kernel [default: 0.05 normalized, 10 raw].
+    #[arg(long, value_name = "C")]
+    pub c: Option<f64>,
+}
+
+/// Reads a number, or a file of one number per line (a header line allowed).
+pub fn number_or_file(s: &str, what: &str) -> Result<PerAnchor> {
+    if let Ok(v) = s.trim().parse::<f64>() {
+        if !v.is_finite() {
+            return Err(usage(format!("--{what} {s} is not a finite number")));
+        }
+        return Ok(PerAnchor::Global(v));
+    }
+    let path = Path::new(s);
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--{what} '{s}' is neither a number nor a readable file"))?;
+    let mut vals = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim().trim_end_matches(',');
+        if t.is_empty() {
+            continue;
+        }
+        match t.parse::<f64>() {
+            Ok(v) if v.is_finite() => vals.push(v),
+            Ok(_) => anyhow::bail!(
+                "{}:{}: {what} value '{t}' is not finite",
+                path.display(),
+                i + 1
+            ),
+            Err(_) if i == 0 => continue, // header
+            Err(_) => anyhow::bail!("{}:{}: '{t}' is not a number", path.display(), i + 1),
+        }
+    }
+    if vals.is_empty() {
+        anyhow::bail!("{}: no {what} values", path.display());
+    }
+    Ok(PerAnchor::Each(vals))
+}
+
+impl KernelArgs {
+    /// The model for `kernel` with these parameters, in `units` on a canvas.
+    pub fn model(&self, kernel: KernelArg, units: Units) -> Result<Model> {
+        let raw = matches!(units, Units::Raw);
+        let k = match kernel {
+            KernelArg::Similarity => return Ok(Model::Similarity),
+            KernelArg::Affine => return Ok(Model::Affine),
+            KernelArg::ThinPlate => Kernel::ThinPlate,
+            KernelArg::Gaussian => Kernel::Gaussian,
+            KernelArg::Multiquadric => Kernel::Multiquadric {
+                alpha: self.alpha.unwrap_or(0.5),
+                c: self.c.unwrap_or(if raw { 10.0 } else { 0.05 }),
+            },
+            KernelArg::ShiftedLog => Kernel::ShiftedLog {
+                c: self.c.unwrap_or(if raw { 10.0 } else { 0.05 }),
+            },
+            KernelArg::Power => Kernel::Power {
+                alpha: self.alpha.unwrap_or(1.5),
+            },
+        };
+        let sigma = match &self.sigma {
+            Some(s) => number_or_file(s, "sigma")?,
+            None => PerAnchor::Global(if raw { 100.0 } else { 0.1 }),
+        };
+        Ok(Model::Rbf(RbfParams {
+            kernel: k,
+            sigma,
+            lambda: number_or_file(&self.lambda, "lambda")?,
+            units,
+        }))
+    }
+}
+
+/// Parses `WxH`.
+pub fn size(s: &str) -> Result<(u32, u32), String> {
+    facenorm::template::parse_size(s)
+}
+
+/// Parses a background: `mean`, `black`, `white`, `grey`, `#rrggbb` or `r,g,b` (0–255).
+pub fn background(s: &str) -> Result<Background, String> {
+    let c8 = |r: u16, g: u16, b: u16| Background::Color([r * 257, g * 257, b * 257]);
+    match s.trim().to_ascii_lowercase().as_str() {
+        "mean" => Ok(Background::MeanBorder),
+        "black" => Ok(c8(0, 0, 0)),
+        "white" => Ok(c8(255, 255, 255)),
+        "grey" | "gray" => Ok(c8(128, 128, 128)),
+        t if t.starts_with('#') && t.len() == 7 => {
+            let h = |i: usize| {
+                u16::from_str_radix(&t[i..i + 2], 16).map_err(|_| format!("bad colour '{s}'"))
+            };
+            Ok(c8(h(1)?, h(3)?, h(5)?))
+        }
+        t => {
+            let v: Vec<u16> = t
+                .split(',')
+                .map(|x| x.trim().parse::<u16>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| {
+                    format!("background '{s}' is not mean, black, white, grey, #rrggbb or r,g,b")
+                })?;
+            match v.as_slice() {
+                [r, g, b] if *r < 256 && *g < 256 && *b < 256 => Ok(c8(*r, *g, *b)),
+                _ => Err(format!("background '{s}' needs three values 0-255")),
+            }
+        }
+    }
+}

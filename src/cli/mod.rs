@@ -1,0 +1,120 @@
+//! Command-line interface: argument parsing (clap) and exit codes. Each
+//! subcommand lives in its own file and calls into the library.
+//!
+//! Exit codes: 0 all succeeded, 1 failure (nothing could be done),
+//! 2 usage error, 3 partial failure (some inputs failed, outputs written).
+
+mod align;
+mod args;
+mod composite;
+mod convert;
+mod map;
+mod template;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Normalise face images onto a template and average them into composites.
+///
+/// Landmarks are read from CSV (wide, long or OpenFace split layouts),
+/// WebMorph `.tem` or iBUG `.pts` files. Faces are aligned by similarity,
+/// affine, thin-plate or radial-basis maps (Arad et al. 1994) and averaged
+/// with coverage weights. Coordinates are pixels, pixel centres at integer
+/// positions, x right, y down.
+#[derive(Parser, Debug)]
+#[command(name = "facenorm", version, about, long_about, max_term_width = 100)]
+pub struct Cli {
+    /// Worker threads (default: RAYON_NUM_THREADS, else all cores).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Map points through a map fitted from SRC to DST points (prints CSV x,y).
+    Map(map::MapArgs),
+    /// Convert landmark files between CSV layouts, .tem and .pts.
+    Convert(convert::ConvertArgs),
+    /// Align faces onto a template and write the aligned images.
+    Align(align::AlignArgs),
+    /// Align and average in one streamed pass: the composite portrait.
+    Run(align::RunArgs),
+    /// Average a folder of aligned images (alpha = coverage).
+    Composite(composite::CompositeArgs),
+    /// List, show or build templates (including the Procrustes mean of a set).
+    Template(template::TemplateArgs),
+}
+
+/// What a subcommand ended with.
+pub enum Outcome {
+    /// Everything succeeded.
+    Ok,
+    /// Some inputs failed; outputs were written.
+    Partial,
+    /// Nothing could be done.
+    Failed,
+}
+
+/// Runs the command line and maps the outcome to an exit code.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads must be at least 1");
+            return ExitCode::from(2);
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
+            eprintln!("error: cannot start {n} threads: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    let progress = !cli.quiet;
+    let result = match cli.command {
+        Command::Map(a) => map::run(a),
+        Command::Convert(a) => convert::run(a),
+        Command::Align(a) => align::run_align(a, progress),
+        Command::Run(a) => align::run_run(a, progress),
+        Command::Composite(a) => composite::run(a, progress),
+        Command::Template(a) => template::run(a),
+    };
+    match result {
+        Ok(Outcome::Ok) => ExitCode::SUCCESS,
+        Ok(Outcome::Partial) => ExitCode::from(3),
+        Ok(Outcome::Failed) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            // Usage problems found after parsing (bad option values, an
+            // output that would overwrite an input) are usage errors.
+            if e.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+/// An error in how the command was called, found after parsing (exit 2).
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// Shorthand for a usage error.
+pub fn usage(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(UsageError(msg.into()))
+}

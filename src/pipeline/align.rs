@@ -1,0 +1,147 @@
+//! One face: fit the map between the template and the face, carry the
+//! landmarks into the output frame and measure the residuals.
+
+use crate::error::{Error, Result};
+use crate::landmarks::{Point, Shape};
+use crate::template::{Selection, Template};
+use crate::transform::{self, merge_coincident, Model, PerAnchor, Transform};
+use crate::warp::Direction;
+
+/// How faces are aligned to the template.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlignConfig {
+    /// The family of map.
+    pub model: Model,
+    /// Which points drive the alignment (in the template's indices).
+    pub selection: Selection,
+    /// Radial-basis anchors closer than this (canvas px) in the map's domain
+    /// are merged into one, their targets averaged (see [`align_face`]).
+    pub merge_distance: f64,
+    /// Backward (default) or forward mapping.
+    pub direction: Direction,
+}
+
+/// The alignment of one face.
+#[derive(Debug, Clone)]
+pub struct Alignment {
+    /// The fitted map: output → source for backward mapping, source →
+    /// output for forward mapping.
+    pub map: Transform,
+    /// Every landmark of the face carried into the output frame.
+    pub carried: Shape,
+    /// rms distance (canvas px) between the carried alignment points and
+    /// the template's.
+    pub align_rms: f64,
+    /// rms distance (canvas px) between all carried points, in the
+    /// template's scheme, and the template.
+    pub all_rms: f64,
+    /// Notes for the report (merged anchors, ...).
+    pub notes: Vec<String>,
+}
+
+fn rms(a: &[Point], b: &[Point]) -> f64 {
+    if a.is_empty() {
+        return 0.0;
+    }
+    (a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm_squared())
+        .sum::<f64>()
+        / a.len() as f64)
+        .sqrt()
+}
+
+/// Keeps per-anchor values of the anchors that survive a merge (each merged
+/// group takes the value of its first member).
+fn remap_per_anchor(p: &PerAnchor, groups_first: &[usize]) -> PerAnchor {
+    match p {
+        PerAnchor::Global(v) => PerAnchor::Global(*v),
+        PerAnchor::Each(v) => PerAnchor::Each(
+            groups_first
+                .iter()
+                .map(|&i| v.get(i).copied().unwrap_or(0.0))
+                .collect(),
+        ),
+    }
+}
+
+/// Aligns one face (its landmarks in any scheme the template knows) to
+/// `template`.
+///
+/// Backward mapping fits the map from the template's alignment points to
+/// the face's. For radial-basis maps, alignment points that coincide in the
+/// template (closer than `merge_distance`, as the FRL scheme's closed lips
+/// and lid-covered irises do) would make the system singular: they are
+/// merged into one anchor at their mean, whose target is the mean of their
+/// targets. Their residual is then half their spread on the face. The
+/// landmarks are carried into the output frame by inverting the map
+/// (exactly for affine maps, by Newton for radial ones).
+pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Result<Alignment> {
+    let in_scheme = template.to_scheme(face)?;
+    let tsel = cfg.selection.apply(&template.shape)?;
+    let fsel = cfg.selection.apply(&in_scheme)?;
+    if let Some((i, _)) = face
+        .points
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        return Err(Error::Invalid(format!(
+            "landmark {i} is not a finite number"
+        )));
+    }
+    let mut notes = Vec::new();
+    let (domain, target) = match cfg.direction {
+        Direction::Backward => (&tsel, &fsel),
+        Direction::Forward => (&fsel, &tsel),
+    };
+    let map = match &cfg.model {
+        Model::Rbf(params) => {
+            let m = merge_coincident(domain, target, cfg.merge_distance);
+            for g in &m.groups {
+                notes.push(format!(
+                    "merged coincident alignment points {} (targets averaged)",
+                    g.iter()
+                        .map(|i| i.to_string())
+                        .collect::<Vec<_>>()
+                        .join("+")
+                ));
+            }
+            let firsts: Vec<usize> = (0..m.src.len())
+                .map(|k| m.index_of.iter().position(|&j| j == k).unwrap_or(0))
+                .collect();
+            let mut p = params.clone();
+            p.lambda = remap_per_anchor(&params.lambda, &firsts);
+            p.sigma = remap_per_anchor(&params.sigma, &firsts);
+            transform::fit(&Model::Rbf(p), &m.src, &m.dst)?
+        }
+        model => transform::fit(model, domain, target)?,
+    };
+    let carried = match cfg.direction {
+        Direction::Forward => Shape::new(face.points.iter().map(|p| map.apply(*p)).collect()),
+        Direction::Backward => match map.inverse() {
+            Ok(inv) => Shape::new(face.points.iter().map(|p| inv.apply(*p)).collect()),
+            Err(_) => {
+                let mut pts = Vec::with_capacity(face.len());
+                for (i, p) in face.points.iter().enumerate() {
+                    pts.push(map.invert_point(*p).map_err(|e| {
+                        Error::NotConverged(format!(
+                            "carrying landmark {i} into the output frame: {e}"
+                        ))
+                    })?);
+                }
+                Shape::new(pts)
+            }
+        },
+    };
+    let carried_scheme = template.to_scheme(&carried)?;
+    let align_rms = rms(&cfg.selection.apply(&carried_scheme)?, &tsel);
+    let all_rms = rms(&carried_scheme.points, &template.shape.points);
+    Ok(Alignment {
+        map,
+        carried,
+        align_rms,
+        all_rms,
+        notes,
+    })
+}
