@@ -13,6 +13,7 @@ pub mod error;
 pub mod fsutil;
 pub mod landmarks;
 pub mod pipeline;
+pub mod synth;
 pub mod template;
 pub mod transform;
 pub mod warp;

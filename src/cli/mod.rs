@@ -9,6 +9,7 @@ mod args;
 mod composite;
 mod convert;
 mod map;
+mod synth;
 mod template;
 
 use clap::{Parser, Subcommand};
@@ -48,6 +49,8 @@ enum Command {
     Composite(composite::CompositeArgs),
     /// List, show or build templates (including the Procrustes mean of a set).
     Template(template::TemplateArgs),
+    /// Make the synthetic example set (a drawn face and warped copies).
+    Synth(synth::SynthArgs),
 }
 
 /// What a subcommand ended with.
@@ -84,6 +87,7 @@ pub fn main() -> ExitCode {
         Command::Run(a) => align::run_run(a, progress),
         Command::Composite(a) => composite::run(a, progress),
         Command::Template(a) => template::run(a),
+        Command::Synth(a) => synth::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
-use crate::transform::{self, merge_coincident, Model, PerAnchor, Transform};
+use crate::transform::{self, merge_coincident, Model, PerAnchor, Transform, Units};
 use crate::warp::Direction;
 
 /// How faces are aligned to the template.
@@ -37,6 +37,19 @@ pub struct Alignment {
     pub all_rms: f64,
     /// Notes for the report (merged anchors, ...).
     pub notes: Vec<String>,
+}
+
+/// The model with normalised units resolved against a `w × h` canvas
+/// (raw units and linear models are returned as they are).
+pub fn on_canvas(model: &Model, w: f64, h: f64) -> Model {
+    match model {
+        Model::Rbf(p) if matches!(p.units, Units::Normalized { .. }) => {
+            let mut p = p.clone();
+            p.units = Units::Normalized { w, h };
+            Model::Rbf(p)
+        }
+        m => m.clone(),
+    }
 }
 
 fn rms(a: &[Point], b: &[Point]) -> f64 {

@@ -12,7 +12,7 @@ pub mod image_io;
 pub mod progress;
 pub mod report;
 
-pub use align::{align_face, AlignConfig, Alignment};
+pub use align::{align_face, on_canvas, AlignConfig, Alignment};
 pub use image_io::{Exif, LoadOptions};
 pub use report::{Row, Status};
 
@@ -270,19 +270,7 @@ pub fn run(job: &Job) -> Result<Summary> {
     let selection = template.selection(&job.points)?;
     check_outputs(job, &set.faces)?;
     let cfg = AlignConfig {
-        model: match &job.model {
-            crate::transform::Model::Rbf(p) => {
-                let mut p = p.clone();
-                if let crate::transform::Units::Normalized { .. } = p.units {
-                    p.units = crate::transform::Units::Normalized {
-                        w: template.width as f64,
-                        h: template.height as f64,
-                    };
-                }
-                crate::transform::Model::Rbf(p)
-            }
-            m => m.clone(),
-        },
+        model: on_canvas(&job.model, template.width as f64, template.height as f64),
         selection,
         merge_distance: job.merge_distance,
         direction: job.direction,

@@ -1,0 +1,231 @@
+//! The `facenorm` binary: `map` against every oracle vector, `convert`,
+//! exit codes and messages.
+
+mod common;
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_facenorm"))
+}
+
+fn write_points(path: &Path, pts: &Value) {
+    let mut s = String::from("x,y\n");
+    for p in pts.as_array().unwrap() {
+        s.push_str(&format!("{},{}\n", p[0].as_f64().unwrap(), p[1].as_f64().unwrap()));
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+fn number_or_file(dir: &Path, name: &str, v: &Value) -> String {
+    match v {
+        Value::Array(a) => {
+            let p = dir.join(format!("{name}.txt"));
+            let body: Vec<String> = a.iter().map(|x| x.as_f64().unwrap().to_string()).collect();
+            std::fs::write(&p, format!("{name}\n{}\n", body.join("\n"))).unwrap();
+            p.display().to_string()
+        }
+        v => v.as_f64().unwrap().to_string(),
+    }
+}
+
+#[test]
+fn map_agrees_with_every_oracle_vector() {
+    let dir = require!(common::oracle());
+    let mut checked = 0;
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    names.sort();
+    for path in names {
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        write_points(&tmp.path().join("src.csv"), &v["src"]);
+        write_points(&tmp.path().join("dst.csv"), &v["dst"]);
+        write_points(&tmp.path().join("q.csv"), &v["query"]);
+        let mut cmd = bin();
+        cmd.arg("map")
+            .arg("--from")
+            .arg(tmp.path().join("src.csv"))
+            .arg("--to")
+            .arg(tmp.path().join("dst.csv"))
+            .arg("--points")
+            .arg(tmp.path().join("q.csv"));
+        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let expected: Vec<[f64; 2]>;
+        if stem.starts_with("fit_") {
+            cmd.args(["--kernel", v["model"].as_str().unwrap()]);
+            expected = v["expected"]["query_mapped"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect();
+        } else {
+            let k = match v["kernel"].as_str().unwrap() {
+                "thin_plate_spline" => "thin-plate",
+                "gaussian" => "gaussian",
+                "multiquadric" => "multiquadric",
+                "shifted_log" => "shifted-log",
+                "power" => "power",
+                other => panic!("{stem}: unknown kernel {other}"),
+            };
+            cmd.args(["--kernel", k]);
+            if let Some(s) = v.get("sigma") {
+                cmd.arg("--sigma").arg(number_or_file(tmp.path(), "sigma", s));
+            }
+            if let Some(l) = v.get("lambda") {
+                cmd.arg("--lambda").arg(number_or_file(tmp.path(), "lambda", l));
+            }
+            if let Some(a) = v.get("alpha") {
+                cmd.arg("--alpha").arg(a.as_f64().unwrap().to_string());
+            } else if k == "multiquadric" {
+                cmd.args(["--alpha", "0.5"]);
+            }
+            if let Some(c) = v.get("c") {
+                cmd.arg("--c").arg(c.as_f64().unwrap().to_string());
+            }
+            if v.get("lambda_units").and_then(|u| u.as_str()) == Some("normalized") {
+                let c = &v["canvas"];
+                cmd.args(["--units", "normalized", "--canvas"]);
+                cmd.arg(format!("{}x{}", c[0].as_f64().unwrap(), c[1].as_f64().unwrap()));
+            }
+            if v.get("expect_error").is_some() {
+                let out = cmd.output().unwrap();
+                assert_eq!(out.status.code(), Some(1), "{stem}: expected exit 1");
+                let err = String::from_utf8_lossy(&out.stderr).to_lowercase();
+                assert!(
+                    ["coincide", "collinear", "at least 3", "singular"].iter().any(|w| err.contains(w)),
+                    "{stem}: message does not name the problem: {err}"
+                );
+                checked += 1;
+                continue;
+            }
+            expected = v["expected"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect();
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{stem}: {}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("x,y"), "{stem}: header");
+        let got: Vec<[f64; 2]> = lines
+            .map(|l| {
+                let (x, y) = l.split_once(',').unwrap();
+                [x.parse().unwrap(), y.parse().unwrap()]
+            })
+            .collect();
+        assert_eq!(got.len(), expected.len(), "{stem}: row count");
+        for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
+            for c in 0..2 {
+                let tol = 1e-6f64.max(1e-9 * e[c].abs());
+                assert!((g[c] - e[c]).abs() <= tol, "{stem}: query {i} coord {c}: {} vs {}", g[c], e[c]);
+            }
+        }
+        checked += 1;
+    }
+    eprintln!("{checked} oracle vectors checked through `facenorm map`");
+    assert!(checked >= 50, "only {checked} oracle vectors found");
+}
+
+#[test]
+fn map_usage_errors_exit_2() {
+    let out = bin().args(["map", "--from"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    std::fs::write(&a, "x,y\n0,0\n1,0\n0,1\n").unwrap();
+    std::fs::write(&b, "x,y\n0,0\n1,0\n").unwrap();
+    let out = bin().arg("map").arg("--from").arg(&a).arg("--to").arg(&b).arg("--points").arg(&a).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("3 points but --to has 2"));
+}
+
+#[test]
+fn map_inverse_round_trips() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
+    std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
+    let out = bin().arg("map").arg("--from").arg(&a).arg("--to").arg(&b).arg("--points").arg(&b).arg("--inverse").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let want = [[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0], [50.0, 50.0]];
+    for (l, w) in text.lines().skip(1).zip(want) {
+        let (x, y) = l.split_once(',').unwrap();
+        assert!((x.parse::<f64>().unwrap() - w[0]).abs() < 1e-6 && (y.parse::<f64>().unwrap() - w[1]).abs() < 1e-6, "{l}");
+    }
+}
+
+#[test]
+fn run_on_shipped_data_and_exit_codes() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let tmp = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(data.join("landmarks.csv"))
+        .arg("--template")
+        .arg(data.join("template.csv"))
+        .args(["--size", "256x256", "--mode", "tps", "--out"])
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("8 aligned, 0 failed"));
+    assert!(tmp.path().join("composite.png").is_file());
+    assert!(tmp.path().join("composite.csv").is_file());
+    let report = std::fs::read_to_string(tmp.path().join("report.csv")).unwrap();
+    assert!(report.starts_with("image,status,message,align_rms_px,all_rms_px"));
+    assert_eq!(report.lines().count(), 9);
+
+    // One missing image: partial failure, exit 3, the rest goes on.
+    let text = std::fs::read_to_string(data.join("landmarks.csv")).unwrap();
+    let broken = tmp.path().join("broken");
+    std::fs::create_dir_all(&broken).unwrap();
+    for f in std::fs::read_dir(&data).unwrap() {
+        let p = f.unwrap().path();
+        if p.extension().is_some_and(|e| e == "png") {
+            std::fs::copy(&p, broken.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    std::fs::remove_file(broken.join("copy03.png")).unwrap();
+    std::fs::write(broken.join("lm.csv"), text).unwrap();
+    let out2 = tmp.path().join("out2");
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(broken.join("lm.csv"))
+        .arg("--template")
+        .arg(data.join("template.csv"))
+        .args(["--size", "256x256", "--mode", "similarity", "--out"])
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("7 aligned, 1 failed"));
+    let report = std::fs::read_to_string(out2.join("report.csv")).unwrap();
+    assert!(report.lines().any(|l| l.contains("copy03") && l.contains(",error,")), "{report}");
+
+    // --out over an input is refused with exit 2.
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(broken.join("lm.csv"))
+        .arg("--template")
+        .arg(data.join("template.csv"))
+        .args(["--size", "256x256", "--out"])
+        .arg(&broken)
+        .arg("--composite")
+        .arg(broken.join("copy00.png"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -1,0 +1,357 @@
+//! The pipeline on real faces (../shared/data/faces) and on the synthetic
+//! set in data/: alignment residuals, mode ordering, composites.
+
+mod common;
+
+use facenorm::composite::Background;
+use facenorm::landmarks::{read_path, ReadOptions};
+use facenorm::pipeline::{self, align_face, on_canvas, AlignConfig, AlignedFormat, Job, LoadOptions, Status, TemplateSpec};
+use facenorm::template::Template;
+use facenorm::transform::{Kernel, Model, PerAnchor, RbfParams, Units};
+use facenorm::warp::{Direction, WarpOptions};
+use image::GenericImageView;
+use std::path::{Path, PathBuf};
+
+fn tps(lambda: f64) -> Model {
+    Model::Rbf(RbfParams {
+        kernel: Kernel::ThinPlate,
+        sigma: PerAnchor::Global(0.1),
+        lambda: PerAnchor::Global(lambda),
+        units: Units::Normalized { w: 1.0, h: 1.0 },
+    })
+}
+
+fn job(landmarks: &Path, template: TemplateSpec, size: Option<(u32, u32)>, model: Model, out: &Path) -> Job {
+    Job {
+        landmarks: landmarks.to_path_buf(),
+        images: None,
+        template,
+        size,
+        points: "all".into(),
+        model,
+        direction: Direction::Backward,
+        warp: WarpOptions::default(),
+        merge_distance: 0.5,
+        out: out.to_path_buf(),
+        write_aligned: false,
+        aligned_format: AlignedFormat::Png,
+        jpeg_quality: 92,
+        composite: Some(out.join("composite.png")),
+        background: Background::MeanBorder,
+        load: LoadOptions::default(),
+        progress: false,
+    }
+}
+
+/// Mean Sobel gradient magnitude of the luminance inside a rectangle.
+fn sharpness(img: &image::DynamicImage, x0: u32, y0: u32, x1: u32, y1: u32) -> f64 {
+    let g = img.to_luma32f();
+    let (w, h) = g.dimensions();
+    let at = |x: u32, y: u32| g.get_pixel(x.min(w - 1), y.min(h - 1)).0[0] as f64;
+    let mut s = 0.0;
+    let mut n = 0.0;
+    for y in y0.max(1)..y1.min(h - 1) {
+        for x in x0.max(1)..x1.min(w - 1) {
+            let gx = at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1)
+                - at(x - 1, y - 1)
+                - 2.0 * at(x - 1, y)
+                - at(x - 1, y + 1);
+            let gy = at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1)
+                - at(x - 1, y - 1)
+                - 2.0 * at(x, y - 1)
+                - at(x + 1, y - 1);
+            s += (gx * gx + gy * gy).sqrt();
+            n += 1.0;
+        }
+    }
+    s / n
+}
+
+/// The face region used for sharpness: the bounding box of the template's
+/// inner-face points (eyes, brows, nose, mouth: FRL 0–108).
+fn face_box(t: &Template) -> (u32, u32, u32, u32) {
+    let pts = &t.shape.points[..109];
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for p in pts {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    (x0 as u32, y0 as u32, x1.ceil() as u32, y1.ceil() as u32)
+}
+
+#[test]
+fn london_tps_exact_on_all_189_points() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let out = tempfile::tempdir().unwrap();
+    let j = job(&dir, TemplateSpec::Builtin("frl189".into()), Some((512, 512)), tps(0.0), out.path());
+    let s = pipeline::run(&j).unwrap();
+    assert_eq!(s.rows.len(), 102);
+    for r in &s.rows {
+        assert_eq!(r.status, Status::Ok, "{}: {}", r.image, r.message);
+    }
+    let c = image::open(out.path().join("composite.png")).unwrap();
+    assert_eq!(c.dimensions(), (512, 512));
+    // Per-point residuals: exact except where coincident anchors were merged.
+    let set = read_path(&dir, &ReadOptions::default()).unwrap();
+    let cfg = AlignConfig {
+        model: on_canvas(&tps(0.0), 512.0, 512.0),
+        selection: s.template.selection("all").unwrap(),
+        merge_distance: 0.5,
+        direction: Direction::Backward,
+    };
+    let mut merged_faces = 0;
+    for f in &set.faces {
+        let al = align_face(&f.shape, &s.template, &cfg).unwrap();
+        let merged: Vec<usize> = al
+            .notes
+            .iter()
+            .filter_map(|n| n.strip_prefix("merged coincident alignment points "))
+            .flat_map(|n| n.split(' ').next().unwrap_or("").split('+').map(|i| i.parse::<usize>().unwrap()).collect::<Vec<_>>())
+            .collect();
+        if !merged.is_empty() {
+            merged_faces += 1;
+        }
+        for (i, (p, q)) in al.carried.points.iter().zip(&s.template.shape.points).enumerate() {
+            if !merged.contains(&i) {
+                assert!((p - q).norm() < 0.01, "{}: point {i} residual {}", f.name, (p - q).norm());
+            }
+        }
+    }
+    eprintln!("{merged_faces} faces had merged coincident points");
+}
+
+#[test]
+fn london_face_as_template_with_coincident_points() {
+    // A real .tem as template: it has exactly coincident points (iris top on
+    // the lid, closed lips), which must be merged, not left singular.
+    let dir = require!(common::faces("frl_london_neutral"));
+    let tem = dir.join("001_03.tem");
+    let t = Template::from_file(&tem, Some((1350, 1350))).unwrap();
+    let set = read_path(&dir, &ReadOptions::default()).unwrap();
+    let cfg = AlignConfig {
+        model: on_canvas(&tps(0.0), 1350.0, 1350.0),
+        selection: t.selection("all").unwrap(),
+        merge_distance: 0.5,
+        direction: Direction::Backward,
+    };
+    let mut any_merge = false;
+    for f in &set.faces {
+        let al = align_face(&f.shape, &t, &cfg).unwrap_or_else(|e| panic!("{}: {e}", f.name));
+        any_merge |= !al.notes.is_empty();
+        assert!(al.all_rms.is_finite());
+    }
+    assert!(any_merge, "001_03.tem has coincident points; a merge note was expected");
+}
+
+#[test]
+fn london_modes_order_tps_affine_similarity() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let t = Template::builtin("frl189").unwrap();
+    let set = read_path(&dir, &ReadOptions::default()).unwrap();
+    let mean_rms = |model: Model| {
+        let cfg = AlignConfig {
+            model: on_canvas(&model, 1350.0, 1350.0),
+            selection: t.selection("all").unwrap(),
+            merge_distance: 0.5,
+            direction: Direction::Backward,
+        };
+        set.faces.iter().map(|f| align_face(&f.shape, &t, &cfg).unwrap().all_rms).sum::<f64>() / set.faces.len() as f64
+    };
+    let (s, a, p) = (mean_rms(Model::Similarity), mean_rms(Model::Affine), mean_rms(tps(0.0)));
+    eprintln!("mean all-point rms: similarity {s:.3}, affine {a:.3}, tps {p:.5}");
+    assert!(p < a && a < s, "tps {p} < affine {a} < similarity {s}");
+}
+
+#[test]
+fn galton_two_point_similarity_puts_pupils_on_template() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let t = Template::builtin("frl189").unwrap().placed(600, 600);
+    let set = read_path(&dir, &ReadOptions::default()).unwrap();
+    let cfg = AlignConfig {
+        model: Model::Similarity,
+        selection: t.selection("eyes").unwrap(),
+        merge_distance: 0.5,
+        direction: Direction::Backward,
+    };
+    for f in &set.faces {
+        let al = align_face(&f.shape, &t, &cfg).unwrap();
+        for i in 0..2 {
+            let d = (al.carried.points[i] - t.shape.points[i]).norm();
+            assert!(d < 0.01, "{}: pupil {i} off by {d} px", f.name);
+        }
+        assert!(al.align_rms < 0.01);
+    }
+}
+
+#[test]
+fn lisa_four_poses_agree_after_similarity() {
+    let dir = require!(common::faces("frl_lisa_fpp106"));
+    let out = tempfile::tempdir().unwrap();
+    let mut j = job(&dir, TemplateSpec::Builtin("fpp106".into()), Some((600, 800)), Model::Similarity, out.path());
+    j.write_aligned = true;
+    let s = pipeline::run(&j).unwrap();
+    assert_eq!(s.ok, 4);
+    let aligned = read_path(&out.path().join("aligned/landmarks.csv"), &ReadOptions::default()).unwrap();
+    assert_eq!(aligned.faces.len(), 4);
+    for a in &aligned.faces {
+        for b in &aligned.faces {
+            let rms = (a.shape.points.iter().zip(&b.shape.points).map(|(p, q)| (p - q).norm_squared()).sum::<f64>()
+                / a.shape.len() as f64)
+                .sqrt();
+            assert!(rms < 2.0, "{} vs {}: {rms} px rms", a.name, b.name);
+        }
+    }
+    for f in ["lisa1", "lisa2", "lisa3", "lisa4"] {
+        let img = image::open(out.path().join("aligned").join(format!("{f}.png"))).unwrap();
+        assert_eq!(img.dimensions(), (600, 800));
+        assert!(img.color().has_alpha());
+    }
+}
+
+#[test]
+fn london_tps_composite_is_sharper_than_similarity() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let mut sharp = Vec::new();
+    for (model, points) in [(Model::Similarity, "eyes"), (tps(0.0), "all")] {
+        let out = tempfile::tempdir().unwrap();
+        let mut j = job(&dir, TemplateSpec::Builtin("frl189".into()), Some((512, 512)), model, out.path());
+        j.points = points.into();
+        let s = pipeline::run(&j).unwrap();
+        assert_eq!(s.failed, 0);
+        let c = image::open(out.path().join("composite.png")).unwrap();
+        let (x0, y0, x1, y1) = face_box(&s.template);
+        sharp.push(sharpness(&c, x0, y0, x1, y1));
+    }
+    eprintln!("mean gradient in the face box: similarity:eyes {:.5}, tps {:.5}", sharp[0], sharp[1]);
+    assert!(sharp[1] > sharp[0] * 1.05, "tps {} should be sharper than similarity {}", sharp[1], sharp[0]);
+}
+
+fn data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic")
+}
+
+fn psnr(a: &image::RgbImage, b: &image::RgbImage, margin: u32) -> f64 {
+    let (w, h) = a.dimensions();
+    let mut se = 0.0;
+    let mut n = 0.0;
+    for y in margin..h - margin {
+        for x in margin..w - margin {
+            for c in 0..3 {
+                let d = a.get_pixel(x, y).0[c] as f64 - b.get_pixel(x, y).0[c] as f64;
+                se += d * d;
+                n += 1.0;
+            }
+        }
+    }
+    10.0 * (255.0f64 * 255.0 / (se / n)).log10()
+}
+
+#[test]
+fn synthetic_composite_recovers_the_face() {
+    let d = data_dir();
+    let truth = image::open(d.join("face.png")).unwrap().to_rgb8();
+    let mut results = Vec::new();
+    for model in [Model::Similarity, tps(0.0)] {
+        let out = tempfile::tempdir().unwrap();
+        let j = job(
+            &d.join("landmarks.csv"),
+            TemplateSpec::File(d.join("template.csv")),
+            Some((256, 256)),
+            model,
+            out.path(),
+        );
+        let s = pipeline::run(&j).unwrap();
+        assert_eq!(s.failed, 0);
+        let c = image::open(out.path().join("composite.png")).unwrap().to_rgb8();
+        results.push(psnr(&c, &truth, 40));
+    }
+    eprintln!("PSNR vs the undistorted face: similarity {:.2} dB, tps {:.2} dB", results[0], results[1]);
+    assert!(results[1] > 28.0, "tps composite PSNR {} dB", results[1]);
+    assert!(results[1] > results[0] + 2.0);
+}
+
+#[test]
+fn forward_and_backward_tps_agree() {
+    let d = data_dir();
+    let mut imgs = Vec::new();
+    for dir in [Direction::Backward, Direction::Forward] {
+        let out = tempfile::tempdir().unwrap();
+        let mut j = job(
+            &d.join("landmarks.csv"),
+            TemplateSpec::File(d.join("template.csv")),
+            Some((256, 256)),
+            tps(0.0),
+            out.path(),
+        );
+        j.direction = dir;
+        j.write_aligned = true;
+        j.composite = None;
+        pipeline::run(&j).unwrap();
+        imgs.push(image::open(out.path().join("aligned/copy00.png")).unwrap().to_rgba8());
+    }
+    // Forward and backward maps differ by the inverse's approximation away
+    // from the anchors; compare covered pixels near the face.
+    let (mut se, mut n) = (0.0, 0.0);
+    for y in 60..200 {
+        for x in 60..200 {
+            let (a, b) = (imgs[0].get_pixel(x, y).0, imgs[1].get_pixel(x, y).0);
+            if a[3] == 255 && b[3] == 255 {
+                for c in 0..3 {
+                    let d = a[c] as f64 - b[c] as f64;
+                    se += d * d;
+                    n += 1.0;
+                }
+            }
+        }
+    }
+    let rmse = (se / n).sqrt();
+    eprintln!("forward vs backward rmse on covered face pixels: {rmse:.2} (of 255), {n} samples");
+    assert!(n > 10_000.0);
+    assert!(rmse < 12.0, "rmse {rmse}");
+}
+
+#[test]
+fn dlib_to_arcface_crops() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    // Two images with the same file name in different folders.
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(dir.join("dlib68_wide.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let rows: Vec<&str> = lines.take(3).collect();
+    let mut csv = format!("{header}\n");
+    for (k, r) in rows.iter().enumerate() {
+        let (name, rest) = r.split_once(',').unwrap();
+        let folder = if k < 2 { format!("id{k}") } else { "id0/x".into() };
+        std::fs::create_dir_all(tmp.path().join(&folder)).unwrap();
+        let target = tmp.path().join(&folder).join("0001.jpg");
+        std::fs::copy(dir.join(name), &target).unwrap();
+        csv.push_str(&format!("{folder}/0001.jpg,{rest}\n"));
+    }
+    let csv_path = tmp.path().join("lm.csv");
+    std::fs::write(&csv_path, csv).unwrap();
+    let out = tmp.path().join("out");
+    let mut j = job(&csv_path, TemplateSpec::Builtin("arcface".into()), Some((112, 112)), Model::Similarity, &out);
+    j.write_aligned = true;
+    let s = pipeline::run(&j).unwrap();
+    assert_eq!(s.ok, 3, "{:?}", s.rows);
+    for f in ["id0/0001.png", "id1/0001.png", "id0/x/0001.png"] {
+        let img = image::open(out.join("aligned").join(f)).unwrap();
+        assert_eq!(img.dimensions(), (112, 112));
+    }
+    for r in &s.rows {
+        // The five derived points land within 3 px rms of the template (a
+        // similarity cannot fit five points exactly).
+        assert!(r.all_rms_px.unwrap() < 3.0, "{}: {:?}", r.image, r.all_rms_px);
+    }
+    // The whole dlib set.
+    let out2 = tmp.path().join("out2");
+    let j2 = job(&dir.join("dlib68_wide.csv"), TemplateSpec::Builtin("arcface".into()), Some((112, 112)), Model::Similarity, &out2);
+    let s2 = pipeline::run(&j2).unwrap();
+    assert_eq!(s2.ok, 102);
+    let worst = s2.rows.iter().map(|r| r.all_rms_px.unwrap()).fold(0.0, f64::max);
+    eprintln!("arcface: worst five-point rms {worst:.3} px");
+    assert!(worst < 3.0);
+}
