@@ -6,10 +6,29 @@
 //! of `DESIGN.md` §2: pixel centres at integer coordinates, 0-based, x right,
 //! y down. `.pts` files are 1-based on disk and converted on read and write.
 
+//!
+//! Reading is batch-tolerant: a face CSV or a directory walk gives a
+//! [`LandmarkSet`] in which each bad row or file becomes a [`Skipped`] entry
+//! naming the file and 1-based line, and the rest of the batch goes on. A
+//! file that holds one shape (`.tem`, `.pts`, `x,y` CSV) read on its own, and
+//! whole-file problems (cannot open, unrecognised header), give `Err`.
+//!
+//! Point counts: every face of a batch must have the same number of points.
+//! The count that most faces have wins (ties go to the count seen first);
+//! faces with another count are skipped with an error naming their file and
+//! line. The majority is used rather than the first face so that one broken
+//! first file does not throw out the rest of a batch.
+
 pub use nalgebra::Point2;
 
-use crate::error::{Error, Location};
-use std::path::PathBuf;
+use crate::error::{Error, Location, Result};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+mod csv;
+mod discover;
+mod pts;
+mod tem;
 
 /// A 2-D point in pixel coordinates.
 pub type Point = Point2<f64>;
@@ -103,4 +122,372 @@ pub struct LandmarkSet {
     pub skipped: Vec<Skipped>,
     /// Informational notes for the report.
     pub notes: Vec<String>,
+}
+
+/// How to read a batch of landmarks.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Folder that CSV image paths (and the images of single `.tem`/`.pts`
+    /// files) are relative to; `None`: the landmark file's own folder.
+    /// A directory walk always pairs images found beside their landmarks.
+    pub images_dir: Option<PathBuf>,
+    /// Skip faces whose image file does not exist (an [`Error::Image`]
+    /// naming the image).
+    pub check_images: bool,
+}
+
+/// The layout of a landmark CSV (see [`Format`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CsvLayout {
+    /// `image,x0,y0,x1,y1,...`: one row per face.
+    Wide,
+    /// `image,point,x,y`: one row per point.
+    Long,
+    /// OpenFace style: `image, x_0..x_{n-1}, y_0..y_{n-1}`.
+    Split,
+    /// `x,y`: one shape with no image, one row per point.
+    Xy,
+}
+
+impl From<CsvLayout> for Format {
+    fn from(layout: CsvLayout) -> Format {
+        match layout {
+            CsvLayout::Wide => Format::CsvWide,
+            CsvLayout::Long => Format::CsvLong,
+            CsvLayout::Split => Format::CsvSplit,
+            CsvLayout::Xy => Format::CsvXy,
+        }
+    }
+}
+
+impl Format {
+    /// The format for `path`, by its extension (case-insensitive): `.tem`,
+    /// `.pts`, or `.csv` in `layout` (default [`CsvLayout::Wide`]). `layout`
+    /// is ignored for `.tem` and `.pts`.
+    pub fn from_path(path: &Path, layout: Option<CsvLayout>) -> Result<Format> {
+        match extension(path).as_deref() {
+            Some("csv") => Ok(layout.unwrap_or(CsvLayout::Wide).into()),
+            Some("tem") => Ok(Format::Tem),
+            Some("pts") => Ok(Format::Pts),
+            _ => Err(Error::Invalid(format!(
+                "{}: cannot tell the landmark format from the name; use .csv, .tem or .pts",
+                path.display()
+            ))),
+        }
+    }
+
+    /// The CSV layout of a CSV format, `None` for `.tem` and `.pts`.
+    pub fn csv_layout(self) -> Option<CsvLayout> {
+        match self {
+            Format::CsvWide => Some(CsvLayout::Wide),
+            Format::CsvLong => Some(CsvLayout::Long),
+            Format::CsvSplit => Some(CsvLayout::Split),
+            Format::CsvXy => Some(CsvLayout::Xy),
+            Format::Tem | Format::Pts => None,
+        }
+    }
+
+    /// The file extension for this format, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Tem => "tem",
+            Format::Pts => "pts",
+            _ => "csv",
+        }
+    }
+}
+
+/// What [`convert`] did.
+#[derive(Debug, Default)]
+pub struct ConvertSummary {
+    /// The files written, in input order.
+    pub outputs: Vec<PathBuf>,
+    /// How many faces were written.
+    pub written: usize,
+    /// Input entries that could not be read or written.
+    pub skipped: Vec<Skipped>,
+    /// Notes from reading the input.
+    pub notes: Vec<String>,
+}
+
+/// Image extensions paired with landmark files (compared case-insensitively).
+pub const IMAGE_EXTENSIONS: &[&str] = &[
+    "jpg", "jpeg", "png", "ppm", "pgm", "tif", "tiff", "bmp", "webp",
+];
+
+/// Reads landmarks from `path`: a CSV (layout told by its header), a `.tem`,
+/// a `.pts`, or a directory, walked for images paired with `.tem`/`.pts`
+/// files of the same name (see the module docs for what is skipped).
+pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    let mut set = if meta.is_dir() {
+        discover::walk(path)?
+    } else {
+        match extension(path).as_deref() {
+            Some("csv") => self::csv::read(path, opts)?,
+            Some("tem") | Some("pts") => read_single(path, opts)?,
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "{}: not a landmark file (expected .csv, .tem, .pts or a directory)",
+                    path.display()
+                )))
+            }
+        }
+    };
+    enforce_point_count(&mut set);
+    Ok(set)
+}
+
+/// Reads exactly one shape: an `x,y` CSV, a face CSV with one row, a `.tem`
+/// or a `.pts`. Anything else (several faces, a skipped row) is an error.
+pub fn read_shape(path: &Path) -> Result<Shape> {
+    let mut set = read_path(path, &ReadOptions::default())?;
+    if let Some(s) = set.skipped.drain(..).next() {
+        return Err(s.error);
+    }
+    match set.faces.len() {
+        1 => Ok(set.faces.swap_remove(0).shape),
+        n => Err(Error::Invalid(format!(
+            "{}: expected one shape, found {n} faces",
+            path.display()
+        ))),
+    }
+}
+
+/// Writes faces to `path` in `format`. CSV layouts write one row per face
+/// (one shape for [`Format::CsvXy`]); the image column is the face's name
+/// when that names its image from the CSV's folder, else the image path
+/// (relative to the CSV's folder where it lies below it). `.tem` and `.pts`
+/// need exactly one face. Written atomically.
+pub fn write_faces(path: &Path, faces: &[Face], format: Format) -> Result<()> {
+    match format {
+        Format::Tem | Format::Pts => {
+            let [face] = faces else {
+                return Err(Error::Invalid(format!(
+                    "{}: a .{} file holds one face, {} given",
+                    path.display(),
+                    format.extension(),
+                    faces.len()
+                )));
+            };
+            if format == Format::Tem {
+                tem::write(path, &face.shape, &face.lines)
+            } else {
+                pts::write(path, &face.shape)
+            }
+        }
+        _ => self::csv::write(path, faces, format),
+    }
+}
+
+/// Writes one shape to `path`, format by extension: `.csv` as `x,y`, `.tem`
+/// (with no line definitions), `.pts`.
+pub fn write_shape(path: &Path, shape: &Shape) -> Result<()> {
+    match Format::from_path(path, Some(CsvLayout::Xy))? {
+        Format::Tem => tem::write(path, shape, &[]),
+        Format::Pts => pts::write(path, shape),
+        _ => self::csv::write_xy(path, shape),
+    }
+}
+
+/// Converts landmarks from any readable input to any format, chosen by
+/// `output`'s extension (`layout` picks the CSV layout, default wide).
+/// For `.tem`/`.pts` output from an input holding several faces, `output`
+/// is a directory (created) that receives one `NAME.tem`/`NAME.pts` per
+/// face, `NAME` being the face's name without an image extension, kept
+/// below `output` (`..` and root components are dropped).
+pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result<ConvertSummary> {
+    let format = Format::from_path(output, layout)?;
+    let set = read_path(input, &ReadOptions::default())?;
+    let mut summary = ConvertSummary {
+        skipped: set.skipped,
+        notes: set.notes,
+        ..Default::default()
+    };
+    let one_file = format.csv_layout().is_some() || set.faces.len() == 1;
+    if one_file {
+        if set.faces.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{}: no faces to write",
+                input.display()
+            )));
+        }
+        write_faces(output, &set.faces, format)?;
+        summary.written = set.faces.len();
+        summary.outputs.push(output.to_path_buf());
+        return Ok(summary);
+    }
+    let mut used: HashMap<PathBuf, String> = HashMap::new();
+    for face in set.faces {
+        let rel = output_name(&face.name, format.extension());
+        if let Some(first) = used.get(&rel) {
+            summary.skipped.push(Skipped {
+                name: Some(face.name.clone()),
+                image: face.image.clone(),
+                error: Error::Invalid(format!(
+                    "{}: face {:?} would overwrite the file written for {first:?}",
+                    output.join(&rel).display(),
+                    face.name
+                )),
+            });
+            continue;
+        }
+        let out = output.join(&rel);
+        match write_faces(&out, std::slice::from_ref(&face), format) {
+            Ok(()) => {
+                summary.written += 1;
+                summary.outputs.push(out);
+                used.insert(rel, face.name);
+            }
+            Err(error) => summary.skipped.push(Skipped {
+                name: Some(face.name),
+                image: face.image,
+                error,
+            }),
+        }
+    }
+    Ok(summary)
+}
+
+/// The relative output file for a face named `name`: the name's normal
+/// path components (no root, no `..`), an image extension dropped, `ext` added.
+fn output_name(name: &str, ext: &str) -> PathBuf {
+    let mut rel: PathBuf = Path::new(name)
+        .components()
+        .filter(|c| matches!(c, std::path::Component::Normal(_)))
+        .collect();
+    if rel.as_os_str().is_empty() {
+        rel = PathBuf::from("face");
+    }
+    if extension(&rel).is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str())) {
+        rel.set_extension("");
+    }
+    let mut file = rel.into_os_string();
+    file.push(".");
+    file.push(ext);
+    PathBuf::from(file)
+}
+
+/// A path's extension, lower-cased.
+pub(crate) fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+}
+
+/// The image beside `dir/stem.*` with an image extension, first in
+/// [`IMAGE_EXTENSIONS`] order (either case).
+pub(crate) fn find_image(dir: &Path, stem: &str) -> Option<PathBuf> {
+    for ext in IMAGE_EXTENSIONS {
+        for e in [ext.to_string(), ext.to_ascii_uppercase()] {
+            let p = dir.join(format!("{stem}.{e}"));
+            if p.is_file() {
+                return Some(p);
+            }
+        }
+    }
+    None
+}
+
+/// Parses one coordinate: a finite decimal number.
+pub(crate) fn parse_coord(text: &str, at: &Location, what: &str) -> Result<f64> {
+    let t = text.trim();
+    match t.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(Error::parse(
+            at.clone(),
+            format!("{what} is {t:?}, not a finite number"),
+        )),
+        Err(_) => Err(Error::parse(
+            at.clone(),
+            format!("{what} is {t:?}, not a number"),
+        )),
+    }
+}
+
+/// Reads one `.tem` or `.pts` file as a one-face set; its image is looked
+/// for beside it (or in `opts.images_dir`).
+fn read_single(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
+    let (shape, lines) = read_landmark_file(path)?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = match &opts.images_dir {
+        Some(d) => d.clone(),
+        None => path.parent().map(Path::to_path_buf).unwrap_or_default(),
+    };
+    let image = find_image(&dir, &stem);
+    let mut set = LandmarkSet::default();
+    if opts.check_images && image.is_none() {
+        set.skipped.push(Skipped {
+            name: Some(stem.clone()),
+            image: None,
+            error: Error::image(
+                dir.join(&stem),
+                format!(
+                    "no image for {} (looked for {stem}.jpg, .png, ...)",
+                    path.display()
+                ),
+            ),
+        });
+        return Ok(set);
+    }
+    set.faces.push(Face {
+        image,
+        name: stem,
+        shape,
+        lines,
+        source: Location::file(path),
+    });
+    Ok(set)
+}
+
+/// Parses a `.tem` or `.pts` file by extension.
+pub(crate) fn read_landmark_file(path: &Path) -> Result<(Shape, Vec<TemLine>)> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    if extension(path).as_deref() == Some("pts") {
+        Ok((pts::parse(&text, path)?, Vec::new()))
+    } else {
+        tem::parse(&text, path)
+    }
+}
+
+/// Moves faces whose point count differs from the batch's majority count
+/// (ties: the count seen first) into `skipped`.
+fn enforce_point_count(set: &mut LandmarkSet) {
+    if set.faces.len() < 2 {
+        return;
+    }
+    // (count, first position): ties go to the count seen first.
+    let mut tally: HashMap<usize, (usize, usize)> = HashMap::new();
+    for (i, f) in set.faces.iter().enumerate() {
+        tally.entry(f.shape.len()).or_insert((0, i)).0 += 1;
+    }
+    let Some((&want, _)) = tally
+        .iter()
+        .max_by(|a, b| a.1 .0.cmp(&b.1 .0).then(b.1 .1.cmp(&a.1 .1)))
+    else {
+        return;
+    };
+    if tally.len() == 1 {
+        return;
+    }
+    let n_want = tally[&want].0;
+    let faces = std::mem::take(&mut set.faces);
+    for f in faces {
+        if f.shape.len() == want {
+            set.faces.push(f);
+        } else {
+            let msg = format!(
+                "{} has {} points, but {n_want} of the batch's faces have {want}",
+                f.name,
+                f.shape.len()
+            );
+            set.skipped.push(Skipped {
+                name: Some(f.name),
+                image: f.image,
+                error: Error::parse(f.source, msg),
+            });
+        }
+    }
 }

@@ -1,0 +1,688 @@
+//! Landmark CSV files in four layouts, told apart by the header:
+//!
+//! - `x,y`: one shape, one row per point, no image;
+//! - long: an image column, `point`, `x`, `y`: one row per point, rows of
+//!   an image in any order, every point 0..n-1 exactly once;
+//! - split (OpenFace): an image column, `x_0..x_{n-1}`, `y_0..y_{n-1}`, other
+//!   columns ignored; rows with `success` 0 are skipped with a note;
+//! - wide: an image column, `x0,y0,x1,y1,...`, other columns ignored.
+//!
+//! Fields are trimmed (OpenFace writes `, ` between columns). The image
+//! column may be called `image`, `img`, `file`, `filename`, `path`,
+//! `input`, `name`, ... (case-insensitive). `x_N`/`y_N` are matched
+//! case-sensitively because OpenFace's `X_N, Y_N, Z_N` are 3-D landmarks.
+
+use super::{
+    parse_coord, CsvLayout, Face, Format, LandmarkSet, Point, ReadOptions, Shape, Skipped,
+};
+use crate::error::{Error, Location, Result};
+use crate::fsutil::write_atomic_with;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Names accepted for the image column, in order of preference.
+const IMAGE_COLUMNS: &[&str] = &[
+    "image",
+    "img",
+    "image_path",
+    "imagepath",
+    "image_file",
+    "image_name",
+    "file",
+    "filename",
+    "file_name",
+    "filepath",
+    "file_path",
+    "path",
+    "input",
+    "name",
+];
+
+/// Names accepted for the point-index column of the long layout.
+const POINT_COLUMNS: &[&str] = &["point", "index", "landmark", "idx", "pt"];
+
+/// The columns of a recognised header.
+enum Layout {
+    Xy,
+    Long {
+        image: usize,
+        point: usize,
+        x: usize,
+        y: usize,
+    },
+    /// Wide or split: one row per face, point i in columns `xs[i]`, `ys[i]`.
+    Columns {
+        image: usize,
+        xs: Vec<usize>,
+        ys: Vec<usize>,
+        success: Option<usize>,
+    },
+}
+
+/// Finds the header's point columns named `x{sep}{i}` / `y{sep}{i}` (`names`
+/// already cased as they must match), or `None` when there is no `x…0`.
+fn indexed_columns(
+    names: &[String],
+    sep: &str,
+    path: &Path,
+) -> Result<Option<(Vec<usize>, Vec<usize>)>> {
+    let mut xs: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut ys: BTreeMap<usize, usize> = BTreeMap::new();
+    for (c, name) in names.iter().enumerate() {
+        let (map, rest) = if let Some(r) = name.strip_prefix('x') {
+            (&mut xs, r)
+        } else if let Some(r) = name.strip_prefix('y') {
+            (&mut ys, r)
+        } else {
+            continue;
+        };
+        let Some(digits) = rest.strip_prefix(sep) else {
+            continue;
+        };
+        if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        let Ok(i) = digits.parse::<usize>() else {
+            continue;
+        };
+        if let Some(prev) = map.insert(i, c) {
+            return Err(Error::parse(
+                Location::line(path, 1),
+                format!("columns {} and {} both name point {i}", prev + 1, c + 1),
+            ));
+        }
+    }
+    if !xs.contains_key(&0) {
+        return Ok(None);
+    }
+    let n = xs.len().max(ys.len());
+    for i in 0..n {
+        for (axis, map) in [("x", &xs), ("y", &ys)] {
+            if !map.contains_key(&i) {
+                return Err(Error::parse(
+                    Location::line(path, 1),
+                    format!(
+                        "header has point columns up to {} but no {axis}{sep}{i}",
+                        n - 1
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(Some((
+        xs.into_values().collect(),
+        ys.into_values().collect(),
+    )))
+}
+
+/// Recognises the layout from the (trimmed) header fields.
+fn sniff(header: &[String], path: &Path) -> Result<Layout> {
+    let at = Location::line(path, 1);
+    for (i, a) in header.iter().enumerate() {
+        if let Some(j) = header[i + 1..].iter().position(|b| b == a) {
+            return Err(Error::parse(
+                at,
+                format!(
+                    "column {a:?} appears twice (columns {} and {})",
+                    i + 1,
+                    i + j + 2
+                ),
+            ));
+        }
+    }
+    let lower: Vec<String> = header.iter().map(|h| h.to_ascii_lowercase()).collect();
+    let col = |names: &[&str]| names.iter().find_map(|n| lower.iter().position(|h| h == n));
+    if lower == ["x", "y"] {
+        return Ok(Layout::Xy);
+    }
+    let image = col(IMAGE_COLUMNS);
+    let no_image = || {
+        Error::parse(
+            at.clone(),
+            format!(
+                "no image column (name one of: {})",
+                IMAGE_COLUMNS.join(", ")
+            ),
+        )
+    };
+    if let (Some(point), Some(x), Some(y)) = (col(POINT_COLUMNS), col(&["x"]), col(&["y"])) {
+        let image = image.ok_or_else(no_image)?;
+        return Ok(Layout::Long { image, point, x, y });
+    }
+    let success = col(&["success"]);
+    // Split first: its `x_0` must not be taken for something else.
+    if let Some((xs, ys)) = indexed_columns(header, "_", path)? {
+        return Ok(Layout::Columns {
+            image: image.ok_or_else(no_image)?,
+            xs,
+            ys,
+            success,
+        });
+    }
+    if let Some((xs, ys)) = indexed_columns(&lower, "", path)? {
+        return Ok(Layout::Columns {
+            image: image.ok_or_else(no_image)?,
+            xs,
+            ys,
+            success: None,
+        });
+    }
+    Err(Error::parse(
+        at,
+        format!(
+            "unrecognised landmark CSV header {:?}: expected `x,y`, `image,point,x,y`, \
+             `image,x0,y0,x1,y1,...` or OpenFace `...,x_0,..,x_N,y_0,..,y_N`",
+            header.join(",")
+        ),
+    ))
+}
+
+/// One image's rows in the long layout.
+struct Group {
+    name: String,
+    line: usize,
+    points: BTreeMap<usize, (Point, usize)>,
+    error: Option<Error>,
+}
+
+/// Reads a landmark CSV.
+pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut rdr = ::csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(::csv::Trim::All)
+        .from_reader(std::io::BufReader::new(file));
+    let mut set = LandmarkSet::default();
+    let mut records = rdr.records();
+    let header: Vec<String> = match records.next() {
+        None => {
+            return Err(Error::parse(
+                Location::file(path),
+                "empty file: no CSV header",
+            ))
+        }
+        Some(r) => r
+            .map_err(|e| csv_error(path, e))?
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                if i == 0 {
+                    f.trim_start_matches('\u{feff}').trim().to_string()
+                } else {
+                    f.to_string()
+                }
+            })
+            .collect(),
+    };
+    let layout = sniff(&header, path)?;
+    let base = match &opts.images_dir {
+        Some(d) => d.clone(),
+        None => path.parent().map(Path::to_path_buf).unwrap_or_default(),
+    };
+    let mut xy_points = Vec::new();
+    let mut groups: Vec<Group> = Vec::new();
+    let mut group_of: HashMap<String, usize> = HashMap::new();
+    let mut first_row: HashMap<String, usize> = HashMap::new();
+    for rec in records {
+        let rec = match rec {
+            Ok(r) => r,
+            Err(e) => match e.kind() {
+                ::csv::ErrorKind::Utf8 { pos: Some(p), .. } => {
+                    let at = Location::line(path, p.line() as usize);
+                    set.skipped.push(Skipped {
+                        name: None,
+                        image: None,
+                        error: Error::parse(at, "not valid UTF-8"),
+                    });
+                    continue;
+                }
+                _ => return Err(csv_error(path, e)),
+            },
+        };
+        let line = rec.position().map_or(0, |p| p.line() as usize);
+        let at = Location::line(path, line);
+        if rec.iter().eq(header.iter().map(String::as_str)) {
+            set.skipped.push(Skipped {
+                name: None,
+                image: None,
+                error: Error::parse(
+                    at,
+                    "the header line appears again (files joined?); line ignored",
+                ),
+            });
+            continue;
+        }
+        let wrong_width = (rec.len() != header.len()).then(|| {
+            Error::parse(
+                at.clone(),
+                format!("{} columns, but the header has {}", rec.len(), header.len()),
+            )
+        });
+        match &layout {
+            Layout::Xy => {
+                // One shape per file: any bad row makes the file unusable.
+                if let Some(e) = wrong_width {
+                    return Err(e);
+                }
+                let i = xy_points.len();
+                xy_points.push(Point::new(
+                    parse_coord(&rec[0], &at, &format!("x of point {i}"))?,
+                    parse_coord(&rec[1], &at, &format!("y of point {i}"))?,
+                ));
+            }
+            Layout::Long { image, point, x, y } => {
+                let name = rec.get(*image).unwrap_or("");
+                if name.is_empty() {
+                    let error = wrong_width
+                        .unwrap_or_else(|| Error::parse(at.clone(), "empty image column"));
+                    set.skipped.push(Skipped {
+                        name: None,
+                        image: None,
+                        error,
+                    });
+                    continue;
+                }
+                let g = *group_of.entry(name.to_string()).or_insert_with(|| {
+                    groups.push(Group {
+                        name: name.to_string(),
+                        line,
+                        points: BTreeMap::new(),
+                        error: None,
+                    });
+                    groups.len() - 1
+                });
+                let g = &mut groups[g];
+                if g.error.is_some() {
+                    continue;
+                }
+                if let Some(e) = wrong_width {
+                    g.error = Some(e);
+                    continue;
+                }
+                let parsed = parse_long_row(&rec, *point, *x, *y, &at);
+                match parsed {
+                    Err(e) => g.error = Some(e),
+                    Ok((i, p)) => {
+                        if let Some(&(_, first)) = g.points.get(&i) {
+                            g.error = Some(Error::parse(
+                                at,
+                                format!(
+                                    "point {i} of {} is given twice, on lines {first} and {line}",
+                                    g.name
+                                ),
+                            ));
+                        } else {
+                            g.points.insert(i, (p, line));
+                        }
+                    }
+                }
+            }
+            Layout::Columns {
+                image,
+                xs,
+                ys,
+                success,
+            } => {
+                let name = rec.get(*image).unwrap_or("").to_string();
+                let known = (!name.is_empty()).then(|| name.clone());
+                let skip = |error| Skipped {
+                    name: known.clone(),
+                    image: None,
+                    error,
+                };
+                if let Some(e) = wrong_width {
+                    set.skipped.push(skip(e));
+                    continue;
+                }
+                if name.is_empty() {
+                    set.skipped
+                        .push(skip(Error::parse(at, "empty image column")));
+                    continue;
+                }
+                if let Some(c) = success {
+                    match parse_coord(&rec[*c], &at, "success") {
+                        Ok(0.0) => {
+                            set.notes
+                                .push(format!("{at}: {name}: OpenFace success is 0, row skipped"));
+                            continue;
+                        }
+                        Ok(_) => {}
+                        Err(e) => {
+                            set.skipped.push(skip(e));
+                            continue;
+                        }
+                    }
+                }
+                let parsed: Result<Vec<Point>> = xs
+                    .iter()
+                    .zip(ys)
+                    .enumerate()
+                    .map(|(i, (&cx, &cy))| {
+                        Ok(Point::new(
+                            parse_coord(
+                                &rec[cx],
+                                &at,
+                                &format!("x of point {i} (column {})", cx + 1),
+                            )?,
+                            parse_coord(
+                                &rec[cy],
+                                &at,
+                                &format!("y of point {i} (column {})", cy + 1),
+                            )?,
+                        ))
+                    })
+                    .collect();
+                let points = match parsed {
+                    Ok(p) => p,
+                    Err(e) => {
+                        set.skipped.push(skip(e));
+                        continue;
+                    }
+                };
+                if let Some(&first) = first_row.get(&name) {
+                    let msg =
+                        format!("{name} appears again; line {first} is used, this row is ignored");
+                    set.notes.push(format!("{at}: {msg}"));
+                    set.skipped.push(skip(Error::parse(at, msg)));
+                    continue;
+                }
+                first_row.insert(name.clone(), line);
+                push_face(&mut set, &base, opts, name, Shape::new(points), at);
+            }
+        }
+    }
+    match layout {
+        Layout::Xy => {
+            let name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            set.faces.push(Face {
+                image: None,
+                name,
+                shape: Shape::new(xy_points),
+                lines: Vec::new(),
+                source: Location::file(path),
+            });
+        }
+        Layout::Long { .. } => {
+            for g in groups {
+                let at = Location::line(path, g.line);
+                if let Some(error) = g.error {
+                    set.skipped.push(Skipped {
+                        name: Some(g.name),
+                        image: None,
+                        error,
+                    });
+                    continue;
+                }
+                let n = g.points.len();
+                // Keys are sorted and distinct: 0..n-1 are all there iff the last is n-1.
+                if g.points.keys().next_back() != Some(&(n - 1)) {
+                    let missing = (0..)
+                        .zip(g.points.keys())
+                        .find(|(i, k)| i != *k)
+                        .map_or(n, |(i, _)| i);
+                    let msg = format!(
+                        "{}: point {missing} is missing (each point 0..n-1 needs one row)",
+                        g.name
+                    );
+                    set.skipped.push(Skipped {
+                        name: Some(g.name),
+                        image: None,
+                        error: Error::parse(at, msg),
+                    });
+                    continue;
+                }
+                let shape = Shape::new(g.points.into_values().map(|(p, _)| p).collect());
+                push_face(&mut set, &base, opts, g.name, shape, at);
+            }
+        }
+        Layout::Columns { .. } => {}
+    }
+    Ok(set)
+}
+
+/// Parses the point index and coordinates of one long-layout row.
+fn parse_long_row(
+    rec: &::csv::StringRecord,
+    point: usize,
+    x: usize,
+    y: usize,
+    at: &Location,
+) -> Result<(usize, Point)> {
+    let t = &rec[point];
+    let i = t.parse::<usize>().map_err(|_| {
+        Error::parse(
+            at.clone(),
+            format!("point index {t:?} is not a whole number"),
+        )
+    })?;
+    let p = Point::new(
+        parse_coord(&rec[x], at, &format!("x of point {i}"))?,
+        parse_coord(&rec[y], at, &format!("y of point {i}"))?,
+    );
+    Ok((i, p))
+}
+
+/// Adds a face read from a CSV row, or a skipped entry when its image is
+/// asked for and missing.
+fn push_face(
+    set: &mut LandmarkSet,
+    base: &Path,
+    opts: &ReadOptions,
+    name: String,
+    shape: Shape,
+    at: Location,
+) {
+    let image = base.join(&name);
+    if opts.check_images && !image.is_file() {
+        let error = Error::image(&image, format!("image not found (named on {at})"));
+        set.skipped.push(Skipped {
+            name: Some(name),
+            image: Some(image),
+            error,
+        });
+        return;
+    }
+    set.faces.push(Face {
+        image: Some(image),
+        name,
+        shape,
+        lines: Vec::new(),
+        source: at,
+    });
+}
+
+/// A csv crate error as the library's error, naming the file (and line).
+fn csv_error(path: &Path, e: ::csv::Error) -> Error {
+    let line = e.position().map(|p| p.line() as usize);
+    let msg = e.to_string();
+    match e.into_kind() {
+        ::csv::ErrorKind::Io(io) => Error::io(path, io),
+        _ => {
+            let at = line.map_or_else(|| Location::file(path), |l| Location::line(path, l));
+            Error::parse(at, msg)
+        }
+    }
+}
+
+/// The image column for `face` in a CSV written into `dir`: its name where
+/// that resolves to its image from `dir`, else the image path relative to
+/// `dir` where it lies below it, else the absolute image path.
+fn image_column(face: &Face, dir: &Path) -> String {
+    let Some(image) = &face.image else {
+        return face.name.clone();
+    };
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let image = abs(image);
+    if abs(&dir.join(&face.name)) == image {
+        return face.name.clone();
+    }
+    match image.strip_prefix(abs(dir)) {
+        Ok(rel) => rel.to_string_lossy().into_owned(),
+        Err(_) => image.to_string_lossy().into_owned(),
+    }
+}
+
+/// Writes faces as a CSV in the layout of `format` (a CSV format).
+pub(crate) fn write(path: &Path, faces: &[Face], format: Format) -> Result<()> {
+    let layout = format.csv_layout().unwrap_or(CsvLayout::Wide);
+    if layout == CsvLayout::Xy {
+        return match faces {
+            [face] => write_xy(path, &face.shape),
+            _ => Err(Error::Invalid(format!(
+                "{}: an x,y CSV holds one shape, {} faces given",
+                path.display(),
+                faces.len()
+            ))),
+        };
+    }
+    let Some(first) = faces.first() else {
+        return Err(Error::Invalid(format!(
+            "{}: no faces to write",
+            path.display()
+        )));
+    };
+    let n = first.shape.len();
+    for f in faces {
+        if f.shape.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{}: face {} has no points",
+                path.display(),
+                f.name
+            )));
+        }
+        if layout != CsvLayout::Long && f.shape.len() != n {
+            return Err(Error::Invalid(format!(
+                "{}: face {} has {} points but {} has {n}; one CSV row layout needs one count",
+                path.display(),
+                f.name,
+                f.shape.len(),
+                first.name
+            )));
+        }
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    write_atomic_with(path, |w| {
+        let mut out = ::csv::WriterBuilder::new().flexible(false).from_writer(w);
+        let mut row: Vec<String> = Vec::with_capacity(2 * n + 1);
+        row.push("image".into());
+        match layout {
+            CsvLayout::Long => row.extend(["point", "x", "y"].map(String::from)),
+            CsvLayout::Split => {
+                row.extend((0..n).map(|i| format!("x_{i}")));
+                row.extend((0..n).map(|i| format!("y_{i}")));
+            }
+            _ => row.extend((0..n).flat_map(|i| [format!("x{i}"), format!("y{i}")])),
+        }
+        out.write_record(&row)?;
+        for f in faces {
+            let image = image_column(f, &dir);
+            let pts = &f.shape.points;
+            if layout == CsvLayout::Long {
+                for (i, p) in pts.iter().enumerate() {
+                    // `{}` on f64 prints the shortest text that parses back exactly.
+                    out.write_record([
+                        image.clone(),
+                        i.to_string(),
+                        p.x.to_string(),
+                        p.y.to_string(),
+                    ])?;
+                }
+                continue;
+            }
+            row.clear();
+            row.push(image);
+            if layout == CsvLayout::Split {
+                row.extend(pts.iter().map(|p| p.x.to_string()));
+                row.extend(pts.iter().map(|p| p.y.to_string()));
+            } else {
+                row.extend(pts.iter().flat_map(|p| [p.x.to_string(), p.y.to_string()]));
+            }
+            out.write_record(&row)?;
+        }
+        out.flush()
+    })
+}
+
+/// Writes one shape as an `x,y` CSV.
+pub(crate) fn write_xy(path: &Path, shape: &Shape) -> Result<()> {
+    write_atomic_with(path, |w| {
+        let mut out = ::csv::Writer::from_writer(w);
+        out.write_record(["x", "y"])?;
+        for p in &shape.points {
+            out.write_record([p.x.to_string(), p.y.to_string()])?;
+        }
+        out.flush()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn h(s: &str) -> Vec<String> {
+        s.split(',').map(|f| f.trim().to_string()).collect()
+    }
+
+    #[test]
+    fn sniffs_each_layout() {
+        let p = Path::new("a.csv");
+        assert!(matches!(sniff(&h("x,y"), p), Ok(Layout::Xy)));
+        assert!(matches!(sniff(&h("X,Y"), p), Ok(Layout::Xy)));
+        assert!(matches!(
+            sniff(&h("image,point,x,y"), p),
+            Ok(Layout::Long {
+                image: 0,
+                point: 1,
+                x: 2,
+                y: 3
+            })
+        ));
+        match sniff(&h("image,x0,y0,x1,y1"), p) {
+            Ok(Layout::Columns {
+                image: 0,
+                xs,
+                ys,
+                success: None,
+            }) => {
+                assert_eq!((xs, ys), (vec![1, 3], vec![2, 4]));
+            }
+            _ => panic!("wide not recognised"),
+        }
+        match sniff(
+            &h("frame, face_id, success, file, x_0, x_1, y_0, y_1, X_0, X_1, Y_0, Y_1, Z_0, Z_1"),
+            p,
+        ) {
+            Ok(Layout::Columns {
+                image: 3,
+                xs,
+                ys,
+                success: Some(2),
+            }) => {
+                assert_eq!((xs, ys), (vec![4, 5], vec![6, 7]));
+            }
+            _ => panic!("split not recognised"),
+        }
+    }
+
+    #[test]
+    fn rejects_bad_headers() {
+        let p = Path::new("a.csv");
+        for bad in [
+            "image,x0,y0,x0,y1",
+            "image,x0,y0,x1",
+            "x0,y0",
+            "image,a,b",
+            "image,x0,y0,x00,y1",
+            "file,point,x",
+        ] {
+            assert!(sniff(&h(bad), p).is_err(), "{bad}");
+        }
+    }
+}

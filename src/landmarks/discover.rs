@@ -1,0 +1,142 @@
+//! Directory walk: pairs `DIR/a/name.jpg` (any of [`IMAGE_EXTENSIONS`],
+//! any case) with `DIR/a/name.tem` or `DIR/a/name.pts`.
+//!
+//! Files are visited sorted by path, so the batch order does not depend on
+//! the file system. A face's name is its path below `DIR` without the
+//! extension (`a/name`), so same-named files in different folders stay
+//! distinct. Hidden files and folders (`.name`, e.g. macOS `._x.tem`
+//! resource forks) are not visited. An image without a landmark file is
+//! noted, not an error; a landmark file without an image is skipped with an
+//! [`Error::Image`] naming the image it expected. When both `name.tem` and
+//! `name.pts` exist the `.tem` is used and the other noted.
+
+use super::{extension, read_landmark_file, Face, LandmarkSet, Skipped, IMAGE_EXTENSIONS};
+use crate::error::{Error, Location, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The files found for one `folder/stem`.
+#[derive(Default)]
+struct Entry {
+    images: Vec<PathBuf>,
+    /// Landmark files, `.tem` before `.pts`.
+    marks: Vec<PathBuf>,
+}
+
+/// Walks `dir` and reads every paired landmark file.
+pub(crate) fn walk(dir: &Path) -> Result<LandmarkSet> {
+    let mut set = LandmarkSet::default();
+    let mut entries: BTreeMap<PathBuf, Entry> = BTreeMap::new();
+    let walker = walkdir::WalkDir::new(dir)
+        .follow_links(true)
+        .sort_by_file_name()
+        .into_iter()
+        .filter_entry(|e| e.depth() == 0 || !e.file_name().to_string_lossy().starts_with('.'));
+    for item in walker {
+        let entry = match item {
+            Ok(e) => e,
+            Err(e) => {
+                let path = e
+                    .path()
+                    .map(Path::to_path_buf)
+                    .unwrap_or_else(|| dir.to_path_buf());
+                if e.depth() == 0 {
+                    return Err(Error::Invalid(format!(
+                        "{}: cannot walk: {e}",
+                        path.display()
+                    )));
+                }
+                let error = match e.into_io_error() {
+                    Some(io) => Error::io(&path, io),
+                    None => {
+                        Error::Invalid(format!("{}: cannot walk (symlink loop?)", path.display()))
+                    }
+                };
+                set.skipped.push(Skipped {
+                    name: None,
+                    image: None,
+                    error,
+                });
+                continue;
+            }
+        };
+        if !entry.file_type().is_file() {
+            continue;
+        }
+        let path = entry.into_path();
+        let Some(ext) = extension(&path) else {
+            continue;
+        };
+        let key = path.with_extension("");
+        match ext.as_str() {
+            "tem" => entries.entry(key).or_default().marks.insert(0, path),
+            "pts" => entries.entry(key).or_default().marks.push(path),
+            e if IMAGE_EXTENSIONS.contains(&e) => entries.entry(key).or_default().images.push(path),
+            _ => {}
+        }
+    }
+    for (key, entry) in entries {
+        let name = key
+            .strip_prefix(dir)
+            .unwrap_or(&key)
+            .to_string_lossy()
+            .into_owned();
+        let Some(mark) = entry.marks.first() else {
+            for image in &entry.images {
+                set.notes.push(format!(
+                    "{}: no .tem or .pts beside it, not used",
+                    image.display()
+                ));
+            }
+            continue;
+        };
+        for other in &entry.marks[1..] {
+            set.notes.push(format!(
+                "{}: ignored, {} is used",
+                other.display(),
+                mark.display()
+            ));
+        }
+        let Some(image) = entry.images.first() else {
+            let stem = key
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let error = Error::image(
+                &key,
+                format!(
+                    "no image for {} (looked for {stem}.jpg, .png, ... beside it)",
+                    mark.display()
+                ),
+            );
+            set.skipped.push(Skipped {
+                name: Some(name),
+                image: None,
+                error,
+            });
+            continue;
+        };
+        for other in &entry.images[1..] {
+            set.notes.push(format!(
+                "{}: ignored, {} is used for {name}",
+                other.display(),
+                image.display()
+            ));
+        }
+        match read_landmark_file(mark) {
+            Ok((shape, lines)) => set.faces.push(Face {
+                image: Some(image.clone()),
+                name,
+                shape,
+                lines,
+                source: Location::file(mark),
+            }),
+            Err(error) => set.skipped.push(Skipped {
+                name: Some(name),
+                image: Some(image.clone()),
+                error,
+            }),
+        }
+    }
+    Ok(set)
+}
