@@ -294,8 +294,8 @@ pub fn write_shape(path: &Path, shape: &Shape) -> Result<()> {
 /// `output`'s extension (`layout` picks the CSV layout, default wide).
 /// For `.tem`/`.pts` output from an input holding several faces, `output`
 /// is a directory (created) that receives one `NAME.tem`/`NAME.pts` per
-/// face, `NAME` being the face's name without an image extension, kept
-/// below `output` (`..` and root components are dropped).
+/// face, `NAME` being the face's name without an image extension (only its
+/// file name when the name is absolute or has `..`).
 pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result<ConvertSummary> {
     let format = Format::from_path(output, layout)?;
     let set = read_path(input, &ReadOptions::default())?;
@@ -349,13 +349,23 @@ pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result
     Ok(summary)
 }
 
-/// The relative output file for a face named `name`: the name's normal
-/// path components (no root, no `..`), an image extension dropped, `ext` added.
+/// The relative output file for a face named `name`: a relative name keeps
+/// its folders (`id1/0001`); an absolute name or one with `..` keeps only
+/// its file name, so nothing lands outside the output folder. An image
+/// extension is dropped and `ext` added.
 fn output_name(name: &str, ext: &str) -> PathBuf {
-    let mut rel: PathBuf = Path::new(name)
+    use std::path::Component;
+    let path = Path::new(name);
+    let clean = path
         .components()
-        .filter(|c| matches!(c, std::path::Component::Normal(_)))
-        .collect();
+        .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+    let mut rel: PathBuf = if clean {
+        path.components()
+            .filter(|c| matches!(c, Component::Normal(_)))
+            .collect()
+    } else {
+        path.file_name().map(PathBuf::from).unwrap_or_default()
+    };
     if rel.as_os_str().is_empty() {
         rel = PathBuf::from("face");
     }
@@ -489,5 +499,59 @@ fn enforce_point_count(set: &mut LandmarkSet) {
                 error: Error::parse(f.source, msg),
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_names_stay_below_the_folder() {
+        for (name, want) in [
+            ("001_03.jpg", "001_03.tem"),
+            ("id1/0001", "id1/0001.tem"),
+            ("./a/b.PNG", "a/b.tem"),
+            ("/abs/dir/x.jpg", "x.tem"),
+            ("../up/y.jpeg", "y.tem"),
+            ("a.b", "a.b.tem"),
+            ("", "face.tem"),
+        ] {
+            assert_eq!(output_name(name, "tem"), PathBuf::from(want), "{name:?}");
+        }
+    }
+
+    fn face(n: usize, line: usize) -> Face {
+        Face {
+            image: None,
+            name: format!("f{line}"),
+            shape: Shape::new(vec![Point::origin(); n]),
+            lines: Vec::new(),
+            source: Location::line("x.csv", line),
+        }
+    }
+
+    #[test]
+    fn majority_point_count_wins_ties_go_to_the_first() {
+        let mut set = LandmarkSet {
+            faces: vec![face(5, 2), face(3, 3), face(3, 4), face(5, 5), face(3, 6)],
+            ..Default::default()
+        };
+        enforce_point_count(&mut set);
+        let kept: Vec<usize> = set
+            .faces
+            .iter()
+            .map(|f| f.source.line.unwrap_or(0))
+            .collect();
+        assert_eq!(kept, [3, 4, 6]);
+        assert_eq!(set.skipped.len(), 2);
+        assert!(matches!(&set.skipped[0].error, Error::Parse { at, .. } if at.line == Some(2)));
+        let mut tie = LandmarkSet {
+            faces: vec![face(4, 2), face(6, 3)],
+            ..Default::default()
+        };
+        enforce_point_count(&mut tie);
+        assert_eq!(tie.faces[0].shape.len(), 4);
+        assert_eq!(tie.skipped.len(), 1);
     }
 }
