@@ -218,3 +218,54 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn tem_written_back_matches_the_webmorph_file_line_for_line() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let tmp = tempfile::tempdir().unwrap();
+    let src = dir.join("001_03.tem");
+    let out = tmp.path().join("001_03.tem");
+    convert(&src, &out, None).unwrap();
+    let tokens = |p: &Path| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .map(|l| l.split_whitespace().map(|t| t.parse().unwrap()).collect())
+            .collect()
+    };
+    // Same lines, same numbers (565.0 may be written 565), same line ends.
+    assert_eq!(tokens(&out), tokens(&src));
+    assert!(std::fs::read_to_string(&out).unwrap().ends_with('\n'));
+}
+
+#[test]
+fn convert_reports_skipped_rows_collisions_and_empty_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("in.csv");
+    std::fs::write(
+        &csv,
+        "image,x0,y0\na.jpg,1,2\nbad.jpg,x,2\na.png,3,4\nsub/b.jpg,5,6\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out.pts");
+    let s = convert(&csv, &out, None).unwrap();
+    assert_eq!(s.written, 2);
+    assert_eq!(s.outputs, [out.join("a.pts"), out.join("sub/b.pts")]);
+    let names: Vec<_> = s.skipped.iter().map(|k| k.name.clone().unwrap()).collect();
+    assert_eq!(names, ["bad.jpg", "a.png"]);
+    assert!(
+        s.skipped[1].error.to_string().contains("overwrite"),
+        "{}",
+        s.skipped[1].error
+    );
+    assert_eq!(
+        read_shape(&out.join("a.pts")).unwrap().points,
+        [Point::new(1.0, 2.0)]
+    );
+    std::fs::write(&csv, "image,x0,y0\nbad.jpg,x,2\n").unwrap();
+    let e = convert(&csv, &tmp.path().join("o.csv"), None).unwrap_err();
+    assert!(
+        e.to_string().contains("no faces") && e.to_string().contains("in.csv:2"),
+        "{e}"
+    );
+}

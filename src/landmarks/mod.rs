@@ -295,7 +295,8 @@ pub fn write_shape(path: &Path, shape: &Shape) -> Result<()> {
 /// For `.tem`/`.pts` output from an input holding several faces, `output`
 /// is a directory (created) that receives one `NAME.tem`/`NAME.pts` per
 /// face, `NAME` being the face's name without an image extension (only its
-/// file name when the name is absolute or has `..`).
+/// file name when the name is absolute or has `..`). An input with no
+/// readable face is an error.
 pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result<ConvertSummary> {
     let format = Format::from_path(output, layout)?;
     let set = read_path(input, &ReadOptions::default())?;
@@ -304,14 +305,19 @@ pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result
         notes: set.notes,
         ..Default::default()
     };
+    if set.faces.is_empty() {
+        let why = summary
+            .skipped
+            .first()
+            .map(|s| format!(" (first skipped: {})", s.error))
+            .unwrap_or_default();
+        return Err(Error::Invalid(format!(
+            "{}: no faces to write{why}",
+            input.display()
+        )));
+    }
     let one_file = format.csv_layout().is_some() || set.faces.len() == 1;
     if one_file {
-        if set.faces.is_empty() {
-            return Err(Error::Invalid(format!(
-                "{}: no faces to write",
-                input.display()
-            )));
-        }
         write_faces(output, &set.faces, format)?;
         summary.written = set.faces.len();
         summary.outputs.push(output.to_path_buf());
