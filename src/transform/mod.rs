@@ -12,7 +12,9 @@ pub mod rbf;
 
 pub use affine::Affine2;
 pub use kernel::Kernel;
-pub use rbf::{merge_coincident, Merged, PerAnchor, RbfMap, RbfParams, Units};
+pub use rbf::{
+    merge_coincident, FitReport, Merged, PerAnchor, RbfMap, RbfParams, Units, RCOND_MIN,
+};
 
 use crate::error::Result;
 use crate::landmarks::Point;

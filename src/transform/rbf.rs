@@ -1,9 +1,14 @@
 //! Radial-basis maps: an affine part plus radial terms, exact or regularised.
+//!
+//! The fit solves the (N+3) system of DESIGN.md §1 once for both output
+//! coordinates by singular value decomposition, which also gives an honest
+//! condition estimate; see [`RbfMap::fit`].
 
-use super::Kernel;
-use crate::error::Result;
+use super::affine::{spread, Spread};
+use super::{Affine2, Kernel};
+use crate::error::{Error, Result};
 use crate::landmarks::Point;
-use nalgebra::Matrix2;
+use nalgebra::{DMatrix, Matrix2};
 
 /// A parameter given once for all anchors or once per anchor.
 #[derive(Debug, Clone, PartialEq)]
@@ -14,13 +19,29 @@ pub enum PerAnchor {
     Each(Vec<f64>),
 }
 
+impl PerAnchor {
+    /// The value for each of `n` anchors; fails when a per-anchor list has
+    /// the wrong length.
+    fn resolve(&self, n: usize, what: &str) -> Result<Vec<f64>> {
+        match self {
+            PerAnchor::Global(v) => Ok(vec![*v; n]),
+            PerAnchor::Each(v) if v.len() == n => Ok(v.clone()),
+            PerAnchor::Each(v) => Err(Error::Invalid(format!(
+                "{what} is given per anchor with {} values, but there are {n} anchors",
+                v.len()
+            ))),
+        }
+    }
+}
+
 /// Units of λ, σ and c.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Units {
     /// Pixels: λ, σ and c go into the system as given.
     Raw,
     /// Independent of the image size, on a `w × h` canvas:
-    /// `λ_raw = λ · N · 10⁻⁴ · w · h`, and σ, c scale with `√(w·h)`.
+    /// `λ_raw = λ · N · 10⁻⁴ · w · h`, and σ, c scale with `√(w·h)`:
+    /// `σ_raw = σ · √(w·h)`, `c_raw = c · √(w·h)` (N: number of anchors).
     Normalized {
         /// Canvas width in pixels.
         w: f64,
@@ -58,19 +79,400 @@ pub struct RbfMap {
     pub affine: [[f64; 3]; 2],
 }
 
+/// What a fit found out besides the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitReport {
+    /// Reciprocal condition number of the (equilibrated) system: the ratio
+    /// of its smallest to its largest singular value. Fits below
+    /// [`RCOND_MIN`] are refused.
+    pub rcond: f64,
+    /// The λ of each anchor in raw units, as it went into the system.
+    pub lambda_raw: Vec<f64>,
+}
+
+/// Smallest reciprocal condition number [`RbfMap::fit`] accepts. Below it the
+/// solution would keep fewer than about 3 significant digits (f64 has 16).
+pub const RCOND_MIN: f64 = 1e-13;
+
+/// Anchors closer than this fraction of the anchors' bounding-box diagonal
+/// count as coincident.
+const COINCIDE_RTOL: f64 = 1e-9;
+
 impl RbfMap {
-    /// Fits the map sending `src[i]` to `dst[i]`.
-    pub fn fit(_src: &[Point], _dst: &[Point], _params: &RbfParams) -> Result<Self> {
-        todo!()
+    /// Fits the map sending `src[i]` to `dst[i]` (see [`RbfMap::fit_report`]).
+    pub fn fit(src: &[Point], dst: &[Point], params: &RbfParams) -> Result<Self> {
+        Self::fit_report(src, dst, params).map(|(m, _)| m)
     }
-    /// Maps one point.
-    pub fn apply(&self, _p: Point) -> Point {
-        todo!()
+
+    /// Fits the map sending `src[i]` to `dst[i]` and reports its condition.
+    ///
+    /// Solves `[[G + Λ, P], [Pᵀ, 0]] [a; c] = [u; 0]` with
+    /// `G_ij = g_j(|x_i − x_j|)` (column j uses anchor j's σ), `P` rows
+    /// `(1, x_i, y_i)`, both output coordinates at once. For a well-scaled
+    /// system the polynomial columns are centred and scaled and the G block
+    /// is divided by its largest entry (an exact change of variables, undone
+    /// afterwards); the SVD of that matrix gives the solution and the
+    /// reciprocal condition number.
+    ///
+    /// Units: with [`Units::Normalized`] `{w, h}`, `λ_raw = λ · N · 10⁻⁴ · w · h`,
+    /// `σ_raw = σ · √(w·h)` and `c_raw = c · √(w·h)`; [`Units::Raw`] takes them as given.
+    ///
+    /// Errors:
+    /// - [`Error::Degenerate`]: mismatched lengths, fewer than 3 anchors,
+    ///   non-finite coordinates, two coincident anchors (closer than 1e-9
+    ///   of the anchors' extent; merge them first with [`merge_coincident`]),
+    ///   all anchors collinear;
+    /// - [`Error::Invalid`]: σ ≤ 0 (Gaussian), λ < 0, per-anchor lists of the
+    ///   wrong length, kernel parameters out of range ([`Kernel::validate`],
+    ///   in raw units), a non-positive canvas, anything non-finite;
+    /// - [`Error::Singular`]: reciprocal condition number below [`RCOND_MIN`],
+    ///   or a non-finite solution.
+    pub fn fit_report(
+        src: &[Point],
+        dst: &[Point],
+        params: &RbfParams,
+    ) -> Result<(Self, FitReport)> {
+        let n = src.len();
+        if dst.len() != n {
+            return Err(Error::Degenerate(format!(
+                "radial-basis map needs one target per anchor: got {n} anchors and {} targets",
+                dst.len()
+            )));
+        }
+        if n < 3 {
+            return Err(Error::Degenerate(format!(
+                "radial-basis map needs at least 3 anchors, got {n}"
+            )));
+        }
+        for (name, pts) in [("anchor", src), ("target", dst)] {
+            if let Some(i) = pts
+                .iter()
+                .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+            {
+                return Err(Error::Degenerate(format!(
+                    "{name} {i} is not finite: ({}, {})",
+                    pts[i].x, pts[i].y
+                )));
+            }
+        }
+        let (kernel, sigma, lambda) = resolve_params(params, n)?;
+        check_coincident(src)?;
+        match spread(src) {
+            Spread::General => {}
+            Spread::Coincident(m) => {
+                // Unreachable after check_coincident, kept for a clear message.
+                return Err(Error::Degenerate(format!(
+                    "all {n} anchors coincide at ({:.2}, {:.2})",
+                    m.x, m.y
+                )));
+            }
+            Spread::Collinear((i, j)) => {
+                return Err(Error::Degenerate(format!(
+                    "all {n} anchors are collinear (on the line through anchors {i} ({:.2}, {:.2}) and {j} ({:.2}, {:.2})); a radial-basis map needs anchors spanning the plane",
+                    src[i].x, src[i].y, src[j].x, src[j].y
+                )));
+            }
+        }
+
+        let sig = |j: usize| if sigma.is_empty() { 0.0 } else { sigma[j] };
+        let m = n + 3;
+        let mut a = DMatrix::<f64>::zeros(m, m);
+        let mut gmax = 0.0_f64;
+        for i in 0..n {
+            for j in 0..n {
+                let r2 = (src[i] - src[j]).norm_squared();
+                let mut g = kernel.eval_r2(r2, sig(j));
+                if i == j {
+                    g += lambda[i];
+                }
+                a[(i, j)] = g;
+                gmax = gmax.max(g.abs());
+            }
+        }
+        if !gmax.is_finite() {
+            return Err(Error::Singular(format!(
+                "the {} kernel overflows on these anchors (largest entry {gmax:e})",
+                kernel.name()
+            )));
+        }
+        let gscale = if gmax > 0.0 { gmax } else { 1.0 };
+        let centre = super::affine::mean(src);
+        let pscale =
+            (src.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n as f64).sqrt();
+        for i in 0..n {
+            for j in 0..n {
+                a[(i, j)] /= gscale;
+            }
+            let row = [
+                1.0,
+                (src[i].x - centre.x) / pscale,
+                (src[i].y - centre.y) / pscale,
+            ];
+            for (k, v) in row.into_iter().enumerate() {
+                a[(i, n + k)] = v;
+                a[(n + k, i)] = v;
+            }
+        }
+        let mut b = DMatrix::<f64>::zeros(m, 2);
+        for (i, d) in dst.iter().enumerate() {
+            b[(i, 0)] = d.x;
+            b[(i, 1)] = d.y;
+        }
+
+        let svd =
+            nalgebra::SVD::try_new(a, true, true, f64::EPSILON, 200 * m).ok_or_else(|| {
+                Error::Singular(format!("the SVD of the {m}×{m} system did not converge"))
+            })?;
+        let sv = &svd.singular_values;
+        let smax = sv.iter().fold(0.0_f64, |x, &s| x.max(s));
+        let smin = sv.iter().fold(f64::INFINITY, |x, &s| x.min(s));
+        let rcond = if smax > 0.0 { smin / smax } else { 0.0 };
+        if rcond.is_nan() || rcond < RCOND_MIN {
+            let (i, j, d) = closest_pair(src);
+            return Err(Error::Singular(format!(
+                "the {} system for {n} anchors is too badly conditioned: reciprocal condition number {rcond:.3e} < {RCOND_MIN:e} (closest anchors {i} and {j} are {d:.3} px apart; increase lambda, change sigma/c, or drop near-duplicate anchors)",
+                kernel.name()
+            )));
+        }
+        let x = svd
+            .solve(&b, 0.0)
+            .map_err(|e| Error::Singular(format!("radial-basis solve failed: {e}")))?;
+
+        let weights: Vec<[f64; 2]> = (0..n)
+            .map(|i| [x[(i, 0)] / gscale, x[(i, 1)] / gscale])
+            .collect();
+        let mut affine = [[0.0; 3]; 2];
+        for (k, row) in affine.iter_mut().enumerate() {
+            // Undo the centring and scaling of the polynomial columns.
+            let (c0, c1, c2) = (x[(n, k)], x[(n + 1, k)] / pscale, x[(n + 2, k)] / pscale);
+            *row = [c0 - c1 * centre.x - c2 * centre.y, c1, c2];
+        }
+        if weights
+            .iter()
+            .flatten()
+            .chain(affine.iter().flatten())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Error::Singular(format!(
+                "radial-basis solve gave a non-finite solution (reciprocal condition number {rcond:.3e})"
+            )));
+        }
+        let map = RbfMap {
+            kernel,
+            centres: src.to_vec(),
+            sigma,
+            weights,
+            affine,
+        };
+        Ok((
+            map,
+            FitReport {
+                rcond,
+                lambda_raw: lambda,
+            },
+        ))
     }
-    /// The Jacobian at `p`.
-    pub fn jacobian(&self, _p: Point) -> Matrix2<f64> {
-        todo!()
+
+    /// Number of anchors.
+    pub fn len(&self) -> usize {
+        self.centres.len()
     }
+
+    /// Whether the map has no anchors (never true for a fitted map).
+    pub fn is_empty(&self) -> bool {
+        self.centres.is_empty()
+    }
+
+    /// The affine part as an [`Affine2`].
+    pub fn affine_part(&self) -> Affine2 {
+        let [u, v] = self.affine;
+        Affine2 {
+            m: [[u[1], u[2], u[0]], [v[1], v[2], v[0]]],
+        }
+    }
+
+    /// Maps one point. Allocation-free; one kernel evaluation per anchor.
+    #[inline]
+    pub fn apply(&self, p: Point) -> Point {
+        let [au, av] = self.affine;
+        let mut u = au[0] + au[1] * p.x + au[2] * p.y;
+        let mut v = av[0] + av[1] * p.x + av[2] * p.y;
+        // The kernel match sits outside the loop so each loop body is a
+        // straight line for the optimiser.
+        macro_rules! accumulate {
+            ($r2:ident => $g:expr) => {
+                for (c, w) in self.centres.iter().zip(&self.weights) {
+                    let (dx, dy) = (p.x - c.x, p.y - c.y);
+                    let $r2 = dx * dx + dy * dy;
+                    let g = $g;
+                    u += w[0] * g;
+                    v += w[1] * g;
+                }
+            };
+        }
+        match self.kernel {
+            Kernel::Gaussian => {
+                for ((c, w), s) in self.centres.iter().zip(&self.weights).zip(&self.sigma) {
+                    let (dx, dy) = (p.x - c.x, p.y - c.y);
+                    let g = (-(dx * dx + dy * dy) / (s * s)).exp();
+                    u += w[0] * g;
+                    v += w[1] * g;
+                }
+            }
+            Kernel::ThinPlate => accumulate!(r2 => if r2 > 0.0 { 0.5 * r2 * r2.ln() } else { 0.0 }),
+            Kernel::Multiquadric { alpha, c } => {
+                let c2 = c * c;
+                accumulate!(r2 => (r2 + c2).powf(alpha))
+            }
+            Kernel::ShiftedLog { c } => {
+                let c2 = c * c;
+                accumulate!(r2 => 0.5 * (r2 + c2).ln())
+            }
+            Kernel::Power { alpha } => {
+                let e = 0.5 * alpha;
+                accumulate!(r2 => r2.powf(e))
+            }
+        }
+        Point::new(u, v)
+    }
+
+    /// The Jacobian at `p`, rows `(∂u/∂x, ∂u/∂y)` and `(∂v/∂x, ∂v/∂y)`, from
+    /// the analytic kernel derivatives ([`Kernel::grad_factor_r2`]; finite at
+    /// the anchors themselves).
+    pub fn jacobian(&self, p: Point) -> Matrix2<f64> {
+        self.apply_with_jacobian(p).1
+    }
+
+    /// `T(p)` and its Jacobian in one pass over the anchors (for Newton).
+    pub fn apply_with_jacobian(&self, p: Point) -> (Point, Matrix2<f64>) {
+        let [au, av] = self.affine;
+        let (mut u, mut v) = (
+            au[0] + au[1] * p.x + au[2] * p.y,
+            av[0] + av[1] * p.x + av[2] * p.y,
+        );
+        let (mut ux, mut uy, mut vx, mut vy) = (au[1], au[2], av[1], av[2]);
+        let gaussian = matches!(self.kernel, Kernel::Gaussian);
+        for (i, (c, w)) in self.centres.iter().zip(&self.weights).enumerate() {
+            let s = if gaussian {
+                self.sigma.get(i).copied().unwrap_or(f64::NAN)
+            } else {
+                0.0
+            };
+            let (dx, dy) = (p.x - c.x, p.y - c.y);
+            let r2 = dx * dx + dy * dy;
+            let g = self.kernel.eval_r2(r2, s);
+            let h = self.kernel.grad_factor_r2(r2, s);
+            u += w[0] * g;
+            v += w[1] * g;
+            ux += w[0] * h * dx;
+            uy += w[0] * h * dy;
+            vx += w[1] * h * dx;
+            vy += w[1] * h * dy;
+        }
+        (Point::new(u, v), Matrix2::new(ux, uy, vx, vy))
+    }
+
+    /// Thin-plate bending energy `J = ∬_R² f_xx² + 2 f_xy² + f_yy²` of the
+    /// map, summed over both coordinates; `None` for other kernels.
+    ///
+    /// With `f = Σ a_i φ(|x − x_i|) + affine`, `φ = r² log r` and the side
+    /// conditions, `J(f) = 8π · aᵀ K a` with `K_ij = φ(|x_i − x_j|)` (φ/8π is
+    /// the fundamental solution of Δ²). The affine part costs nothing.
+    pub fn bending_energy(&self) -> Option<f64> {
+        if self.kernel != Kernel::ThinPlate {
+            return None;
+        }
+        let mut e = 0.0;
+        for (ci, wi) in self.centres.iter().zip(&self.weights) {
+            for (cj, wj) in self.centres.iter().zip(&self.weights) {
+                let k = Kernel::ThinPlate.eval_r2((ci - cj).norm_squared(), 0.0);
+                e += k * (wi[0] * wj[0] + wi[1] * wj[1]);
+            }
+        }
+        Some(8.0 * std::f64::consts::PI * e)
+    }
+}
+
+/// Raw-unit kernel, per-anchor σ (empty unless Gaussian) and per-anchor λ.
+fn resolve_params(params: &RbfParams, n: usize) -> Result<(Kernel, Vec<f64>, Vec<f64>)> {
+    let (lscale, len) = match params.units {
+        Units::Raw => (1.0, 1.0),
+        Units::Normalized { w, h } => {
+            if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
+                return Err(Error::Invalid(format!(
+                    "normalised units need a positive canvas, got {w} × {h}"
+                )));
+            }
+            (n as f64 * 1e-4 * w * h, (w * h).sqrt())
+        }
+    };
+    let kernel = match params.kernel {
+        Kernel::Multiquadric { alpha, c } => Kernel::Multiquadric { alpha, c: c * len },
+        Kernel::ShiftedLog { c } => Kernel::ShiftedLog { c: c * len },
+        k => k,
+    };
+    kernel.validate()?;
+    let mut lambda = params.lambda.resolve(n, "lambda")?;
+    for (i, l) in lambda.iter_mut().enumerate() {
+        if !(l.is_finite() && *l >= 0.0) {
+            return Err(Error::Invalid(format!(
+                "lambda of anchor {i} is {l}: it must be finite and ≥ 0"
+            )));
+        }
+        *l *= lscale;
+    }
+    let sigma = if kernel == Kernel::Gaussian {
+        let mut s = params.sigma.resolve(n, "sigma")?;
+        for (i, v) in s.iter_mut().enumerate() {
+            if !(v.is_finite() && *v > 0.0) {
+                return Err(Error::Invalid(format!(
+                    "gaussian sigma of anchor {i} is {v}: it must be finite and > 0"
+                )));
+            }
+            *v *= len;
+        }
+        s
+    } else {
+        Vec::new()
+    };
+    Ok((kernel, sigma, lambda))
+}
+
+/// Fails on the first pair of anchors (lowest indices) closer than
+/// [`COINCIDE_RTOL`] of the anchors' extent.
+fn check_coincident(src: &[Point]) -> Result<()> {
+    let (mut lo, mut hi) = (src[0], src[0]);
+    for p in src {
+        lo = Point::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Point::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    let tol = COINCIDE_RTOL * (hi - lo).norm();
+    let tol2 = tol * tol;
+    for i in 0..src.len() {
+        for j in i + 1..src.len() {
+            if (src[i] - src[j]).norm_squared() <= tol2 {
+                return Err(Error::Degenerate(format!(
+                    "anchors {i} and {j} coincide at ({:.2}, {:.2}); merge them first (merge_coincident)",
+                    src[i].x, src[i].y
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The closest pair of points and their distance (for messages).
+fn closest_pair(src: &[Point]) -> (usize, usize, f64) {
+    let mut best = (0, 0, f64::INFINITY);
+    for i in 0..src.len() {
+        for j in i + 1..src.len() {
+            let d = (src[i] - src[j]).norm();
+            if d < best.2 {
+                best = (i, j, d);
+            }
+        }
+    }
+    best
 }
 
 /// Anchors merged because they coincide in the map's domain.
@@ -86,8 +488,523 @@ pub struct Merged {
     pub index_of: Vec<usize>,
 }
 
-/// Merges anchors of `src` closer than `tol` px into one anchor whose target
-/// is the mean of their targets.
-pub fn merge_coincident(_src: &[Point], _dst: &[Point], _tol: f64) -> Merged {
-    todo!()
+/// Merges anchors of `src` within `tol` px of each other (distance ≤ `tol`,
+/// transitively: a chain of close anchors becomes one group) into one anchor
+/// at the mean of their positions, whose target is the mean of their targets.
+///
+/// Surviving anchors keep the order of their first member; `groups` lists the
+/// merged groups (2 or more members) in the same order. `tol = 0` merges exact
+/// duplicates only. If `src` and `dst` differ in length, only the first
+/// `min(len)` pairs are used (the fit itself reports mismatched lengths).
+pub fn merge_coincident(src: &[Point], dst: &[Point], tol: f64) -> Merged {
+    let n = src.len().min(dst.len());
+    // Union-find with path halving; N is small, so the O(N²) pair scan is fine.
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    let tol2 = tol * tol;
+    if tol >= 0.0 {
+        for i in 0..n {
+            for j in i + 1..n {
+                if (src[i] - src[j]).norm_squared() <= tol2 {
+                    let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                    // The smaller index is the root, so a group's root is its first member.
+                    if ri != rj {
+                        parent[ri.max(rj)] = ri.min(rj);
+                    }
+                }
+            }
+        }
+    }
+    let mut index_of = vec![usize::MAX; n];
+    let mut members: Vec<Vec<usize>> = Vec::new();
+    for i in 0..n {
+        let r = find(&mut parent, i);
+        if r == i {
+            index_of[i] = members.len();
+            members.push(vec![i]);
+        } else {
+            // Roots precede their members, so the root already has its slot.
+            index_of[i] = index_of[r];
+            members[index_of[r]].push(i);
+        }
+    }
+    let avg = |pts: &[Point], g: &[usize]| {
+        let (sx, sy) = g
+            .iter()
+            .fold((0.0, 0.0), |(sx, sy), &i| (sx + pts[i].x, sy + pts[i].y));
+        Point::new(sx / g.len() as f64, sy / g.len() as f64)
+    };
+    Merged {
+        src: members.iter().map(|g| avg(src, g)).collect(),
+        dst: members.iter().map(|g| avg(dst, g)).collect(),
+        groups: members.iter().filter(|g| g.len() > 1).cloned().collect(),
+        index_of,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(v: &[(f64, f64)]) -> Vec<Point> {
+        v.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    fn tps(lambda: f64) -> RbfParams {
+        RbfParams {
+            kernel: Kernel::ThinPlate,
+            sigma: PerAnchor::Global(1.0),
+            lambda: PerAnchor::Global(lambda),
+            units: Units::Raw,
+        }
+    }
+
+    fn grid() -> (Vec<Point>, Vec<Point>) {
+        let mut s = Vec::new();
+        let mut d = Vec::new();
+        for j in 0..4 {
+            for i in 0..4 {
+                let (x, y) = (i as f64 * 100.0 + 10.0, j as f64 * 90.0 + 20.0);
+                s.push(Point::new(x, y));
+                d.push(Point::new(
+                    x + 8.0 * (0.01 * y).sin(),
+                    y + 5.0 * (0.013 * x).cos() + 0.1 * x,
+                ));
+            }
+        }
+        (s, d)
+    }
+
+    fn err_of(r: Result<RbfMap>) -> Error {
+        match r {
+            Err(e) => e,
+            Ok(m) => panic!("expected an error, got {m:?}"),
+        }
+    }
+
+    #[test]
+    fn interpolates_and_reports_condition() {
+        let (s, d) = grid();
+        let (m, rep) = RbfMap::fit_report(&s, &d, &tps(0.0)).unwrap();
+        for (p, q) in s.iter().zip(&d) {
+            assert!(
+                (m.apply(*p) - q).norm() < 1e-9,
+                "{p} -> {} not {q}",
+                m.apply(*p)
+            );
+        }
+        assert!(rep.rcond > RCOND_MIN && rep.rcond <= 1.0, "{}", rep.rcond);
+        assert_eq!(m.len(), 16);
+    }
+
+    #[test]
+    fn side_conditions_hold() {
+        let (s, d) = grid();
+        let m = RbfMap::fit(&s, &d, &tps(3.0)).unwrap();
+        for k in 0..2 {
+            let sum: f64 = m.weights.iter().map(|w| w[k]).sum();
+            let sx: f64 = m.weights.iter().zip(&s).map(|(w, p)| w[k] * p.x).sum();
+            let sy: f64 = m.weights.iter().zip(&s).map(|(w, p)| w[k] * p.y).sum();
+            let scale: f64 = m.weights.iter().map(|w| w[k].abs()).sum();
+            assert!(scale > 0.0);
+            assert!(sum.abs() < 1e-9 * scale, "Σa = {sum}");
+            assert!(
+                sx.abs() < 1e-9 * scale * 400.0 && sy.abs() < 1e-9 * scale * 400.0,
+                "Σax = {sx}, Σay = {sy}"
+            );
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_for_every_kernel() {
+        let (s, d) = grid();
+        let kernels = [
+            Kernel::ThinPlate,
+            Kernel::Gaussian,
+            Kernel::Multiquadric {
+                alpha: 0.5,
+                c: 50.0,
+            },
+            Kernel::ShiftedLog { c: 20.0 },
+            Kernel::Power { alpha: 1.5 },
+        ];
+        for k in kernels {
+            let params = RbfParams {
+                kernel: k,
+                sigma: PerAnchor::Global(120.0),
+                ..tps(0.0)
+            };
+            let m = RbfMap::fit(&s, &d, &params).unwrap();
+            for p in [Point::new(57.3, 81.9), Point::new(210.0, 200.0), s[5]] {
+                let j = m.jacobian(p);
+                let e = 1e-4;
+                let fx = (m.apply(p + nalgebra::Vector2::new(e, 0.0))
+                    - m.apply(p - nalgebra::Vector2::new(e, 0.0)))
+                    / (2.0 * e);
+                let fy = (m.apply(p + nalgebra::Vector2::new(0.0, e))
+                    - m.apply(p - nalgebra::Vector2::new(0.0, e)))
+                    / (2.0 * e);
+                let fd = Matrix2::new(fx.x, fy.x, fx.y, fy.y);
+                assert!(
+                    (j - fd).abs().max() < 1e-5,
+                    "{}: at {p}: {j} vs {fd}",
+                    k.name()
+                );
+                assert_eq!(m.apply_with_jacobian(p).0, m.apply(p));
+            }
+        }
+    }
+
+    #[test]
+    fn fewer_than_three_anchors() {
+        let s = pts(&[(174.76, 459.78), (349.0, 421.7)]);
+        match err_of(RbfMap::fit(&s, &s, &tps(0.0))) {
+            Error::Degenerate(m) => {
+                assert_eq!(m, "radial-basis map needs at least 3 anchors, got 2")
+            }
+            e => panic!("{e:?}"),
+        }
+    }
+
+    #[test]
+    fn mismatched_lengths() {
+        let (s, d) = grid();
+        match err_of(RbfMap::fit(&s, &d[..15], &tps(0.0))) {
+            Error::Degenerate(m) => assert!(m.contains("16 anchors and 15 targets"), "{m}"),
+            e => panic!("{e:?}"),
+        }
+    }
+
+    #[test]
+    fn coincident_anchors_are_named() {
+        let (mut s, d) = grid();
+        s[5] = s[0];
+        match err_of(RbfMap::fit(&s, &d, &tps(0.0))) {
+            Error::Degenerate(m) => assert!(
+                m.contains("anchors 0 and 5 coincide at (10.00, 20.00)"),
+                "{m}"
+            ),
+            e => panic!("{e:?}"),
+        }
+        // Also with smoothing: the system would be solvable, but the anchors
+        // are still reported (the caller should merge them).
+        assert!(matches!(
+            RbfMap::fit(&s, &d, &tps(5.0)),
+            Err(Error::Degenerate(_))
+        ));
+    }
+
+    #[test]
+    fn collinear_anchors() {
+        let s = pts(&[(0.0, 100.0), (40.0, 125.0), (80.0, 150.0), (120.0, 175.0)]);
+        match err_of(RbfMap::fit(&s, &s, &tps(0.0))) {
+            Error::Degenerate(m) => assert!(
+                m.contains("collinear") && m.contains("anchors 0 (0.00, 100.00) and 3"),
+                "{m}"
+            ),
+            e => panic!("{e:?}"),
+        }
+    }
+
+    #[test]
+    fn non_finite_input() {
+        let (mut s, d) = grid();
+        s[3].y = f64::NAN;
+        match err_of(RbfMap::fit(&s, &d, &tps(0.0))) {
+            Error::Degenerate(m) => assert!(m.contains("anchor 3 is not finite"), "{m}"),
+            e => panic!("{e:?}"),
+        }
+    }
+
+    #[test]
+    fn badly_conditioned_is_singular_not_nan() {
+        // Two anchors 1e-6 px apart with different targets: above the
+        // coincidence tolerance, but far too close for a thin-plate system.
+        let (mut s, mut d) = grid();
+        s[5] = s[0] + nalgebra::Vector2::new(1e-6, 0.0);
+        d[5] = d[0] + nalgebra::Vector2::new(3.0, 0.0);
+        match err_of(RbfMap::fit(&s, &d, &tps(0.0))) {
+            Error::Singular(m) => {
+                assert!(
+                    m.contains("reciprocal condition number") && m.contains("anchors 0 and 5"),
+                    "{m}"
+                )
+            }
+            e => panic!("{e:?}"),
+        }
+        // A very wide Gaussian makes G numerically rank-deficient.
+        let (s, d) = grid();
+        let wide = RbfParams {
+            kernel: Kernel::Gaussian,
+            sigma: PerAnchor::Global(1e5),
+            ..tps(0.0)
+        };
+        assert!(matches!(
+            RbfMap::fit(&s, &d, &wide),
+            Err(Error::Singular(_))
+        ));
+    }
+
+    #[test]
+    fn invalid_parameters() {
+        let (s, d) = grid();
+        let cases: Vec<(RbfParams, &str)> = vec![
+            (tps(-1.0), "lambda of anchor 0 is -1"),
+            (tps(f64::NAN), "lambda of anchor 0 is NaN"),
+            (
+                RbfParams {
+                    lambda: PerAnchor::Each(vec![0.0; 3]),
+                    ..tps(0.0)
+                },
+                "lambda is given per anchor with 3 values, but there are 16",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::Gaussian,
+                    sigma: PerAnchor::Global(0.0),
+                    ..tps(0.0)
+                },
+                "sigma of anchor 0 is 0",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::Gaussian,
+                    sigma: PerAnchor::Each(vec![1.0; 2]),
+                    ..tps(0.0)
+                },
+                "sigma is given per anchor with 2 values",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::Multiquadric { alpha: 1.5, c: 1.0 },
+                    ..tps(0.0)
+                },
+                "multiquadric exponent",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::Multiquadric {
+                        alpha: 0.5,
+                        c: -1.0,
+                    },
+                    ..tps(0.0)
+                },
+                "multiquadric shift",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::ShiftedLog { c: 0.9 },
+                    ..tps(0.0)
+                },
+                "c² ≥ 1",
+            ),
+            (
+                RbfParams {
+                    kernel: Kernel::Power { alpha: 2.5 },
+                    ..tps(0.0)
+                },
+                "power exponent",
+            ),
+            (
+                RbfParams {
+                    units: Units::Normalized { w: 0.0, h: 10.0 },
+                    ..tps(0.0)
+                },
+                "positive canvas",
+            ),
+            // c² ≥ 1 holds in normalised units only after scaling: 0.01 · 1000 = 10.
+            (
+                RbfParams {
+                    kernel: Kernel::ShiftedLog { c: 0.0005 },
+                    units: Units::Normalized {
+                        w: 1000.0,
+                        h: 1000.0,
+                    },
+                    ..tps(0.0)
+                },
+                "c² ≥ 1",
+            ),
+        ];
+        for (p, want) in cases {
+            match err_of(RbfMap::fit(&s, &d, &p)) {
+                Error::Invalid(m) => assert!(m.contains(want), "{m} lacks {want}"),
+                e => panic!("{p:?}: {e:?}"),
+            }
+        }
+        // Sigma is ignored by kernels other than the Gaussian.
+        assert!(RbfMap::fit(
+            &s,
+            &d,
+            &RbfParams {
+                sigma: PerAnchor::Global(-1.0),
+                ..tps(0.0)
+            }
+        )
+        .is_ok());
+    }
+
+    #[test]
+    fn normalised_units_scale_lambda_sigma_and_c() {
+        let (s, d) = grid();
+        let (w, h) = (400.0_f64, 900.0_f64);
+        let len = (w * h).sqrt();
+        let n = s.len() as f64;
+        let pairs = [
+            (Kernel::ThinPlate, Kernel::ThinPlate),
+            (
+                Kernel::Multiquadric { alpha: 0.5, c: 0.1 },
+                Kernel::Multiquadric {
+                    alpha: 0.5,
+                    c: 0.1 * len,
+                },
+            ),
+            (
+                Kernel::ShiftedLog { c: 0.05 },
+                Kernel::ShiftedLog { c: 0.05 * len },
+            ),
+        ];
+        for (kn, kr) in pairs {
+            let norm = RbfParams {
+                kernel: kn,
+                sigma: PerAnchor::Global(0.2),
+                lambda: PerAnchor::Global(0.3),
+                units: Units::Normalized { w, h },
+            };
+            let raw = RbfParams {
+                kernel: kr,
+                sigma: PerAnchor::Global(0.2 * len),
+                lambda: PerAnchor::Global(0.3 * n * 1e-4 * w * h),
+                units: Units::Raw,
+            };
+            let (a, ra) = RbfMap::fit_report(&s, &d, &norm).unwrap();
+            let b = RbfMap::fit(&s, &d, &raw).unwrap();
+            assert_eq!(a.kernel, b.kernel);
+            assert!((ra.lambda_raw[0] - 0.3 * n * 1e-4 * w * h).abs() < 1e-9);
+            let q = Point::new(123.0, 77.0);
+            assert!((a.apply(q) - b.apply(q)).norm() < 1e-9);
+        }
+        let g = RbfParams {
+            kernel: Kernel::Gaussian,
+            sigma: PerAnchor::Global(0.2),
+            lambda: PerAnchor::Global(0.0),
+            units: Units::Normalized { w, h },
+        };
+        let m = RbfMap::fit(&s, &d, &g).unwrap();
+        assert!(m.sigma.iter().all(|&v| (v - 0.2 * len).abs() < 1e-9));
+    }
+
+    #[test]
+    fn bending_energy_matches_quadrature() {
+        // Midpoint rule on the analytic second derivatives of r² log r over a
+        // large square; the integrand decays like r⁻⁴ far from the anchors.
+        let s = pts(&[
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (0.0, 10.0),
+            (10.0, 10.0),
+            (4.0, 6.0),
+        ]);
+        let d = pts(&[
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (0.0, 10.0),
+            (10.0, 10.0),
+            (5.0, 5.0),
+        ]);
+        let m = RbfMap::fit(&s, &d, &tps(0.0)).unwrap();
+        let e = m.bending_energy().unwrap();
+        let (half, step) = (300.0, 0.2);
+        let k = (2.0 * half / step) as usize;
+        let mut sum = 0.0;
+        for iy in 0..k {
+            let y = -half + 5.0 + (iy as f64 + 0.5) * step;
+            for ix in 0..k {
+                let x = -half + 5.0 + (ix as f64 + 0.5) * step;
+                let (mut fxx, mut fxy, mut fyy) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+                for (c, w) in m.centres.iter().zip(&m.weights) {
+                    let (dx, dy) = (x - c.x, y - c.y);
+                    let r2 = dx * dx + dy * dy;
+                    let l = r2.ln() + 1.0;
+                    for q in 0..2 {
+                        fxx[q] += w[q] * (l + 2.0 * dx * dx / r2);
+                        fyy[q] += w[q] * (l + 2.0 * dy * dy / r2);
+                        fxy[q] += w[q] * (2.0 * dx * dy / r2);
+                    }
+                }
+                for q in 0..2 {
+                    sum += fxx[q] * fxx[q] + 2.0 * fxy[q] * fxy[q] + fyy[q] * fyy[q];
+                }
+            }
+        }
+        let quad = sum * step * step;
+        assert!(e > 0.0);
+        assert!(
+            (quad - e).abs() < 0.005 * e,
+            "formula {e} vs quadrature {quad}"
+        );
+        // Smoothing lowers the bending energy; affine data has none.
+        let e_smooth = RbfMap::fit(&s, &d, &tps(10.0))
+            .unwrap()
+            .bending_energy()
+            .unwrap();
+        assert!(e_smooth < e, "{e_smooth} !< {e}");
+        let flat = RbfMap::fit(&s, &s, &tps(0.0))
+            .unwrap()
+            .bending_energy()
+            .unwrap();
+        assert!(flat.abs() < 1e-12, "{flat}");
+        let params = RbfParams {
+            kernel: Kernel::Gaussian,
+            sigma: PerAnchor::Global(5.0),
+            ..tps(0.0)
+        };
+        assert_eq!(RbfMap::fit(&s, &d, &params).unwrap().bending_energy(), None);
+    }
+
+    #[test]
+    fn merge_groups_transitively_in_first_member_order() {
+        let s = pts(&[
+            (0.0, 0.0),
+            (50.0, 50.0),
+            (0.4, 0.0),
+            (50.0, 50.0),
+            (0.8, 0.0),
+            (9.0, 9.0),
+        ]);
+        let d = pts(&[
+            (1.0, 1.0),
+            (2.0, 2.0),
+            (4.0, 1.0),
+            (4.0, 4.0),
+            (7.0, 1.0),
+            (9.0, 9.0),
+        ]);
+        let m = merge_coincident(&s, &d, 0.5);
+        assert_eq!(m.groups, vec![vec![0, 2, 4], vec![1, 3]]);
+        assert_eq!(m.index_of, vec![0, 1, 0, 1, 0, 2]);
+        assert_eq!(m.src.len(), 3);
+        assert!((m.src[0] - Point::new(0.4, 0.0)).norm() < 1e-12);
+        assert_eq!(m.dst[0], Point::new(4.0, 1.0));
+        assert_eq!(m.dst[1], Point::new(3.0, 3.0));
+        assert_eq!(m.src[2], s[5]);
+        // tol = 0 merges exact duplicates only; a negative tol merges nothing.
+        assert_eq!(merge_coincident(&s, &d, 0.0).groups, vec![vec![1, 3]]);
+        let none = merge_coincident(&s, &d, -1.0);
+        assert!(
+            none.groups.is_empty() && none.src == s && none.index_of == (0..6).collect::<Vec<_>>()
+        );
+        // Merged anchors make a fit possible again.
+        let (mut gs, gd) = grid();
+        gs[7] = gs[2];
+        assert!(RbfMap::fit(&gs, &gd, &tps(0.0)).is_err());
+        let mg = merge_coincident(&gs, &gd, 1e-6);
+        assert_eq!(mg.groups, vec![vec![2, 7]]);
+        assert!(RbfMap::fit(&mg.src, &mg.dst, &tps(0.0)).is_ok());
+    }
 }
