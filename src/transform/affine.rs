@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::landmarks::Point;
-use nalgebra::{DMatrix, Matrix2};
+use nalgebra::Matrix2;
 
 /// A 2×3 affine matrix `M`, `dst = M · [x, y, 1]`. Similarities are the
 /// affine maps whose linear part is a scaled rotation.
@@ -190,8 +190,9 @@ impl Affine2 {
     }
 
     /// Least-squares affine (ordinary least squares on the targets); exact
-    /// from 3 points in general position. Solved by SVD of the centred
-    /// source coordinates.
+    /// from 3 points in general position. Solved by a column-pivoted QR
+    /// factorisation of the centred source coordinates (no normal equations,
+    /// so near-collinear input loses no more accuracy than it must).
     ///
     /// Errors ([`Error::Degenerate`]): fewer than 3 points, mismatched
     /// lengths, non-finite coordinates, all source points coincident, or all
@@ -199,30 +200,27 @@ impl Affine2 {
     /// centred coordinates below 1e-10 of the largest).
     pub fn fit_affine(src: &[Point], dst: &[Point]) -> Result<Self> {
         check_pairs(src, dst, 3, "an affine map")?;
-        let (ms, md) = (mean(src), mean(dst));
         let n = src.len();
-        let x = centred(src, ms);
-        let y = centred(dst, md);
-        let svd = x.svd(true, true);
-        let (smax, smin) = extreme_singular_values(&svd.singular_values);
-        if smax * smax <= coincident_threshold(src, ms) {
-            return Err(Error::Degenerate(format!(
-                "all {n} source points coincide at ({:.2}, {:.2}): an affine map needs three points not on one line",
-                ms.x, ms.y
-            )));
+        let qr = CentredQr::new(src);
+        let ms = qr.mean;
+        match qr.spread(src) {
+            Spread::General => {}
+            Spread::Coincident(_) => {
+                return Err(Error::Degenerate(format!(
+                    "all {n} source points coincide at ({:.2}, {:.2}): an affine map needs three points not on one line",
+                    ms.x, ms.y
+                )));
+            }
+            Spread::Collinear((i, j)) => {
+                return Err(Error::Degenerate(format!(
+                    "all {n} source points are collinear (on the line through points {i} ({:.2}, {:.2}) and {j} ({:.2}, {:.2})): an affine map needs three points not on one line",
+                    src[i].x, src[i].y, src[j].x, src[j].y
+                )));
+            }
         }
-        if smin <= SPREAD_RTOL * smax {
-            let (i, j) = extreme_pair(src);
-            return Err(Error::Degenerate(format!(
-                "all {n} source points are collinear (on the line through points {i} ({:.2}, {:.2}) and {j} ({:.2}, {:.2})): an affine map needs three points not on one line",
-                src[i].x, src[i].y, src[j].x, src[j].y
-            )));
-        }
-        // X · Lᵀ ≈ Y; the SVD solve is the minimum-norm least-squares solution.
-        let lt = svd
-            .solve(&y, 0.0)
-            .map_err(|e| Error::Degenerate(format!("affine least squares failed: {e}")))?;
-        let (a, b, c, d) = (lt[(0, 0)], lt[(1, 0)], lt[(0, 1)], lt[(1, 1)]);
+        let md = mean(dst);
+        let (a, b) = qr.solve(dst.iter().map(|d| d.x - md.x));
+        let (c, d) = qr.solve(dst.iter().map(|d| d.y - md.y));
         let m = [
             [a, b, md.x - (a * ms.x + b * ms.y)],
             [c, d, md.y - (c * ms.x + d * ms.y)],
@@ -266,21 +264,106 @@ pub(crate) fn check_pairs(src: &[Point], dst: &[Point], min: usize, what: &str) 
     Ok(())
 }
 
-/// The points minus `m`, as an n×2 matrix.
-fn centred(pts: &[Point], m: Point) -> DMatrix<f64> {
-    DMatrix::from_fn(pts.len(), 2, |i, j| {
-        if j == 0 {
-            pts[i].x - m.x
-        } else {
-            pts[i].y - m.y
-        }
-    })
+/// Thin QR factorisation `X P = Q R` of the centred n×2 coordinates `X`,
+/// with column pivoting (`P` puts the longer column first), by Gram–Schmidt
+/// with one re-orthogonalisation: accurate for two columns.
+struct CentredQr {
+    /// The centroid that was subtracted.
+    mean: Point,
+    /// Rows of Q (q2 is 0 where r22 = 0).
+    q: Vec<[f64; 2]>,
+    r11: f64,
+    r12: f64,
+    r22: f64,
+    /// Whether the columns were swapped (y first).
+    swap: bool,
 }
 
-fn extreme_singular_values(sv: &nalgebra::DVector<f64>) -> (f64, f64) {
-    sv.iter().fold((0.0_f64, f64::INFINITY), |(hi, lo), &s| {
-        (hi.max(s), lo.min(s))
-    })
+impl CentredQr {
+    fn new(pts: &[Point]) -> Self {
+        let mean = mean(pts);
+        let (mut sxx, mut syy) = (0.0, 0.0);
+        for p in pts {
+            sxx += (p.x - mean.x) * (p.x - mean.x);
+            syy += (p.y - mean.y) * (p.y - mean.y);
+        }
+        let swap = syy > sxx;
+        let col = |p: &Point| {
+            let (x, y) = (p.x - mean.x, p.y - mean.y);
+            if swap {
+                (y, x)
+            } else {
+                (x, y)
+            }
+        };
+        let r11 = if swap { syy } else { sxx }.sqrt();
+        let mut q: Vec<[f64; 2]> = Vec::with_capacity(pts.len());
+        let (mut r12, mut r22) = (0.0, 0.0);
+        if r11 > 0.0 {
+            for p in pts {
+                q.push([col(p).0 / r11, col(p).1]);
+            }
+            // Twice-is-enough orthogonalisation of the second column.
+            for _ in 0..2 {
+                let s: f64 = q.iter().map(|r| r[0] * r[1]).sum();
+                r12 += s;
+                for r in &mut q {
+                    r[1] -= s * r[0];
+                }
+            }
+            r22 = q.iter().map(|r| r[1] * r[1]).sum::<f64>().sqrt();
+            for r in &mut q {
+                r[1] = if r22 > 0.0 { r[1] / r22 } else { 0.0 };
+            }
+        }
+        CentredQr {
+            mean,
+            q,
+            r11,
+            r12,
+            r22,
+            swap,
+        }
+    }
+
+    /// The two singular values of the centred coordinates, largest first
+    /// (those of the 2×2 R).
+    fn singular_values(&self) -> (f64, f64) {
+        let f = self.r11 * self.r11 + self.r12 * self.r12 + self.r22 * self.r22;
+        let det = (self.r11 * self.r22).abs();
+        let smax = (0.5 * (f + (f * f - 4.0 * det * det).max(0.0).sqrt())).sqrt();
+        // σmin from the determinant: accurate even when tiny.
+        let smin = if smax > 0.0 { det / smax } else { 0.0 };
+        (smax, smin)
+    }
+
+    fn spread(&self, pts: &[Point]) -> Spread {
+        let (smax, smin) = self.singular_values();
+        if smax * smax <= coincident_threshold(pts, self.mean) {
+            Spread::Coincident(self.mean)
+        } else if smin <= SPREAD_RTOL * smax {
+            Spread::Collinear(extreme_pair(pts))
+        } else {
+            Spread::General
+        }
+    }
+
+    /// Least-squares `(lx, ly)` with `y_i ≈ lx·(x_i − mx) + ly·(y_i − my)`
+    /// for a (centred) column `y`. Only for a `General` spread.
+    fn solve(&self, y: impl Iterator<Item = f64>) -> (f64, f64) {
+        let (mut z1, mut z2) = (0.0, 0.0);
+        for (r, v) in self.q.iter().zip(y) {
+            z1 += r[0] * v;
+            z2 += r[1] * v;
+        }
+        let l2 = z2 / self.r22;
+        let l1 = (z1 - self.r12 * l2) / self.r11;
+        if self.swap {
+            (l2, l1)
+        } else {
+            (l1, l2)
+        }
+    }
 }
 
 /// Classifies the spread of a point set (n ≥ 1, finite) for messages:
@@ -288,16 +371,7 @@ fn extreme_singular_values(sv: &nalgebra::DVector<f64>) -> (f64, f64) {
 /// smallest singular value of the centred coordinates is below 1e-10 of the
 /// largest, `General` otherwise.
 pub(crate) fn spread(pts: &[Point]) -> Spread {
-    let m = mean(pts);
-    let sv = centred(pts, m).singular_values();
-    let (smax, smin) = extreme_singular_values(&sv);
-    if smax * smax <= coincident_threshold(pts, m) {
-        Spread::Coincident(m)
-    } else if smin <= SPREAD_RTOL * smax {
-        Spread::Collinear(extreme_pair(pts))
-    } else {
-        Spread::General
-    }
+    CentredQr::new(pts).spread(pts)
 }
 
 /// See [`spread`].

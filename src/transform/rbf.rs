@@ -1,8 +1,8 @@
 //! Radial-basis maps: an affine part plus radial terms, exact or regularised.
 //!
 //! The fit solves the (N+3) system of DESIGN.md §1 once for both output
-//! coordinates by singular value decomposition, which also gives an honest
-//! condition estimate; see [`RbfMap::fit`].
+//! coordinates by full-pivot LU, with an exact condition number and a
+//! residual check; see [`RbfMap::fit_report`].
 
 use super::affine::{spread, Spread};
 use super::{Affine2, Kernel};
@@ -82,9 +82,8 @@ pub struct RbfMap {
 /// What a fit found out besides the map.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitReport {
-    /// Reciprocal condition number of the (equilibrated) system: the ratio
-    /// of its smallest to its largest singular value. Fits below
-    /// [`RCOND_MIN`] are refused.
+    /// Reciprocal 1-norm condition number `1 / (‖A‖₁ ‖A⁻¹‖₁)` of the
+    /// (equilibrated) system matrix A. Fits below [`RCOND_MIN`] are refused.
     pub rcond: f64,
     /// The λ of each anchor in raw units, as it went into the system.
     pub lambda_raw: Vec<f64>,
@@ -111,7 +110,9 @@ impl RbfMap {
     /// `(1, x_i, y_i)`, both output coordinates at once. For a well-scaled
     /// system the polynomial columns are centred and scaled and the G block
     /// is divided by its largest entry (an exact change of variables, undone
-    /// afterwards); the SVD of that matrix gives the solution and the
+    /// afterwards). That matrix is factorised once by full-pivot LU, which
+    /// gives the solution (with one step of iterative refinement and a
+    /// residual check) and, through the explicit inverse, the exact 1-norm
     /// reciprocal condition number.
     ///
     /// Units: with [`Units::Normalized`] `{w, h}`, `λ_raw = λ · N · 10⁻⁴ · w · h`,
@@ -126,7 +127,8 @@ impl RbfMap {
     ///   wrong length, kernel parameters out of range ([`Kernel::validate`],
     ///   in raw units), a non-positive canvas, anything non-finite;
     /// - [`Error::Singular`]: reciprocal condition number below [`RCOND_MIN`],
-    ///   or a non-finite solution.
+    ///   or a solution that fails the residual check (relative residual
+    ///   above 1e-10) or is not finite.
     pub fn fit_report(
         src: &[Point],
         dst: &[Point],
@@ -219,24 +221,35 @@ impl RbfMap {
             b[(i, 1)] = d.y;
         }
 
-        let svd =
-            nalgebra::SVD::try_new(a, true, true, f64::EPSILON, 200 * m).ok_or_else(|| {
-                Error::Singular(format!("the SVD of the {m}×{m} system did not converge"))
-            })?;
-        let sv = &svd.singular_values;
-        let smax = sv.iter().fold(0.0_f64, |x, &s| x.max(s));
-        let smin = sv.iter().fold(f64::INFINITY, |x, &s| x.min(s));
-        let rcond = if smax > 0.0 { smin / smax } else { 0.0 };
+        // Full-pivot LU: both coordinates share the factorisation. (Not
+        // nalgebra's SVD: with eps = f64::EPSILON its 0.35 implementation
+        // returned a wrong decomposition of a harmless 12×12 system here.)
+        let lu = a.clone().full_piv_lu();
+        let inv = lu
+            .try_inverse()
+            .ok_or_else(|| singular_msg(kernel, src, 0.0))?;
+        // Exact 1-norm reciprocal condition number: the system is small
+        // (N+3 ≤ a few hundred), so the explicit inverse is cheap.
+        let rcond = 1.0 / (norm1(&a) * norm1(&inv));
         if rcond.is_nan() || rcond < RCOND_MIN {
-            let (i, j, d) = closest_pair(src);
+            return Err(singular_msg(kernel, src, rcond));
+        }
+        let mut x = lu
+            .solve(&b)
+            .ok_or_else(|| singular_msg(kernel, src, rcond))?;
+        // One step of iterative refinement, then an a-posteriori residual check
+        // so that a factorisation gone wrong can never pass silently.
+        let r = &b - &a * &x;
+        if let Some(dx) = lu.solve(&r) {
+            x += dx;
+        }
+        let r = &b - &a * &x;
+        let rel = r.amax() / (a.amax() * x.amax() + b.amax()).max(f64::MIN_POSITIVE);
+        if rel.is_nan() || rel > 1e-10 || x.iter().any(|v| !v.is_finite()) {
             return Err(Error::Singular(format!(
-                "the {} system for {n} anchors is too badly conditioned: reciprocal condition number {rcond:.3e} < {RCOND_MIN:e} (closest anchors {i} and {j} are {d:.3} px apart; increase lambda, change sigma/c, or drop near-duplicate anchors)",
-                kernel.name()
+                "radial-basis solve is inaccurate: relative residual {rel:.3e} (reciprocal condition number {rcond:.3e})"
             )));
         }
-        let x = svd
-            .solve(&b, 0.0)
-            .map_err(|e| Error::Singular(format!("radial-basis solve failed: {e}")))?;
 
         let weights: Vec<[f64; 2]> = (0..n)
             .map(|i| [x[(i, 0)] / gscale, x[(i, 1)] / gscale])
@@ -461,6 +474,23 @@ fn check_coincident(src: &[Point]) -> Result<()> {
     Ok(())
 }
 
+/// The `Singular` error for a badly conditioned system, naming the closest anchors.
+fn singular_msg(kernel: Kernel, src: &[Point], rcond: f64) -> Error {
+    let (i, j, d) = closest_pair(src);
+    Error::Singular(format!(
+        "the {} system for {} anchors is too badly conditioned: reciprocal condition number {rcond:.3e} < {RCOND_MIN:e} (closest anchors {i} and {j} are {d:.3} px apart; increase lambda, change sigma/c, or drop near-duplicate anchors)",
+        kernel.name(),
+        src.len()
+    ))
+}
+
+/// The matrix 1-norm (largest column sum of absolute values).
+fn norm1(a: &DMatrix<f64>) -> f64 {
+    a.column_iter()
+        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+}
+
 /// The closest pair of points and their distance (for messages).
 fn closest_pair(src: &[Point]) -> (usize, usize, f64) {
     let mut best = (0, 0, f64::INFINITY);
@@ -659,6 +689,38 @@ mod tests {
                 assert_eq!(m.apply_with_jacobian(p).0, m.apply(p));
             }
         }
+    }
+
+    #[test]
+    fn regression_nalgebra_svd_gave_a_wrong_solution() {
+        // Affine data must be reproduced exactly (a = 0) for any λ. With
+        // nalgebra's SVD (eps = f64::EPSILON) this case came out 12 px wrong.
+        let s = pts(&[
+            (247.50733551540728, 26.40360910058251),
+            (467.9971034214338, 57.237281215785565),
+            (69.10647672806024, 250.64344278519926),
+            (447.18258974097074, 238.00777874034083),
+            (127.27374548279622, 336.83015783588326),
+            (369.87475548827285, 368.04695657552793),
+            (463.2324772647424, 366.17533156699295),
+            (146.6406309600438, 441.63751183712634),
+            (452.7960027032577, 474.6748937196922),
+        ]);
+        let d: Vec<Point> = s.iter().map(|p| Point::new(0.5 * p.x, 0.5 * p.y)).collect();
+        let params = RbfParams {
+            kernel: Kernel::Power {
+                alpha: 1.1398757160509216,
+            },
+            ..tps(896.3369501045056)
+        };
+        let m = RbfMap::fit(&s, &d, &params).unwrap();
+        let q = Point::new(0.0, 0.0);
+        assert!(m.apply(q).coords.norm() < 1e-9, "{}", m.apply(q));
+        assert!(
+            m.weights.iter().flatten().all(|w| w.abs() < 1e-12),
+            "{:?}",
+            m.weights
+        );
     }
 
     #[test]
