@@ -8,6 +8,7 @@
 
 pub mod align;
 pub mod average;
+pub mod checks;
 pub mod image_io;
 pub mod progress;
 pub mod report;
