@@ -8,12 +8,15 @@
 
 #![deny(missing_docs)]
 
+pub mod bench;
+pub mod compare;
 pub mod composite;
 pub mod error;
 pub mod fsutil;
 pub mod landmarks;
 pub mod pipeline;
 pub mod synth;
+pub mod tools;
 pub mod template;
 pub mod transform;
 pub mod warp;

@@ -5,12 +5,20 @@
 //! 2 usage error, 3 partial failure (some inputs failed, outputs written).
 
 mod align;
+mod animate;
 mod args;
+mod bench;
+mod blend;
+mod compare;
 mod composite;
 mod convert;
+mod figures;
+mod grid;
 mod map;
+mod overlay;
 mod synth;
 mod template;
+mod warp;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -51,6 +59,22 @@ enum Command {
     Template(template::TemplateArgs),
     /// Make the synthetic example set (a drawn face and warped copies).
     Synth(synth::SynthArgs),
+    /// Warp one image so that anchor points SRC move to DST (any kernel).
+    Warp(warp::WarpArgs),
+    /// Animate a warp by sweeping λ or the anchor positions, or morph two faces.
+    Animate(animate::AnimateArgs),
+    /// Superimpose aligned images (Galton's multiple exposure).
+    Blend(blend::BlendArgs),
+    /// Draw landmarks (and optionally a warped grid) over an image.
+    Overlay(overlay::OverlayArgs),
+    /// Render a checkerboard or grid through a map (the paper's Figure 1).
+    Grid(grid::GridArgs),
+    /// Regenerate the paper's figures from data/ and ../shared.
+    Figures(figures::FiguresArgs),
+    /// Compare alignment modes: numbers, composites and an HTML report.
+    Compare(compare::CompareArgs),
+    /// Benchmark decoding, warps and the pipeline.
+    Bench(bench::BenchArgs),
 }
 
 /// What a subcommand ended with.
@@ -88,6 +112,14 @@ pub fn main() -> ExitCode {
         Command::Composite(a) => composite::run(a, progress),
         Command::Template(a) => template::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Warp(a) => warp::run(a),
+        Command::Animate(a) => animate::run(a),
+        Command::Blend(a) => blend::run(a),
+        Command::Overlay(a) => overlay::run(a),
+        Command::Grid(a) => grid::run(a),
+        Command::Figures(a) => figures::run(a),
+        Command::Compare(a) => compare::run(a, progress),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

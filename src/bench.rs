@@ -1,0 +1,1 @@
+//! The benchmark harness behind `facenorm bench` and `cargo bench`.

@@ -1,0 +1,1 @@
+//! Image tools after the paper: one-image warps, λ animations, morphs, superimposition, landmark overlays and warped grids.
