@@ -1,2 +1,480 @@
 //! Composites: the coverage-weighted mean of aligned images,
 //! `Σ coverage·value / Σ coverage`, streamed one image at a time.
+//!
+//! Sums are exact integers: every value and coverage (alpha) is first put
+//! on the 16-bit scale (8-bit values × 257, so that 8- and 16-bit inputs mix),
+//! and [`Accumulator`] adds the products `alpha · value` into `u64` per pixel
+//! and channel, and `alpha` into a `u64` per pixel. Integer addition is
+//! associative, so the composite is bit-identical whatever the order of the
+//! images, the way they are split over [`Accumulator::merge`]d workers, and
+//! the number of threads. A `u64` holds the sums of more than 4·10⁹ images.
+//!
+//! [`Accumulator::finish`] gives a 16-bit image (RGB or grey); to save 8 bits
+//! use [`Accumulator::finish_8bit`] (rounded, `v8 = round(v16 / 257)`). The
+//! `image` crate's `save` writes either as PNG; JPEG needs the 8-bit one.
+
+use crate::error::{Error, Result};
+use image::{DynamicImage, ImageBuffer, Luma, Rgb};
+use rayon::prelude::*;
+
+/// What uncovered pixels (coverage sum 0) of a composite become.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Background {
+    /// A fixed colour on the 16-bit scale (`[r, g, b]`; a grey composite
+    /// uses its Rec. 709 luma, `0.2126 r + 0.7152 g + 0.0722 b`, rounded).
+    Color([u16; 3]),
+    /// The mean of the composite's values over the covered pixels that
+    /// have an uncovered 4-neighbour inside the canvas (the rim of the
+    /// covered area), so the background continues the face's border colour.
+    /// Black where nothing is covered.
+    MeanBorder,
+}
+
+/// A running coverage-weighted sum of aligned images on one canvas.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Accumulator {
+    width: u32,
+    height: u32,
+    channels: usize,
+    /// `Σ alpha·value` per pixel and channel, both on the 16-bit scale.
+    sums: Vec<u64>,
+    /// `Σ alpha` per pixel, 65535 per fully covering image.
+    cov: Vec<u64>,
+    count: usize,
+}
+
+/// Full scale of the 16-bit values and coverage.
+const FULL: u64 = 65535;
+
+impl Accumulator {
+    /// An empty accumulator for `width × height` images with 1 (grey) or
+    /// 3 (RGB) channels. Fails with [`Error::Invalid`] for another channel
+    /// count or an empty canvas.
+    pub fn new(width: u32, height: u32, channels: usize) -> Result<Self> {
+        if channels != 1 && channels != 3 {
+            return Err(Error::Invalid(format!(
+                "a composite has 1 or 3 channels, not {channels}"
+            )));
+        }
+        if width == 0 || height == 0 {
+            return Err(Error::Invalid(format!(
+                "composite canvas is {width}×{height}; both sides must be > 0"
+            )));
+        }
+        let n = width as usize * height as usize;
+        Ok(Accumulator {
+            width,
+            height,
+            channels,
+            sums: vec![0; n * channels],
+            cov: vec![0; n],
+            count: 0,
+        })
+    }
+
+    /// Canvas width in px.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Canvas height in px.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Channels of the composite (1 or 3).
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// Number of images added (including those of merged accumulators).
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// `Σ coverage` per pixel, row-major, with 65535 for one image that
+    /// covers the pixel fully.
+    pub fn coverage_sum(&self) -> &[u64] {
+        &self.cov
+    }
+
+    /// Adds one aligned image whose alpha channel is its coverage (as the
+    /// warp writes it); an image without alpha covers every pixel. 8- and
+    /// 16-bit images of any channel layout are accepted: grey goes into
+    /// every channel of an RGB composite, colour into a grey composite
+    /// through the `image` crate's luma conversion, and floating-point
+    /// images through 16 bits. Fails with [`Error::Invalid`] when the image
+    /// is not the canvas size.
+    pub fn add(&mut self, img: &DynamicImage) -> Result<()> {
+        if img.width() != self.width || img.height() != self.height {
+            return Err(Error::Invalid(format!(
+                "image is {}×{} but the composite canvas is {}×{}",
+                img.width(),
+                img.height(),
+                self.width,
+                self.height
+            )));
+        }
+        use DynamicImage as D;
+        match (self.channels, img) {
+            (_, D::ImageLuma8(b)) => self.add_raw::<u8, 1>(b.as_raw(), 257),
+            (_, D::ImageLumaA8(b)) => self.add_raw::<u8, 2>(b.as_raw(), 257),
+            (_, D::ImageLuma16(b)) => self.add_raw::<u16, 1>(b.as_raw(), 1),
+            (_, D::ImageLumaA16(b)) => self.add_raw::<u16, 2>(b.as_raw(), 1),
+            (3, D::ImageRgb8(b)) => self.add_raw::<u8, 3>(b.as_raw(), 257),
+            (3, D::ImageRgba8(b)) => self.add_raw::<u8, 4>(b.as_raw(), 257),
+            (3, D::ImageRgb16(b)) => self.add_raw::<u16, 3>(b.as_raw(), 1),
+            (3, D::ImageRgba16(b)) => self.add_raw::<u16, 4>(b.as_raw(), 1),
+            (3, other) => self.add_raw::<u16, 4>(other.to_rgba16().as_raw(), 1),
+            (_, other) => self.add_raw::<u16, 2>(other.to_luma_alpha16().as_raw(), 1),
+        }
+        self.count += 1;
+        Ok(())
+    }
+
+    /// Adds a raw image of `C` channels (alpha last when `C` is 2 or 4);
+    /// `scale` puts values on the 16-bit scale.
+    fn add_raw<T: Copy + Into<u64> + Sync, const C: usize>(&mut self, data: &[T], scale: u64) {
+        let w = self.width as usize;
+        match self.channels {
+            1 => add_rows::<T, C, 1>(&mut self.sums, &mut self.cov, data, w, scale),
+            _ => add_rows::<T, C, 3>(&mut self.sums, &mut self.cov, data, w, scale),
+        }
+    }
+
+    /// Adds the sums of `other` (same canvas and channels) into `self`, so
+    /// that workers can each fill one accumulator. Fails with
+    /// [`Error::Invalid`] when the canvases or channels differ.
+    pub fn merge(&mut self, other: Accumulator) -> Result<()> {
+        if (other.width, other.height, other.channels) != (self.width, self.height, self.channels) {
+            return Err(Error::Invalid(format!(
+                "cannot merge a {}×{}×{} composite into a {}×{}×{} one",
+                other.width, other.height, other.channels, self.width, self.height, self.channels
+            )));
+        }
+        self.sums
+            .par_iter_mut()
+            .zip(other.sums.par_iter())
+            .for_each(|(a, b)| *a += b);
+        self.cov
+            .par_iter_mut()
+            .zip(other.cov.par_iter())
+            .for_each(|(a, b)| *a += b);
+        self.count += other.count;
+        Ok(())
+    }
+
+    /// The composite on the 16-bit scale: each covered pixel is
+    /// `round(Σ alpha·value / Σ alpha)`, each uncovered one the background.
+    /// RGB16 for a 3-channel accumulator, L16 for a grey one.
+    pub fn finish(&self, background: Background) -> DynamicImage {
+        let nc = self.channels;
+        let w = self.width as usize;
+        let mut out = vec![0u16; self.sums.len()];
+        out.par_chunks_mut(w * nc)
+            .zip(self.sums.par_chunks(w * nc))
+            .zip(self.cov.par_chunks(w))
+            .for_each(|((o, s), c)| {
+                for ((op, sp), &cp) in o.chunks_exact_mut(nc).zip(s.chunks_exact(nc)).zip(c) {
+                    if cp == 0 {
+                        continue; // background, filled below
+                    }
+                    for (ov, &sv) in op.iter_mut().zip(sp) {
+                        // Exact rounding division; the mean never exceeds 65535.
+                        *ov = ((sv + cp / 2) / cp) as u16;
+                    }
+                }
+            });
+        let bg = self.background_value(background, &out);
+        if self.cov.contains(&0) {
+            for (op, &cp) in out.chunks_exact_mut(nc).zip(&self.cov) {
+                if cp == 0 {
+                    op.copy_from_slice(&bg[..nc]);
+                }
+            }
+        }
+        let (wu, hu) = (self.width, self.height);
+        let img = if nc == 3 {
+            ImageBuffer::<Rgb<u16>, _>::from_raw(wu, hu, out).map(DynamicImage::ImageRgb16)
+        } else {
+            ImageBuffer::<Luma<u16>, _>::from_raw(wu, hu, out).map(DynamicImage::ImageLuma16)
+        };
+        // The buffer has exactly width × height × channels values by construction.
+        img.unwrap_or_else(|| DynamicImage::new_rgb16(wu, hu))
+    }
+
+    /// [`finish`](Self::finish) rounded to 8 bits: RGB8 or L8.
+    pub fn finish_8bit(&self, background: Background) -> DynamicImage {
+        let img = match self.finish(background) {
+            DynamicImage::ImageRgb16(b) => {
+                let v = b.as_raw().iter().map(|&x| to_8bit(x)).collect();
+                ImageBuffer::<Rgb<u8>, _>::from_raw(self.width, self.height, v)
+                    .map(DynamicImage::ImageRgb8)
+            }
+            DynamicImage::ImageLuma16(b) => {
+                let v = b.as_raw().iter().map(|&x| to_8bit(x)).collect();
+                ImageBuffer::<Luma<u8>, _>::from_raw(self.width, self.height, v)
+                    .map(DynamicImage::ImageLuma8)
+            }
+            _ => None,
+        };
+        img.unwrap_or_else(|| DynamicImage::new_rgb8(self.width, self.height))
+    }
+
+    /// The mean coverage per pixel, `Σ coverage / count`, as a 16-bit grey
+    /// image (65535 = covered by every image); black before any image.
+    pub fn coverage_image(&self) -> DynamicImage {
+        let n = self.count.max(1) as u64;
+        let v = self
+            .cov
+            .iter()
+            .map(|&c| ((c + n / 2) / n).min(FULL) as u16)
+            .collect();
+        ImageBuffer::<Luma<u16>, _>::from_raw(self.width, self.height, v)
+            .map(DynamicImage::ImageLuma16)
+            .unwrap_or_else(|| DynamicImage::new_luma16(self.width, self.height))
+    }
+
+    /// The background colour (channels of the composite) for `background`,
+    /// given the finished covered values `out`.
+    fn background_value(&self, background: Background, out: &[u16]) -> [u16; 3] {
+        let nc = self.channels;
+        match background {
+            Background::Color(c) => {
+                if nc == 3 {
+                    c
+                } else {
+                    let l = (2126 * c[0] as u64 + 7152 * c[1] as u64 + 722 * c[2] as u64 + 5000)
+                        / 10000;
+                    [l as u16; 3]
+                }
+            }
+            Background::MeanBorder => {
+                let (w, h) = (self.width as usize, self.height as usize);
+                let covered = |x: usize, y: usize| self.cov[y * w + x] > 0;
+                let mut sum = [0u64; 3];
+                let mut n = 0u64;
+                for y in 0..h {
+                    for x in 0..w {
+                        if !covered(x, y) {
+                            continue;
+                        }
+                        let rim = (x > 0 && !covered(x - 1, y))
+                            || (x + 1 < w && !covered(x + 1, y))
+                            || (y > 0 && !covered(x, y - 1))
+                            || (y + 1 < h && !covered(x, y + 1));
+                        if rim {
+                            let p = &out[(y * w + x) * nc..(y * w + x + 1) * nc];
+                            for (s, &v) in sum.iter_mut().zip(p) {
+                                *s += v as u64;
+                            }
+                            n += 1;
+                        }
+                    }
+                }
+                if n == 0 {
+                    return [0; 3];
+                }
+                let m = sum.map(|s| ((s + n / 2) / n) as u16);
+                if nc == 3 {
+                    m
+                } else {
+                    [m[0]; 3]
+                }
+            }
+        }
+    }
+}
+
+/// `round(v / 257)`: the 8-bit value nearest a 16-bit one.
+#[inline]
+fn to_8bit(v: u16) -> u8 {
+    ((v as u32 + 128) / 257) as u8
+}
+
+/// Adds rows of a `C`-channel image into `NC`-channel sums, in parallel.
+fn add_rows<T: Copy + Into<u64> + Sync, const C: usize, const NC: usize>(
+    sums: &mut [u64],
+    cov: &mut [u64],
+    data: &[T],
+    w: usize,
+    scale: u64,
+) {
+    let has_alpha = C == 2 || C == 4;
+    let colour = C >= 3;
+    sums.par_chunks_mut(w * NC)
+        .zip(cov.par_chunks_mut(w))
+        .zip(data.par_chunks(w * C))
+        .for_each(|((s, c), d)| {
+            for ((sp, cp), px) in s
+                .chunks_exact_mut(NC)
+                .zip(c.iter_mut())
+                .zip(d.chunks_exact(C))
+            {
+                let a = if has_alpha {
+                    px[C - 1].into() * scale
+                } else {
+                    FULL
+                };
+                if a == 0 {
+                    continue;
+                }
+                *cp += a;
+                for (k, sv) in sp.iter_mut().enumerate() {
+                    let v: u64 = px[if colour { k } else { 0 }].into() * scale;
+                    *sv += v * a;
+                }
+            }
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{LumaA, Rgba};
+
+    fn rgba8(w: u32, h: u32, f: impl Fn(u32, u32) -> [u8; 4]) -> DynamicImage {
+        DynamicImage::ImageRgba8(ImageBuffer::from_fn(w, h, |x, y| Rgba(f(x, y))))
+    }
+
+    #[test]
+    fn rejects_bad_channels_and_sizes() {
+        assert!(matches!(Accumulator::new(4, 4, 2), Err(Error::Invalid(_))));
+        assert!(Accumulator::new(0, 4, 3).is_err());
+        let mut a = Accumulator::new(4, 4, 3).unwrap();
+        let e = a.add(&rgba8(5, 4, |_, _| [0; 4])).unwrap_err();
+        assert!(e.to_string().contains("5×4"), "{e}");
+        assert_eq!(a.count(), 0);
+        assert!(a.merge(Accumulator::new(4, 4, 1).unwrap()).is_err());
+    }
+
+    #[test]
+    fn weighted_mean_of_two_half_covered_images() {
+        let mut a = Accumulator::new(3, 2, 3).unwrap();
+        // Alpha 128 and 64 (8-bit): weights 2:1.
+        a.add(&rgba8(3, 2, |_, _| [200, 0, 30, 128])).unwrap();
+        a.add(&rgba8(3, 2, |_, _| [50, 255, 30, 64])).unwrap();
+        let out = a.finish(Background::Color([0; 3])).into_rgb16();
+        let want = |v1: f64, v2: f64| ((2.0 * v1 + v2) / 3.0 * 257.0).round() as u16;
+        assert_eq!(
+            out.get_pixel(1, 1).0,
+            [want(200.0, 50.0), want(0.0, 255.0), 30 * 257]
+        );
+        assert_eq!(a.coverage_sum()[0], 192 * 257);
+        assert_eq!(a.count(), 2);
+        assert_eq!(
+            a.finish_8bit(Background::Color([0; 3]))
+                .into_rgb8()
+                .get_pixel(0, 0)
+                .0,
+            [150, 85, 30]
+        );
+    }
+
+    #[test]
+    fn background_colour_and_mean_border() {
+        let mut a = Accumulator::new(4, 3, 3).unwrap();
+        // Columns 1 and 2 covered, with values 10 and 20 (× 257), rows alike.
+        a.add(&rgba8(4, 3, |x, _| {
+            if x == 1 || x == 2 {
+                [10 * x as u8, 0, 0, 255]
+            } else {
+                [99, 99, 99, 0]
+            }
+        }))
+        .unwrap();
+        let out = a.finish(Background::Color([1, 2, 3])).into_rgb16();
+        assert_eq!(out.get_pixel(0, 0).0, [1, 2, 3]);
+        assert_eq!(out.get_pixel(3, 2).0, [1, 2, 3]);
+        assert_eq!(out.get_pixel(2, 1).0, [20 * 257, 0, 0]);
+        let out = a.finish(Background::MeanBorder).into_rgb16();
+        // Every covered pixel borders an uncovered one: mean of 10 and 20.
+        assert_eq!(out.get_pixel(0, 1).0, [15 * 257, 0, 0]);
+        // Nothing covered: black.
+        let empty = Accumulator::new(2, 2, 1).unwrap();
+        assert_eq!(
+            empty
+                .finish(Background::MeanBorder)
+                .into_luma16()
+                .get_pixel(1, 1)
+                .0,
+            [0]
+        );
+        assert_eq!(
+            empty
+                .finish(Background::Color([65535, 0, 0]))
+                .into_luma16()
+                .get_pixel(0, 0)
+                .0,
+            [13933]
+        );
+    }
+
+    #[test]
+    fn mixed_depths_and_layouts() {
+        let mut a = Accumulator::new(2, 1, 3).unwrap();
+        a.add(&DynamicImage::ImageLumaA8(ImageBuffer::from_fn(
+            2,
+            1,
+            |_, _| LumaA([100, 255]),
+        )))
+        .unwrap();
+        a.add(&DynamicImage::ImageRgb16(ImageBuffer::from_fn(
+            2,
+            1,
+            |_, _| Rgb([100 * 257, 0, 65535]),
+        )))
+        .unwrap();
+        let out = a.finish(Background::MeanBorder).into_rgb16();
+        assert_eq!(out.get_pixel(0, 0).0, [100 * 257, 50 * 257, 45618]);
+        let mut g = Accumulator::new(2, 1, 1).unwrap();
+        g.add(&rgba8(2, 1, |_, _| [255, 255, 255, 255])).unwrap();
+        assert_eq!(
+            g.finish(Background::MeanBorder)
+                .into_luma16()
+                .get_pixel(1, 0)
+                .0,
+            [65535]
+        );
+        assert_eq!(g.coverage_image().into_luma16().get_pixel(0, 0).0, [65535]);
+    }
+
+    #[test]
+    fn order_and_merge_do_not_change_the_result() {
+        let imgs: Vec<DynamicImage> = (0..7u32)
+            .map(|k| {
+                rgba8(5, 4, move |x, y| {
+                    [
+                        (x * 37 + k * 11) as u8,
+                        (y * 53 + k) as u8,
+                        (k * 29) as u8,
+                        ((x + y + k) * 31 % 256) as u8,
+                    ]
+                })
+            })
+            .collect();
+        let mut fwd = Accumulator::new(5, 4, 3).unwrap();
+        for i in &imgs {
+            fwd.add(i).unwrap();
+        }
+        let mut rev = Accumulator::new(5, 4, 3).unwrap();
+        for i in imgs.iter().rev() {
+            rev.add(i).unwrap();
+        }
+        let mut a = Accumulator::new(5, 4, 3).unwrap();
+        let mut b = Accumulator::new(5, 4, 3).unwrap();
+        for (k, i) in [3usize, 0, 6, 1, 5, 2, 4].iter().enumerate() {
+            (if k % 2 == 0 { &mut a } else { &mut b })
+                .add(&imgs[*i])
+                .unwrap();
+        }
+        b.merge(a).unwrap();
+        assert_eq!(fwd, rev);
+        assert_eq!(fwd, b);
+        assert_eq!(b.count(), 7);
+        assert_eq!(
+            fwd.finish(Background::MeanBorder),
+            b.finish(Background::MeanBorder)
+        );
+    }
+}

@@ -3,12 +3,37 @@
 //! output), with a coverage value per output pixel (DESIGN.md §2).
 //!
 //! Output images carry coverage in their alpha channel: grey input gives
-//! grey+alpha, colour gives RGBA, at the input's bit depth (8 or 16). A source
-//! alpha channel multiplies into coverage.
+//! grey+alpha, colour gives RGBA, at the input's bit depth (8 or 16):
+//! L8, La8 → La8; Rgb8, Rgba8 → Rgba8; L16, La16 → La16; Rgb16, Rgba16 →
+//! Rgba16. Floating-point images (and any other colour type) are converted
+//! to Rgba16 first (values clamped to `[0, 1]`) and give Rgba16. A source
+//! alpha channel multiplies into coverage: output alpha = coverage × source
+//! alpha, rounded, and pixels whose output alpha is 0 are all zero.
+//!
+//! Coverage of an output pixel whose source position is `(sx, sy)` on a
+//! `w × h` source is `c(sx, w) · c(sy, h)`, with
+//! `c(s, n) = clamp(2 · min(s + ½, n − ½ − s), 0, 1)`: 1 between the
+//! outermost pixel centres (`0 ≤ s ≤ n − 1`), a linear ramp to 0 across the
+//! outer half pixel (an antialiased border), and 0 outside the pixel area
+//! `[−½, n − ½]`. Samples near the border clamp their taps to the edge.
+//!
+//! Maps are evaluated by [`fastmap::MapField`]: exactly for affine maps,
+//! and from an adaptive interpolation grid within
+//! [`WarpOptions::max_map_error`] for radial-basis maps and compositions.
+//! Rows (backward) or bands of rows (forward) are processed in parallel with
+//! rayon; results do not depend on the number of threads.
 
-use crate::error::Result;
+mod backward;
+pub mod fastmap;
+mod forward;
+mod sample;
+
+pub use fastmap::{map_error, FieldStats, MapField};
+
+use crate::error::{Error, Result};
 use crate::transform::Transform;
-use image::DynamicImage;
+use image::{DynamicImage, ImageBuffer, Pixel};
+use sample::{Px, Src};
 
 /// How the source is sampled between pixel centres.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,30 +69,170 @@ pub struct WarpOptions {
 
 impl Default for WarpOptions {
     fn default() -> Self {
-        WarpOptions { sampling: Sampling::Bilinear, max_map_error: 0.01 }
+        WarpOptions {
+            sampling: Sampling::Bilinear,
+            max_map_error: 0.01,
+        }
     }
 }
 
 /// Backward warp: output pixel `p` (centre at integer coordinates) takes
-/// the source value at `map(p)`. `map` goes from output to source.
+/// the source value at `map(p)`. `map` goes from output to source. The
+/// output is `width × height` with coverage in alpha (see the module
+/// documentation). Fails with [`Error::Invalid`] on an empty source or
+/// canvas, invalid options, or an inconsistent map.
 pub fn warp_backward(
-    _src: &DynamicImage,
-    _map: &Transform,
-    _width: u32,
-    _height: u32,
-    _opts: &WarpOptions,
+    src: &DynamicImage,
+    map: &Transform,
+    width: u32,
+    height: u32,
+    opts: &WarpOptions,
 ) -> Result<DynamicImage> {
-    todo!()
+    check_sizes(src, width, height)?;
+    let field = MapField::new(map, width, height, opts)?;
+    render(src, Job::Backward(&field), opts.sampling, width, height)
 }
 
 /// Forward warp: `map` goes from source to output; every source pixel is
-/// splatted so the covered area has no holes.
+/// splatted so the covered area has no holes. The source pixel area is cut
+/// into triangles between pixel centres (and a ring half a pixel outside
+/// them); each mapped triangle is rasterised, sampling the source at the
+/// exact inverse of the triangle's affine map with `opts.sampling`. Where
+/// the map folds, the triangle last in source row order wins. Coverage is as
+/// for [`warp_backward`]. `opts.max_map_error` bounds the error of the
+/// mapped vertices, evaluated on the source canvas.
 pub fn warp_forward(
-    _src: &DynamicImage,
-    _map: &Transform,
-    _width: u32,
-    _height: u32,
-    _opts: &WarpOptions,
+    src: &DynamicImage,
+    map: &Transform,
+    width: u32,
+    height: u32,
+    opts: &WarpOptions,
 ) -> Result<DynamicImage> {
-    todo!()
+    check_sizes(src, width, height)?;
+    let field = MapField::new(map, src.width(), src.height(), opts)?;
+    render(src, Job::Forward(&field), opts.sampling, width, height)
+}
+
+fn check_sizes(src: &DynamicImage, width: u32, height: u32) -> Result<()> {
+    if src.width() == 0 || src.height() == 0 {
+        return Err(Error::Invalid(format!(
+            "source image is {}×{}; it has no pixels",
+            src.width(),
+            src.height()
+        )));
+    }
+    if width == 0 || height == 0 {
+        return Err(Error::Invalid(format!(
+            "output canvas is {width}×{height}; both sides must be > 0"
+        )));
+    }
+    Ok(())
+}
+
+/// Which warp to run, with its map prepared.
+#[derive(Clone, Copy)]
+enum Job<'a> {
+    Backward(&'a MapField),
+    Forward(&'a MapField),
+}
+
+/// Runs `job` on `src`, monomorphised on the source's channel type and count.
+fn render(
+    src: &DynamicImage,
+    job: Job<'_>,
+    sampling: Sampling,
+    w: u32,
+    h: u32,
+) -> Result<DynamicImage> {
+    use DynamicImage as D;
+    let (sw, sh) = (src.width(), src.height());
+    Ok(match src {
+        D::ImageLuma8(b) => D::ImageLumaA8(buffer(
+            w,
+            h,
+            run::<u8, 1, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageLumaA8(b) => D::ImageLumaA8(buffer(
+            w,
+            h,
+            run::<u8, 2, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageRgb8(b) => D::ImageRgba8(buffer(
+            w,
+            h,
+            run::<u8, 3, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageRgba8(b) => D::ImageRgba8(buffer(
+            w,
+            h,
+            run::<u8, 4, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageLuma16(b) => D::ImageLumaA16(buffer(
+            w,
+            h,
+            run::<u16, 1, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageLumaA16(b) => D::ImageLumaA16(buffer(
+            w,
+            h,
+            run::<u16, 2, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageRgb16(b) => D::ImageRgba16(buffer(
+            w,
+            h,
+            run::<u16, 3, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        D::ImageRgba16(b) => D::ImageRgba16(buffer(
+            w,
+            h,
+            run::<u16, 4, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+        )?),
+        other => {
+            // Float (and future) colour types: through 16-bit RGBA.
+            let c = other.to_rgba16();
+            D::ImageRgba16(buffer(
+                w,
+                h,
+                run::<u16, 4, 4>(c.as_raw(), sw, sh, job, sampling, w, h)?,
+            )?)
+        }
+    })
+}
+
+/// Allocates the output and runs the warp into it.
+fn run<T: Px, const C: usize, const CO: usize>(
+    data: &[T],
+    sw: u32,
+    sh: u32,
+    job: Job<'_>,
+    sampling: Sampling,
+    w: u32,
+    h: u32,
+) -> Result<Vec<T>> {
+    let (sw, sh) = (sw as usize, sh as usize);
+    let data = data
+        .get(..sw * sh * C)
+        .ok_or_else(|| Error::Invalid(format!("source buffer too short for {sw}×{sh}×{C}")))?;
+    let len = (w as usize)
+        .checked_mul(h as usize)
+        .and_then(|n| n.checked_mul(CO))
+        .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{h} is too large")))?;
+    let src = Src::<T, C>::new(data, sw, sh);
+    let mut out = vec![T::default(); len];
+    match job {
+        Job::Backward(field) => backward::warp::<T, C, CO>(&src, field, sampling, &mut out),
+        Job::Forward(field) => {
+            forward::warp::<T, C, CO>(&src, field, sampling, w as usize, &mut out)
+        }
+    }
+    Ok(out)
+}
+
+fn buffer<P: Pixel>(
+    w: u32,
+    h: u32,
+    v: Vec<P::Subpixel>,
+) -> Result<ImageBuffer<P, Vec<P::Subpixel>>> {
+    ImageBuffer::from_raw(w, h, v)
+        .ok_or_else(|| Error::Invalid(format!("output buffer does not fit {w}×{h}")))
 }

@@ -1,0 +1,857 @@
+//! Fast evaluation of a map over every pixel centre of a canvas.
+//!
+//! A radial-basis map costs `N` kernel evaluations per point (68..189 for
+//! faces), far too many for every pixel of a large canvas. The map is smooth
+//! (DESIGN.md §2), so [`MapField`] evaluates it exactly on a coarse grid of
+//! nodes and interpolates in between with separable Catmull-Rom cubics, which
+//! reproduce affine maps exactly and make an `O(h³)` error on smooth ones.
+//!
+//! The error is controlled, not assumed. The canvas is cut into root tiles of
+//! [`ROOT_TILE`] px, each with a grid of 4 × 4 cells. The exact map is also
+//! evaluated at the four quarter points of every cell (where Catmull-Rom's
+//! error peaks); a tile whose largest error there exceeds half the bound (a
+//! safety factor for the points in between) is split into four tiles of half
+//! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
+//! a tile is evaluated exactly per pixel. Exact values are memoised per root
+//! tile, so a refined tile reuses its parent's nodes.
+//! [`map_error`] measures the true maximum error over every pixel.
+//!
+//! Affine maps (and compositions of affine maps) are evaluated exactly and
+//! incrementally along each row; `max_map_error = 0` evaluates every pixel
+//! with the exact map.
+//!
+//! Radial-basis maps are evaluated from the public fields of
+//! [`RbfMap`](crate::transform::RbfMap): `T(x) = Σ_i weights[i] ·
+//! g(|x − centres[i]|², sigma[i]) + affine · [1, x, y]`.
+
+use super::WarpOptions;
+use crate::error::{Error, Result};
+use crate::transform::{Kernel, RbfMap, Transform};
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// Side, in pixels, of the root tiles of the adaptive grid.
+pub const ROOT_TILE: usize = 256;
+/// Cells per tile side: a tile of side `s` has cells of `s / 4` px.
+const CELLS: usize = 4;
+/// Nodes per tile side, with one margin node on each side for the cubic.
+const NODES: usize = CELLS + 3;
+/// Smallest cell side (a multiple of 4, for the quarter-point tests); a
+/// tile that would need smaller cells is evaluated exactly.
+const MIN_CELL: usize = 4;
+/// Fraction of the bound that the test points may reach: the error between
+/// test points can be somewhat larger than at them.
+const SAFETY: f64 = 0.5;
+
+/// A 2×3 affine matrix, `[u, v] = m · [x, y, 1]`.
+type Aff = [[f64; 3]; 2];
+
+/// One radial anchor, laid out for the evaluation loop.
+#[derive(Debug, Clone, Copy)]
+struct Anchor {
+    x: f64,
+    y: f64,
+    wu: f64,
+    wv: f64,
+    /// `1/σ²` for the Gaussian, unused otherwise.
+    inv_s2: f64,
+}
+
+/// A radial-basis map flattened for evaluation.
+#[derive(Debug, Clone)]
+struct RbfEval {
+    kernel: Kernel,
+    anchors: Vec<Anchor>,
+    affine: Aff,
+}
+
+impl RbfEval {
+    fn new(r: &RbfMap) -> Result<Self> {
+        if r.weights.len() != r.centres.len() {
+            return Err(Error::Invalid(format!(
+                "radial-basis map has {} centres but {} weights",
+                r.centres.len(),
+                r.weights.len()
+            )));
+        }
+        let gaussian = matches!(r.kernel, Kernel::Gaussian);
+        if gaussian && r.sigma.len() != r.centres.len() {
+            return Err(Error::Invalid(format!(
+                "Gaussian radial-basis map has {} centres but {} sigmas",
+                r.centres.len(),
+                r.sigma.len()
+            )));
+        }
+        if r.affine.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(Error::Invalid(format!(
+                "radial-basis map has a non-finite affine part {:?}",
+                r.affine
+            )));
+        }
+        let mut anchors = Vec::with_capacity(r.centres.len());
+        for (i, (c, w)) in r.centres.iter().zip(&r.weights).enumerate() {
+            let inv_s2 = if gaussian {
+                let s = r.sigma[i];
+                if !(s.is_finite() && s > 0.0) {
+                    return Err(Error::Invalid(format!(
+                        "radial-basis anchor {i} has sigma {s}; it must be > 0"
+                    )));
+                }
+                1.0 / (s * s)
+            } else {
+                0.0
+            };
+            if !(c.x.is_finite() && c.y.is_finite() && w[0].is_finite() && w[1].is_finite()) {
+                return Err(Error::Invalid(format!(
+                    "radial-basis anchor {i} at ({}, {}) has a non-finite centre or weight {:?}",
+                    c.x, c.y, w
+                )));
+            }
+            anchors.push(Anchor {
+                x: c.x,
+                y: c.y,
+                wu: w[0],
+                wv: w[1],
+                inv_s2,
+            });
+        }
+        Ok(RbfEval {
+            kernel: r.kernel,
+            anchors,
+            affine: r.affine,
+        })
+    }
+
+    /// The exact map at `(x, y)`. The common kernels get their own loop so
+    /// that the kernel is not re-dispatched per anchor.
+    #[inline]
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let a = &self.affine;
+        let mut u = a[0][0] + a[0][1] * x + a[0][2] * y;
+        let mut v = a[1][0] + a[1][1] * x + a[1][2] * y;
+        match self.kernel {
+            Kernel::ThinPlate => {
+                for an in &self.anchors {
+                    let (dx, dy) = (x - an.x, y - an.y);
+                    let r2 = dx * dx + dy * dy;
+                    if r2 > 0.0 {
+                        let g = 0.5 * r2 * r2.ln();
+                        u += an.wu * g;
+                        v += an.wv * g;
+                    }
+                }
+            }
+            Kernel::Gaussian => {
+                for an in &self.anchors {
+                    let (dx, dy) = (x - an.x, y - an.y);
+                    let g = (-(dx * dx + dy * dy) * an.inv_s2).exp();
+                    u += an.wu * g;
+                    v += an.wv * g;
+                }
+            }
+            k => {
+                for an in &self.anchors {
+                    let (dx, dy) = (x - an.x, y - an.y);
+                    let g = k.eval_r2(dx * dx + dy * dy, 0.0);
+                    u += an.wu * g;
+                    v += an.wv * g;
+                }
+            }
+        }
+        [u, v]
+    }
+}
+
+/// `b ∘ a`: first `a`, then `b`.
+fn aff_then(a: &Aff, b: &Aff) -> Aff {
+    let mut m = [[0.0; 3]; 2];
+    for r in 0..2 {
+        m[r][0] = b[r][0] * a[0][0] + b[r][1] * a[1][0];
+        m[r][1] = b[r][0] * a[0][1] + b[r][1] * a[1][1];
+        m[r][2] = b[r][0] * a[0][2] + b[r][1] * a[1][2] + b[r][2];
+    }
+    m
+}
+
+#[inline]
+fn aff_apply(m: &Aff, x: f64, y: f64) -> [f64; 2] {
+    [
+        m[0][0] * x + m[0][1] * y + m[0][2],
+        m[1][0] * x + m[1][1] * y + m[1][2],
+    ]
+}
+
+/// A step of an exact evaluation chain.
+#[derive(Debug, Clone)]
+enum Step {
+    Affine(Aff),
+    Rbf(RbfEval),
+}
+
+/// The exact map: a chain of steps with consecutive affine steps folded.
+#[derive(Debug, Clone)]
+struct Exact {
+    steps: Vec<Step>,
+}
+
+impl Exact {
+    fn new(t: &Transform) -> Result<Self> {
+        let mut steps = Vec::new();
+        Self::push(t, &mut steps)?;
+        Ok(Exact { steps })
+    }
+
+    fn push(t: &Transform, steps: &mut Vec<Step>) -> Result<()> {
+        match t {
+            Transform::Affine(a) => {
+                if a.m.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(Error::Invalid(format!(
+                        "affine map has non-finite entries {:?}",
+                        a.m
+                    )));
+                }
+                if let Some(Step::Affine(prev)) = steps.last_mut() {
+                    *prev = aff_then(prev, &a.m);
+                } else {
+                    steps.push(Step::Affine(a.m));
+                }
+            }
+            Transform::Rbf(r) => steps.push(Step::Rbf(RbfEval::new(r)?)),
+            Transform::Compose(ts) => {
+                for t in ts {
+                    Self::push(t, steps)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The map as one affine matrix, where it is affine.
+    fn as_affine(&self) -> Option<Aff> {
+        match self.steps.as_slice() {
+            [] => Some([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+            [Step::Affine(m)] => Some(*m),
+            _ => None,
+        }
+    }
+
+    #[inline]
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let mut p = [x, y];
+        for s in &self.steps {
+            p = match s {
+                Step::Affine(m) => aff_apply(m, p[0], p[1]),
+                Step::Rbf(r) => r.eval(p[0], p[1]),
+            };
+        }
+        p
+    }
+}
+
+/// Catmull-Rom weights of the four nodes around a point at fraction `t` of a cell.
+#[inline]
+fn catmull_rom(t: f64) -> [f64; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
+}
+
+/// One tile of the adaptive grid with a uniform grid of cells.
+#[derive(Debug, Clone)]
+struct Leaf {
+    x0: usize,
+    y0: usize,
+    /// Cell side in px.
+    h: usize,
+    /// `NODES × NODES` node values, row-major; node `(i, j)` sits at
+    /// `(x0 + (i − 1)·h, y0 + (j − 1)·h)`. Empty for an exact tile.
+    nodes: Vec<[f64; 2]>,
+}
+
+/// The adaptive quadtree of one root tile.
+#[derive(Debug, Clone)]
+enum Tile {
+    /// Lies outside the canvas.
+    Outside,
+    /// Interpolated from its own grid.
+    Grid(Leaf),
+    /// Evaluated exactly at every pixel.
+    Exact,
+    /// Four quadrants of half the side: top-left, top-right, bottom-left, bottom-right.
+    Split(Box<[Tile; 4]>),
+}
+
+/// Counts describing how a [`MapField`] was built.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FieldStats {
+    /// Exact evaluations of the map made while building (nodes and test points).
+    pub exact_evaluations: usize,
+    /// Interpolated tiles.
+    pub grid_tiles: usize,
+    /// Tiles evaluated exactly per pixel because no grid met the bound.
+    pub exact_tiles: usize,
+    /// Smallest cell side used, in px (0 when no grid is used).
+    pub min_cell: usize,
+    /// Largest error found at the test points, in px (an estimate of the
+    /// true maximum, which [`map_error`] measures).
+    pub estimated_error: f64,
+}
+
+#[derive(Debug, Clone)]
+enum Kind {
+    Affine(Aff),
+    Exact,
+    Grid {
+        /// Root tiles, row-major, `roots_x` per row.
+        roots: Vec<Tile>,
+        roots_x: usize,
+        /// Catmull-Rom weights per cell side: `weights[h][i]` for the pixel
+        /// `i` px into a cell of side `h` (index `h` in a table up to [`ROOT_TILE`]/4).
+        weights: Vec<Vec<[f64; 4]>>,
+    },
+}
+
+/// A map prepared for evaluation at every pixel centre `(x, y)`, `x` in
+/// `0..width`, `y` in `0..height`, row by row: exact for affine maps, exact
+/// per pixel when `max_map_error` is 0, otherwise interpolated from an
+/// adaptive grid within (an estimate of) `max_map_error`.
+#[derive(Debug, Clone)]
+pub struct MapField {
+    width: usize,
+    height: usize,
+    exact: Exact,
+    kind: Kind,
+    stats: FieldStats,
+}
+
+impl MapField {
+    /// Prepares `map` on a `width × height` canvas. Fails with
+    /// [`Error::Invalid`] on a negative or NaN `max_map_error`, a zero-sized
+    /// canvas, or a radial map whose fields are inconsistent or not finite.
+    pub fn new(map: &Transform, width: u32, height: u32, opts: &WarpOptions) -> Result<Self> {
+        let bound = opts.max_map_error;
+        if bound.is_nan() || bound < 0.0 {
+            return Err(Error::Invalid(format!(
+                "max_map_error is {bound}; it must be ≥ 0"
+            )));
+        }
+        if width == 0 || height == 0 {
+            return Err(Error::Invalid(format!(
+                "canvas is {width}×{height}; both sides must be > 0"
+            )));
+        }
+        let (w, h) = (width as usize, height as usize);
+        let exact = Exact::new(map)?;
+        let mut stats = FieldStats::default();
+        let kind = if let Some(m) = exact.as_affine() {
+            Kind::Affine(m)
+        } else if bound == 0.0 {
+            Kind::Exact
+        } else {
+            let roots_x = w.div_ceil(ROOT_TILE);
+            let roots_y = h.div_ceil(ROOT_TILE);
+            let target = bound * SAFETY;
+            let built: Vec<(Tile, FieldStats)> = (0..roots_x * roots_y)
+                .into_par_iter()
+                .map(|r| {
+                    let mut b = Builder {
+                        exact: &exact,
+                        w,
+                        h,
+                        target,
+                        memo: HashMap::new(),
+                        stats: FieldStats::default(),
+                    };
+                    let t = b.build(
+                        (r % roots_x) * ROOT_TILE,
+                        (r / roots_x) * ROOT_TILE,
+                        ROOT_TILE,
+                    );
+                    (t, b.stats)
+                })
+                .collect();
+            let mut roots = Vec::with_capacity(built.len());
+            for (t, s) in built {
+                stats.exact_evaluations += s.exact_evaluations;
+                stats.grid_tiles += s.grid_tiles;
+                stats.exact_tiles += s.exact_tiles;
+                if s.min_cell > 0 && (stats.min_cell == 0 || s.min_cell < stats.min_cell) {
+                    stats.min_cell = s.min_cell;
+                }
+                stats.estimated_error = stats.estimated_error.max(s.estimated_error);
+                roots.push(t);
+            }
+            Kind::Grid {
+                roots,
+                roots_x,
+                weights: weight_tables(),
+            }
+        };
+        Ok(MapField {
+            width: w,
+            height: h,
+            exact,
+            kind,
+            stats,
+        })
+    }
+
+    /// Canvas width in px.
+    pub fn width(&self) -> u32 {
+        self.width as u32
+    }
+
+    /// Canvas height in px.
+    pub fn height(&self) -> u32 {
+        self.height as u32
+    }
+
+    /// How the field was built.
+    pub fn stats(&self) -> FieldStats {
+        self.stats
+    }
+
+    /// True when every pixel is evaluated with the exact map (affine maps
+    /// and `max_map_error = 0`).
+    pub fn is_exact(&self) -> bool {
+        !matches!(self.kind, Kind::Grid { .. })
+    }
+
+    /// The exact map at any point `(x, y)`, not only pixel centres.
+    pub fn exact_point(&self, x: f64, y: f64) -> [f64; 2] {
+        self.exact.eval(x, y)
+    }
+
+    /// Writes the mapped coordinates of the pixel centres `(x, y)`,
+    /// `x = 0..width`, into `xs[x]` and `ys[x]`.
+    ///
+    /// # Panics
+    /// If `y ≥ height`, or `xs` or `ys` is not `width` long (a caller bug).
+    pub fn row(&self, y: u32, xs: &mut [f64], ys: &mut [f64]) {
+        let y = y as usize;
+        assert!(
+            y < self.height && xs.len() == self.width && ys.len() == self.width,
+            "MapField::row: row {y} of a {}×{} field with buffers {} and {} long",
+            self.width,
+            self.height,
+            xs.len(),
+            ys.len()
+        );
+        match &self.kind {
+            Kind::Affine(m) => {
+                // start + i·d, not a running sum, so nothing drifts along the row.
+                let yf = y as f64;
+                let (u0, v0) = (m[0][1] * yf + m[0][2], m[1][1] * yf + m[1][2]);
+                let (du, dv) = (m[0][0], m[1][0]);
+                for (i, (ox, oy)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
+                    let fi = i as f64;
+                    *ox = u0 + du * fi;
+                    *oy = v0 + dv * fi;
+                }
+            }
+            Kind::Exact => self.exact_run(0, y, xs, ys),
+            Kind::Grid {
+                roots,
+                roots_x,
+                weights,
+            } => {
+                let ry = y / ROOT_TILE;
+                for (rx, tile) in roots[ry * roots_x..(ry + 1) * roots_x].iter().enumerate() {
+                    let x0 = rx * ROOT_TILE;
+                    let x1 = (x0 + ROOT_TILE).min(self.width);
+                    self.tile_row(
+                        tile,
+                        x0,
+                        ry * ROOT_TILE,
+                        ROOT_TILE,
+                        y,
+                        &mut xs[x0..x1],
+                        &mut ys[x0..x1],
+                        weights,
+                    );
+                }
+            }
+        }
+    }
+
+    /// Exact values for the pixels `x0..x0 + xs.len()` of row `y`.
+    fn exact_run(&self, x0: usize, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        let yf = y as f64;
+        for (i, (ox, oy)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
+            let [u, v] = self.exact.eval((x0 + i) as f64, yf);
+            *ox = u;
+            *oy = v;
+        }
+    }
+
+    /// Row `y` of the part of tile `t` (at `(tx, ty)`, side `side`) inside
+    /// the canvas; `xs` and `ys` cover exactly that part of the row.
+    #[allow(clippy::too_many_arguments)]
+    fn tile_row(
+        &self,
+        t: &Tile,
+        tx: usize,
+        ty: usize,
+        side: usize,
+        y: usize,
+        xs: &mut [f64],
+        ys: &mut [f64],
+        weights: &[Vec<[f64; 4]>],
+    ) {
+        match t {
+            Tile::Outside => {}
+            Tile::Exact => self.exact_run(tx, y, xs, ys),
+            Tile::Grid(leaf) => leaf_row(leaf, y, xs, ys, &weights[leaf.h]),
+            Tile::Split(q) => {
+                let half = side / 2;
+                let (top, cy) = if y < ty + half {
+                    (0, ty)
+                } else {
+                    (2, ty + half)
+                };
+                let n = half.min(xs.len());
+                let (xl, xr) = xs.split_at_mut(n);
+                let (yl, yr) = ys.split_at_mut(n);
+                self.tile_row(&q[top], tx, cy, half, y, xl, yl, weights);
+                if !xr.is_empty() {
+                    self.tile_row(&q[top + 1], tx + half, cy, half, y, xr, yr, weights);
+                }
+            }
+        }
+    }
+}
+
+/// Row `y` of an interpolated tile: Catmull-Rom in y gives one value per
+/// node column, then Catmull-Rom in x per pixel with weights from the table.
+#[inline]
+fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
+    let h = leaf.h;
+    let ry = y - leaf.y0;
+    let wy = wt[ry % h];
+    let rows = &leaf.nodes[(ry / h) * NODES..(ry / h + 4) * NODES];
+    let mut col = [[0.0f64; 2]; NODES];
+    for (k, c) in col.iter_mut().enumerate() {
+        let (a, b, cc, d) = (
+            rows[k],
+            rows[NODES + k],
+            rows[2 * NODES + k],
+            rows[3 * NODES + k],
+        );
+        *c = [
+            wy[0] * a[0] + wy[1] * b[0] + wy[2] * cc[0] + wy[3] * d[0],
+            wy[0] * a[1] + wy[1] * b[1] + wy[2] * cc[1] + wy[3] * d[1],
+        ];
+    }
+    for (k, (cx, cy)) in xs.chunks_mut(h).zip(ys.chunks_mut(h)).enumerate() {
+        let [a, b, c, d] = [col[k], col[k + 1], col[k + 2], col[k + 3]];
+        for ((ox, oy), w) in cx.iter_mut().zip(cy.iter_mut()).zip(wt) {
+            *ox = w[0] * a[0] + w[1] * b[0] + w[2] * c[0] + w[3] * d[0];
+            *oy = w[0] * a[1] + w[1] * b[1] + w[2] * c[1] + w[3] * d[1];
+        }
+    }
+}
+
+/// The interpolated value of a tile at one pixel (the same arithmetic as
+/// [`leaf_row`], for the test points).
+fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
+    let h = leaf.h as f64;
+    let (rx, ry) = (x - leaf.x0, y - leaf.y0);
+    let wx = catmull_rom((rx % leaf.h) as f64 / h);
+    let wy = catmull_rom((ry % leaf.h) as f64 / h);
+    let (ci, cj) = (rx / leaf.h, ry / leaf.h);
+    let mut out = [0.0; 2];
+    for (j, wyj) in wy.iter().enumerate() {
+        let mut r = [0.0; 2];
+        for (i, wxi) in wx.iter().enumerate() {
+            let n = leaf.nodes[(cj + j) * NODES + ci + i];
+            r[0] += wxi * n[0];
+            r[1] += wxi * n[1];
+        }
+        out[0] += wyj * r[0];
+        out[1] += wyj * r[1];
+    }
+    out
+}
+
+/// Catmull-Rom weight tables for every cell side up to a root tile's cells.
+fn weight_tables() -> Vec<Vec<[f64; 4]>> {
+    (0..=ROOT_TILE / CELLS)
+        .map(|h| (0..h).map(|i| catmull_rom(i as f64 / h as f64)).collect())
+        .collect()
+}
+
+/// Builds the quadtree of one root tile, remembering every exact evaluation
+/// so that a refined tile reuses its parent's nodes and test points.
+struct Builder<'a> {
+    exact: &'a Exact,
+    w: usize,
+    h: usize,
+    target: f64,
+    memo: HashMap<(i64, i64), [f64; 2]>,
+    stats: FieldStats,
+}
+
+impl Builder<'_> {
+    fn eval(&mut self, x: i64, y: i64) -> [f64; 2] {
+        let exact = self.exact;
+        let stats = &mut self.stats;
+        *self.memo.entry((x, y)).or_insert_with(|| {
+            stats.exact_evaluations += 1;
+            exact.eval(x as f64, y as f64)
+        })
+    }
+
+    fn build(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
+        if x0 >= self.w || y0 >= self.h {
+            return Tile::Outside;
+        }
+        let h = side / CELLS;
+        if h < MIN_CELL {
+            self.stats.exact_tiles += 1;
+            return Tile::Exact;
+        }
+        let ncx = (self.w - x0).min(side).div_ceil(h);
+        let ncy = (self.h - y0).min(side).div_ceil(h);
+        let mut nodes = Vec::with_capacity(NODES * NODES);
+        for j in 0..NODES {
+            for i in 0..NODES {
+                let x = x0 as i64 + (i as i64 - 1) * h as i64;
+                let y = y0 as i64 + (j as i64 - 1) * h as i64;
+                nodes.push(self.eval(x, y));
+            }
+        }
+        let leaf = Leaf { x0, y0, h, nodes };
+        // Test points: the four quarter points of every cell, clipped to
+        // this tile's pixels inside the canvas (the only ones it serves).
+        // Catmull-Rom's error on a cubic, t(2t − 1)(t − 1), vanishes at the
+        // nodes and at the cell midpoint and peaks at t ≈ 0.21 and 0.79, so
+        // the quarter points (97% of that peak) see it and midpoints would not.
+        let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
+        let mut err: f64 = 0.0;
+        // A quarter point beyond the tile's last pixel is pulled back onto
+        // it, so that a sliver of a tile at the canvas edge is tested too.
+        let ty: Vec<usize> = quarter_points(y0, h, ncy, yend);
+        let tx: Vec<usize> = quarter_points(x0, h, ncx, xend);
+        'test: for &y in &ty {
+            for &x in &tx {
+                let e = self.eval(x as i64, y as i64);
+                let f = leaf_point(&leaf, x, y);
+                let d = (e[0] - f[0]).hypot(e[1] - f[1]);
+                // NaN (a map that overflows) counts as too large.
+                if d.is_nan() || d > self.target {
+                    err = f64::INFINITY;
+                    break 'test;
+                }
+                err = err.max(d);
+            }
+        }
+        if err <= self.target {
+            self.stats.grid_tiles += 1;
+            self.stats.estimated_error = self.stats.estimated_error.max(err);
+            if self.stats.min_cell == 0 || h < self.stats.min_cell {
+                self.stats.min_cell = h;
+            }
+            return Tile::Grid(leaf);
+        }
+        let s = side / 2;
+        Tile::Split(Box::new([
+            self.build(x0, y0, s),
+            self.build(x0 + s, y0, s),
+            self.build(x0, y0 + s, s),
+            self.build(x0 + s, y0 + s, s),
+        ]))
+    }
+}
+
+/// The quarter points `start + k·h + h/4` and `start + k·h + 3h/4` of `n`
+/// cells, those at or past `end` replaced by one point at `end − 1`.
+fn quarter_points(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
+    let mut v = Vec::with_capacity(2 * n);
+    for k in 0..n {
+        for off in [h / 4, 3 * h / 4] {
+            let p = start + k * h + off;
+            if p >= end {
+                v.push(end - 1);
+                return v;
+            }
+            v.push(p);
+        }
+    }
+    v
+}
+
+/// The true largest distance, in source pixels, between the fast
+/// evaluation of `map` by [`MapField`] with `opts` and the exact map, over
+/// every pixel centre of a `width × height` canvas. Slow (the exact map at
+/// every pixel): for tests and benchmarks. Returns `f64::INFINITY` when the
+/// field cannot be built (invalid options or map), and NaN never.
+pub fn map_error(map: &Transform, width: u32, height: u32, opts: &WarpOptions) -> f64 {
+    let Ok(field) = MapField::new(map, width, height, opts) else {
+        return f64::INFINITY;
+    };
+    let w = field.width;
+    (0..field.height)
+        .into_par_iter()
+        .map_init(
+            || (vec![0.0; w], vec![0.0; w]),
+            |(xs, ys), y| {
+                field.row(y as u32, xs, ys);
+                let mut m: f64 = 0.0;
+                for (x, (u, v)) in xs.iter().zip(ys.iter()).enumerate() {
+                    let e = field.exact.eval(x as f64, y as f64);
+                    let d = (e[0] - u).hypot(e[1] - v);
+                    m = if d.is_nan() { f64::INFINITY } else { m.max(d) };
+                }
+                m
+            },
+        )
+        .reduce(|| 0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::landmarks::Point;
+    use crate::transform::Affine2;
+
+    fn tps(centres: &[(f64, f64)], weights: &[[f64; 2]]) -> RbfMap {
+        RbfMap {
+            kernel: Kernel::ThinPlate,
+            centres: centres.iter().map(|&(x, y)| Point::new(x, y)).collect(),
+            sigma: vec![],
+            weights: weights.to_vec(),
+            affine: [[1.0, 1.0, 0.0], [-2.0, 0.0, 1.0]],
+        }
+    }
+
+    #[test]
+    fn catmull_rom_weights_sum_to_one_and_interpolate() {
+        assert_eq!(catmull_rom(0.0), [0.0, 1.0, 0.0, 0.0]);
+        for i in 0..=10 {
+            let w = catmull_rom(i as f64 / 10.0);
+            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+            // Reproduces linear functions: Σ w_k (k − 1) = t.
+            let lin: f64 = w
+                .iter()
+                .enumerate()
+                .map(|(k, wk)| wk * (k as f64 - 1.0))
+                .sum();
+            assert!((lin - i as f64 / 10.0).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn affine_rows_are_exact() {
+        let a = Affine2 {
+            m: [[0.9, -0.2, 5.5], [0.3, 1.1, -7.0]],
+        };
+        let f = MapField::new(&Transform::Affine(a), 37, 11, &WarpOptions::default()).unwrap();
+        assert!(f.is_exact());
+        let (mut xs, mut ys) = (vec![0.0; 37], vec![0.0; 37]);
+        f.row(9, &mut xs, &mut ys);
+        for x in 0..37 {
+            let p = a.apply(Point::new(x as f64, 9.0));
+            assert!((xs[x] - p.x).abs() < 1e-12 && (ys[x] - p.y).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn composition_of_affine_maps_folds_to_one() {
+        let a = Transform::Affine(Affine2 {
+            m: [[2.0, 0.0, 1.0], [0.0, 3.0, 0.0]],
+        });
+        let b = Transform::Affine(Affine2 {
+            m: [[0.0, -1.0, 0.0], [1.0, 0.0, 4.0]],
+        });
+        let e = Exact::new(&a.then(b)).unwrap();
+        let m = e.as_affine().unwrap();
+        // (x, y) → (2x + 1, 3y) → (−3y, 2x + 5)
+        assert_eq!(aff_apply(&m, 1.0, 2.0), [-6.0, 7.0]);
+    }
+
+    #[test]
+    fn thin_plate_evaluator_matches_formula() {
+        let r = tps(&[(0.0, 0.0), (10.0, 0.0)], &[[1.0, 0.5], [-1.0, 0.25]]);
+        let e = RbfEval::new(&r).unwrap();
+        let [u, v] = e.eval(3.0, 4.0);
+        // r² = 25 and 65; g = ½ r² ln r².
+        let g1 = 0.5 * 25.0 * 25f64.ln();
+        let g2 = 0.5 * 65.0 * 65f64.ln();
+        assert!((u - (1.0 + 3.0 + g1 - g2)).abs() < 1e-9);
+        assert!((v - (-2.0 + 4.0 + 0.5 * g1 + 0.25 * g2)).abs() < 1e-9);
+        // At a centre the kernel is 0, not NaN.
+        assert!(e.eval(0.0, 0.0)[0].is_finite());
+    }
+
+    #[test]
+    fn inconsistent_maps_are_errors() {
+        let mut r = tps(&[(0.0, 0.0), (10.0, 0.0)], &[[1.0, 0.5]]);
+        let t = Transform::Rbf(r.clone());
+        assert!(matches!(
+            MapField::new(&t, 10, 10, &WarpOptions::default()),
+            Err(Error::Invalid(_))
+        ));
+        r.weights.push([f64::NAN, 0.0]);
+        assert!(matches!(
+            MapField::new(&Transform::Rbf(r.clone()), 10, 10, &WarpOptions::default()),
+            Err(Error::Invalid(_))
+        ));
+        r.weights[1] = [0.0, 0.0];
+        r.kernel = Kernel::Gaussian;
+        assert!(MapField::new(&Transform::Rbf(r), 10, 10, &WarpOptions::default()).is_err());
+        let id = Transform::Affine(Affine2::identity());
+        let bad = WarpOptions {
+            max_map_error: -1.0,
+            ..Default::default()
+        };
+        assert!(MapField::new(&id, 10, 10, &bad).is_err());
+        assert!(MapField::new(&id, 0, 10, &WarpOptions::default()).is_err());
+        assert_eq!(map_error(&id, 10, 10, &bad), f64::INFINITY);
+    }
+
+    #[test]
+    fn grid_meets_bound_on_odd_canvas_under_strong_distortion() {
+        // Canvas sides that are not multiples of the tiles or cells.
+        let r = tps(
+            &[(5.0, 5.0), (60.0, 20.0), (30.0, 70.0), (90.0, 90.0)],
+            &[[0.01, -0.02], [-0.03, 0.01], [0.015, 0.02], [0.005, -0.01]],
+        );
+        let t = Transform::Rbf(r);
+        let opts = WarpOptions {
+            max_map_error: 0.01,
+            ..Default::default()
+        };
+        let f = MapField::new(&t, 301, 97, &opts).unwrap();
+        assert!(!f.is_exact());
+        assert!(f.stats().grid_tiles > 0);
+        let e = map_error(&t, 301, 97, &opts);
+        assert!(e <= 0.01, "max error {e}");
+        // Exact mode is exact.
+        let ex = WarpOptions {
+            max_map_error: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(map_error(&t, 301, 97, &ex), 0.0);
+    }
+
+    #[test]
+    fn tight_bound_falls_back_to_exact_tiles() {
+        let r = tps(
+            &[(5.0, 5.0), (60.0, 20.0), (30.0, 70.0)],
+            &[[5.0, -2.0], [-3.0, 1.0], [1.5, 2.0]],
+        );
+        let t = Transform::Rbf(r);
+        let opts = WarpOptions {
+            max_map_error: 1e-12,
+            ..Default::default()
+        };
+        let f = MapField::new(&t, 64, 64, &opts).unwrap();
+        assert!(f.stats().exact_tiles > 0);
+        assert!(map_error(&t, 64, 64, &opts) <= 1e-12);
+    }
+}
