@@ -233,6 +233,13 @@ impl Band {
         if ylo > yhi {
             return;
         }
+        // Most triangles of a shrinking map hold no pixel centre: leave
+        // before any set-up when the bounding box holds none.
+        let minx = v[0][0].min(v[1][0]).min(v[2][0]);
+        let maxx = v[0][0].max(v[1][0]).max(v[2][0]);
+        if minx.ceil().max(0.0) > maxx.floor().min((self.ow - 1) as f64) {
+            return;
+        }
         // The affine map output → source of this triangle:
         // s(p) = s0 + F · E⁻¹ · (p − v0), E = [v1 − v0, v2 − v0], F = [s1 − s0, s2 − s0].
         let e1 = [v[1][0] - v[0][0], v[1][1] - v[0][1]];
