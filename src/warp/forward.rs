@@ -24,8 +24,12 @@ use super::sample::{sample_run, Px, Src};
 use super::Sampling;
 use rayon::prelude::*;
 
-/// Output rows per parallel band.
-const BAND: usize = 16;
+/// Output rows per parallel band: few bands, since a slanted source row
+/// meets several bands and is visited once per band; at least four bands
+/// per thread for balance. Results do not depend on it.
+fn band_rows(oh: usize) -> usize {
+    oh.div_ceil(4 * rayon::current_num_threads()).clamp(16, 256)
+}
 
 /// Source coordinate of vertex `i` along an axis of `n` pixels.
 #[inline]
@@ -155,12 +159,13 @@ pub(crate) fn warp<T: Px, const C: usize, const CO: usize>(
         .collect();
 
     // Pass 2: bands of output rows in parallel.
-    out.par_chunks_mut(BAND * ow * CO)
+    let band_h = band_rows(out.len() / (ow * CO));
+    out.par_chunks_mut(band_h * ow * CO)
         .enumerate()
         .for_each_init(
             || Scratch::new(sw, ow),
             |s, (b, chunk)| {
-                let by0 = b * BAND;
+                let by0 = b * band_h;
                 let by1 = by0 + chunk.len() / (ow * CO);
                 let band = Band {
                     y0: by0,
@@ -176,6 +181,12 @@ pub(crate) fn warp<T: Px, const C: usize, const CO: usize>(
                     for i in 0..vw - 1 {
                         let (sx0, sx1) = (vertex_coord(i, sw), vertex_coord(i + 1, sw));
                         let (p00, p10, p01, p11) = (s.top[i], s.top[i + 1], s.bot[i], s.bot[i + 1]);
+                        // Most quads of a long source row miss this band.
+                        let qlo = p00[1].min(p10[1]).min(p01[1]).min(p11[1]);
+                        let qhi = p00[1].max(p10[1]).max(p01[1]).max(p11[1]);
+                        if qhi < by0 as f64 || qlo > (by1 - 1) as f64 {
+                            continue;
+                        }
                         let (s00, s10, s01, s11) = ([sx0, sy0], [sx1, sy0], [sx0, sy1], [sx1, sy1]);
                         let (xs, ys) = (&mut s.xs, &mut s.ys);
                         band.triangle::<T, C, CO>(
@@ -228,8 +239,8 @@ impl Band {
         }
         let miny = v[0][1].min(v[1][1]).min(v[2][1]);
         let maxy = v[0][1].max(v[1][1]).max(v[2][1]);
-        let ylo = miny.ceil().max(self.y0 as f64);
-        let yhi = maxy.floor().min((self.y1 - 1) as f64);
+        let ylo = ceil(miny).max(self.y0 as f64);
+        let yhi = floor(maxy).min((self.y1 - 1) as f64);
         if ylo > yhi {
             return;
         }
@@ -237,7 +248,7 @@ impl Band {
         // before any set-up when the bounding box holds none.
         let minx = v[0][0].min(v[1][0]).min(v[2][0]);
         let maxx = v[0][0].max(v[1][0]).max(v[2][0]);
-        if minx.ceil().max(0.0) > maxx.floor().min((self.ow - 1) as f64) {
+        if ceil(minx).max(0.0) > floor(maxx).min((self.ow - 1) as f64) {
             return;
         }
         // The affine map output → source of this triangle:
@@ -285,8 +296,8 @@ impl Band {
                 lo = lo.min(x0.min(x1));
                 hi = hi.max(x0.max(x1));
             }
-            let xl = lo.ceil().max(0.0);
-            let xr = hi.floor().min(xmax_px);
+            let xl = ceil(lo).max(0.0);
+            let xr = floor(hi).min(xmax_px);
             if xl > xr {
                 continue;
             }
@@ -303,6 +314,30 @@ impl Band {
             let o = ((y - self.y0) * self.ow + xl) * CO;
             sample_run::<T, C, CO>(src, sampling, &xs[..n], &ys[..n], &mut out[o..o + n * CO]);
         }
+    }
+}
+
+/// `x.floor()` without a libm call (the baseline x86-64 target has no
+/// rounding instruction); exact for |x| < 2⁶³, and larger values only ever
+/// fall outside the canvas.
+#[inline(always)]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `x.ceil()`, as [`floor`].
+#[inline(always)]
+fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t < x {
+        t + 1.0
+    } else {
+        t
     }
 }
 
@@ -325,6 +360,14 @@ mod tests {
     fn vertex_coords_ring_the_pixel_centres() {
         let v: Vec<f64> = (0..6).map(|i| vertex_coord(i, 4)).collect();
         assert_eq!(v, [-0.5, 0.0, 1.0, 2.0, 3.0, 3.5]);
+    }
+
+    #[test]
+    fn floor_and_ceil_match_std() {
+        for x in [-2.5, -2.0, -0.3, -0.0, 0.0, 0.4, 1.0, 7.999, 1e6 + 0.5] {
+            assert_eq!(floor(x), x.floor(), "{x}");
+            assert_eq!(ceil(x), x.ceil(), "{x}");
+        }
     }
 
     #[test]
