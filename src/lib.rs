@@ -16,8 +16,8 @@ pub mod fsutil;
 pub mod landmarks;
 pub mod pipeline;
 pub mod synth;
-pub mod tools;
 pub mod template;
+pub mod tools;
 pub mod transform;
 pub mod warp;
 

@@ -52,8 +52,16 @@ pub fn face() -> (RgbImage, Shape) {
     let mut img = RgbImage::from_fn(SIZE, SIZE, |x, y| {
         // A soft diagonal gradient with a faint weave, so misalignment shows.
         let g = 70.0 + 60.0 * (x as f32 + y as f32) / (2.0 * s);
-        let t = if ((x / 8) + (y / 8)) % 2 == 0 { 6.0 } else { 0.0 };
-        Rgb([(g + t) as u8, (g * 0.9 + t) as u8, (g * 1.2 + t).min(255.0) as u8])
+        let t = if ((x / 8) + (y / 8)) % 2 == 0 {
+            6.0
+        } else {
+            0.0
+        };
+        Rgb([
+            (g + t) as u8,
+            (g * 0.9 + t) as u8,
+            (g * 1.2 + t).min(255.0) as u8,
+        ])
     });
     let skin = Rgb([226u8, 188, 160]);
     let dark = Rgb([60u8, 40, 30]);
@@ -65,7 +73,12 @@ pub fn face() -> (RgbImage, Shape) {
     // Hair: a dark cap with stripes.
     for k in 0..9 {
         let x0 = hx as f32 - 70.0 + 17.5 * k as f32;
-        draw_line_segment_mut(&mut img, (x0, hy as f32 - 96.0), (x0 + 8.0, hy as f32 - 60.0), dark);
+        draw_line_segment_mut(
+            &mut img,
+            (x0, hy as f32 - 96.0),
+            (x0 + 8.0, hy as f32 - 60.0),
+            dark,
+        );
     }
     let eye_y = hy - 18;
     for &ex in &[hx - 32, hx + 32] {
@@ -73,9 +86,24 @@ pub fn face() -> (RgbImage, Shape) {
         draw_filled_circle_mut(&mut img, (ex, eye_y), 7, Rgb([70, 110, 60]));
         draw_filled_circle_mut(&mut img, (ex, eye_y), 3, Rgb([10, 10, 10]));
         let by = (eye_y - 20) as f32;
-        draw_line_segment_mut(&mut img, (ex as f32 - 20.0, by + 3.0), (ex as f32 + 20.0, by - 1.0), dark);
-        draw_line_segment_mut(&mut img, (ex as f32 - 20.0, by + 4.0), (ex as f32 + 20.0, by), dark);
-        draw_line_segment_mut(&mut img, (ex as f32 - 20.0, by + 5.0), (ex as f32 + 20.0, by + 1.0), dark);
+        draw_line_segment_mut(
+            &mut img,
+            (ex as f32 - 20.0, by + 3.0),
+            (ex as f32 + 20.0, by - 1.0),
+            dark,
+        );
+        draw_line_segment_mut(
+            &mut img,
+            (ex as f32 - 20.0, by + 4.0),
+            (ex as f32 + 20.0, by),
+            dark,
+        );
+        draw_line_segment_mut(
+            &mut img,
+            (ex as f32 - 20.0, by + 5.0),
+            (ex as f32 + 20.0, by + 1.0),
+            dark,
+        );
     }
     let nose = [
         IPoint::new(hx, eye_y + 4),
@@ -87,7 +115,12 @@ pub fn face() -> (RgbImage, Shape) {
     draw_filled_circle_mut(&mut img, (hx + 7, hy + 22), 3, Rgb([120, 70, 60]));
     let mouth_y = hy + 50;
     draw_filled_ellipse_mut(&mut img, (hx, mouth_y), 28, 9, Rgb([170, 60, 70]));
-    draw_line_segment_mut(&mut img, ((hx - 28) as f32, mouth_y as f32), ((hx + 28) as f32, mouth_y as f32), Rgb([90, 20, 30]));
+    draw_line_segment_mut(
+        &mut img,
+        ((hx - 28) as f32, mouth_y as f32),
+        ((hx + 28) as f32, mouth_y as f32),
+        Rgb([90, 20, 30]),
+    );
 
     let (fx, fy, ey, my) = (hx as f64, hy as f64, eye_y as f64, mouth_y as f64);
     let pts = vec![
@@ -117,7 +150,10 @@ pub fn face() -> (RgbImage, Shape) {
         (fx - 94.0, fy),
         (fx + 94.0, fy),
     ];
-    (img, Shape::new(pts.into_iter().map(|(x, y)| Point::new(x, y)).collect()))
+    (
+        img,
+        Shape::new(pts.into_iter().map(|(x, y)| Point::new(x, y)).collect()),
+    )
 }
 
 /// A known smooth map for copy `k`: a similarity about the canvas centre
@@ -140,15 +176,31 @@ pub fn distortion(rng: &mut SplitMix) -> RbfMap {
         centres.push(Point::new(rng.range(70.0, 186.0), rng.range(70.0, 186.0)));
         weights.push([rng.range(-6.0, 6.0), rng.range(-6.0, 6.0)]);
     }
-    RbfMap { kernel: Kernel::Gaussian, sigma: vec![40.0; 4], centres, weights, affine }
+    RbfMap {
+        kernel: Kernel::Gaussian,
+        sigma: vec![40.0; 4],
+        centres,
+        weights,
+        affine,
+    }
 }
 
 /// One synthetic copy: the face seen through `map` (copy → face), on a grey
 /// background where the map leaves the face canvas, and its exact landmarks.
 pub fn copy(face_img: &RgbImage, face_pts: &Shape, map: &RbfMap) -> Result<(RgbImage, Shape)> {
     let t = Transform::Rbf(map.clone());
-    let opts = WarpOptions { max_map_error: 0.0, ..WarpOptions::default() };
-    let warped = warp_backward(&DynamicImage::ImageRgb8(face_img.clone()), &t, SIZE, SIZE, &opts)?.to_rgba8();
+    let opts = WarpOptions {
+        max_map_error: 0.0,
+        ..WarpOptions::default()
+    };
+    let warped = warp_backward(
+        &DynamicImage::ImageRgb8(face_img.clone()),
+        &t,
+        SIZE,
+        SIZE,
+        &opts,
+    )?
+    .to_rgba8();
     let img = RgbImage::from_fn(SIZE, SIZE, |x, y| {
         let p = warped.get_pixel(x, y).0;
         let a = p[3] as u32;

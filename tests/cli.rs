@@ -14,7 +14,11 @@ fn bin() -> Command {
 fn write_points(path: &Path, pts: &Value) {
     let mut s = String::from("x,y\n");
     for p in pts.as_array().unwrap() {
-        s.push_str(&format!("{},{}\n", p[0].as_f64().unwrap(), p[1].as_f64().unwrap()));
+        s.push_str(&format!(
+            "{},{}\n",
+            p[0].as_f64().unwrap(),
+            p[1].as_f64().unwrap()
+        ));
     }
     std::fs::write(path, s).unwrap();
 }
@@ -76,10 +80,12 @@ fn map_agrees_with_every_oracle_vector() {
             };
             cmd.args(["--kernel", k]);
             if let Some(s) = v.get("sigma") {
-                cmd.arg("--sigma").arg(number_or_file(tmp.path(), "sigma", s));
+                cmd.arg("--sigma")
+                    .arg(number_or_file(tmp.path(), "sigma", s));
             }
             if let Some(l) = v.get("lambda") {
-                cmd.arg("--lambda").arg(number_or_file(tmp.path(), "lambda", l));
+                cmd.arg("--lambda")
+                    .arg(number_or_file(tmp.path(), "lambda", l));
             }
             if let Some(a) = v.get("alpha") {
                 cmd.arg("--alpha").arg(a.as_f64().unwrap().to_string());
@@ -92,14 +98,20 @@ fn map_agrees_with_every_oracle_vector() {
             if v.get("lambda_units").and_then(|u| u.as_str()) == Some("normalized") {
                 let c = &v["canvas"];
                 cmd.args(["--units", "normalized", "--canvas"]);
-                cmd.arg(format!("{}x{}", c[0].as_f64().unwrap(), c[1].as_f64().unwrap()));
+                cmd.arg(format!(
+                    "{}x{}",
+                    c[0].as_f64().unwrap(),
+                    c[1].as_f64().unwrap()
+                ));
             }
             if v.get("expect_error").is_some() {
                 let out = cmd.output().unwrap();
                 assert_eq!(out.status.code(), Some(1), "{stem}: expected exit 1");
                 let err = String::from_utf8_lossy(&out.stderr).to_lowercase();
                 assert!(
-                    ["coincide", "collinear", "at least 3", "singular"].iter().any(|w| err.contains(w)),
+                    ["coincide", "collinear", "at least 3", "singular"]
+                        .iter()
+                        .any(|w| err.contains(w)),
                     "{stem}: message does not name the problem: {err}"
                 );
                 checked += 1;
@@ -113,7 +125,11 @@ fn map_agrees_with_every_oracle_vector() {
                 .collect();
         }
         let out = cmd.output().unwrap();
-        assert!(out.status.success(), "{stem}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{stem}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let text = String::from_utf8(out.stdout).unwrap();
         let mut lines = text.lines();
         assert_eq!(lines.next(), Some("x,y"), "{stem}: header");
@@ -127,7 +143,12 @@ fn map_agrees_with_every_oracle_vector() {
         for (i, (g, e)) in got.iter().zip(&expected).enumerate() {
             for c in 0..2 {
                 let tol = 1e-6f64.max(1e-9 * e[c].abs());
-                assert!((g[c] - e[c]).abs() <= tol, "{stem}: query {i} coord {c}: {} vs {}", g[c], e[c]);
+                assert!(
+                    (g[c] - e[c]).abs() <= tol,
+                    "{stem}: query {i} coord {c}: {} vs {}",
+                    g[c],
+                    e[c]
+                );
             }
         }
         checked += 1;
@@ -145,7 +166,16 @@ fn map_usage_errors_exit_2() {
     let b = tmp.path().join("b.csv");
     std::fs::write(&a, "x,y\n0,0\n1,0\n0,1\n").unwrap();
     std::fs::write(&b, "x,y\n0,0\n1,0\n").unwrap();
-    let out = bin().arg("map").arg("--from").arg(&a).arg("--to").arg(&b).arg("--points").arg(&a).output().unwrap();
+    let out = bin()
+        .arg("map")
+        .arg("--from")
+        .arg(&a)
+        .arg("--to")
+        .arg(&b)
+        .arg("--points")
+        .arg(&a)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("3 points but --to has 2"));
 }
@@ -157,13 +187,37 @@ fn map_inverse_round_trips() {
     let b = tmp.path().join("b.csv");
     std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
     std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
-    let out = bin().arg("map").arg("--from").arg(&a).arg("--to").arg(&b).arg("--points").arg(&b).arg("--inverse").output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = bin()
+        .arg("map")
+        .arg("--from")
+        .arg(&a)
+        .arg("--to")
+        .arg(&b)
+        .arg("--points")
+        .arg(&b)
+        .arg("--inverse")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
-    let want = [[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0], [50.0, 50.0]];
+    let want = [
+        [0.0, 0.0],
+        [100.0, 0.0],
+        [0.0, 100.0],
+        [100.0, 100.0],
+        [50.0, 50.0],
+    ];
     for (l, w) in text.lines().skip(1).zip(want) {
         let (x, y) = l.split_once(',').unwrap();
-        assert!((x.parse::<f64>().unwrap() - w[0]).abs() < 1e-6 && (y.parse::<f64>().unwrap() - w[1]).abs() < 1e-6, "{l}");
+        assert!(
+            (x.parse::<f64>().unwrap() - w[0]).abs() < 1e-6
+                && (y.parse::<f64>().unwrap() - w[1]).abs() < 1e-6,
+            "{l}"
+        );
     }
 }
 
@@ -180,7 +234,11 @@ fn run_on_shipped_data_and_exit_codes() {
         .arg(tmp.path())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("8 aligned, 0 failed"));
     assert!(tmp.path().join("composite.png").is_file());
     assert!(tmp.path().join("composite.csv").is_file());
@@ -210,10 +268,20 @@ fn run_on_shipped_data_and_exit_codes() {
         .arg(&out2)
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(String::from_utf8_lossy(&o.stdout).contains("7 aligned, 1 failed"));
     let report = std::fs::read_to_string(out2.join("report.csv")).unwrap();
-    assert!(report.lines().any(|l| l.contains("copy03") && l.contains(",error,")), "{report}");
+    assert!(
+        report
+            .lines()
+            .any(|l| l.contains("copy03") && l.contains(",error,")),
+        "{report}"
+    );
 
     // --out over an input is refused with exit 2.
     let o = bin()
@@ -227,5 +295,10 @@ fn run_on_shipped_data_and_exit_codes() {
         .arg(broken.join("copy00.png"))
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

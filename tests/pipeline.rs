@@ -5,7 +5,9 @@ mod common;
 
 use facenorm::composite::Background;
 use facenorm::landmarks::{read_path, ReadOptions};
-use facenorm::pipeline::{self, align_face, on_canvas, AlignConfig, AlignedFormat, Job, LoadOptions, Status, TemplateSpec};
+use facenorm::pipeline::{
+    self, align_face, on_canvas, AlignConfig, AlignedFormat, Job, LoadOptions, Status, TemplateSpec,
+};
 use facenorm::template::Template;
 use facenorm::transform::{Kernel, Model, PerAnchor, RbfParams, Units};
 use facenorm::warp::{Direction, WarpOptions};
@@ -21,7 +23,13 @@ fn tps(lambda: f64) -> Model {
     })
 }
 
-fn job(landmarks: &Path, template: TemplateSpec, size: Option<(u32, u32)>, model: Model, out: &Path) -> Job {
+fn job(
+    landmarks: &Path,
+    template: TemplateSpec,
+    size: Option<(u32, u32)>,
+    model: Model,
+    out: &Path,
+) -> Job {
     Job {
         landmarks: landmarks.to_path_buf(),
         images: None,
@@ -85,7 +93,13 @@ fn face_box(t: &Template) -> (u32, u32, u32, u32) {
 fn london_tps_exact_on_all_189_points() {
     let dir = require!(common::faces("frl_london_neutral"));
     let out = tempfile::tempdir().unwrap();
-    let j = job(&dir, TemplateSpec::Builtin("frl189".into()), Some((512, 512)), tps(0.0), out.path());
+    let j = job(
+        &dir,
+        TemplateSpec::Builtin("frl189".into()),
+        Some((512, 512)),
+        tps(0.0),
+        out.path(),
+    );
     let s = pipeline::run(&j).unwrap();
     assert_eq!(s.rows.len(), 102);
     for r in &s.rows {
@@ -108,14 +122,32 @@ fn london_tps_exact_on_all_189_points() {
             .notes
             .iter()
             .filter_map(|n| n.strip_prefix("merged coincident alignment points "))
-            .flat_map(|n| n.split(' ').next().unwrap_or("").split('+').map(|i| i.parse::<usize>().unwrap()).collect::<Vec<_>>())
+            .flat_map(|n| {
+                n.split(' ')
+                    .next()
+                    .unwrap_or("")
+                    .split('+')
+                    .map(|i| i.parse::<usize>().unwrap())
+                    .collect::<Vec<_>>()
+            })
             .collect();
         if !merged.is_empty() {
             merged_faces += 1;
         }
-        for (i, (p, q)) in al.carried.points.iter().zip(&s.template.shape.points).enumerate() {
+        for (i, (p, q)) in al
+            .carried
+            .points
+            .iter()
+            .zip(&s.template.shape.points)
+            .enumerate()
+        {
             if !merged.contains(&i) {
-                assert!((p - q).norm() < 0.01, "{}: point {i} residual {}", f.name, (p - q).norm());
+                assert!(
+                    (p - q).norm() < 0.01,
+                    "{}: point {i} residual {}",
+                    f.name,
+                    (p - q).norm()
+                );
             }
         }
     }
@@ -142,7 +174,10 @@ fn london_face_as_template_with_coincident_points() {
         any_merge |= !al.notes.is_empty();
         assert!(al.all_rms.is_finite());
     }
-    assert!(any_merge, "001_03.tem has coincident points; a merge note was expected");
+    assert!(
+        any_merge,
+        "001_03.tem has coincident points; a merge note was expected"
+    );
 }
 
 #[test]
@@ -157,9 +192,17 @@ fn london_modes_order_tps_affine_similarity() {
             merge_distance: 0.5,
             direction: Direction::Backward,
         };
-        set.faces.iter().map(|f| align_face(&f.shape, &t, &cfg).unwrap().all_rms).sum::<f64>() / set.faces.len() as f64
+        set.faces
+            .iter()
+            .map(|f| align_face(&f.shape, &t, &cfg).unwrap().all_rms)
+            .sum::<f64>()
+            / set.faces.len() as f64
     };
-    let (s, a, p) = (mean_rms(Model::Similarity), mean_rms(Model::Affine), mean_rms(tps(0.0)));
+    let (s, a, p) = (
+        mean_rms(Model::Similarity),
+        mean_rms(Model::Affine),
+        mean_rms(tps(0.0)),
+    );
     eprintln!("mean all-point rms: similarity {s:.3}, affine {a:.3}, tps {p:.5}");
     assert!(p < a && a < s, "tps {p} < affine {a} < similarity {s}");
 }
@@ -189,15 +232,31 @@ fn galton_two_point_similarity_puts_pupils_on_template() {
 fn lisa_four_poses_agree_after_similarity() {
     let dir = require!(common::faces("frl_lisa_fpp106"));
     let out = tempfile::tempdir().unwrap();
-    let mut j = job(&dir, TemplateSpec::Builtin("fpp106".into()), Some((600, 800)), Model::Similarity, out.path());
+    let mut j = job(
+        &dir,
+        TemplateSpec::Builtin("fpp106".into()),
+        Some((600, 800)),
+        Model::Similarity,
+        out.path(),
+    );
     j.write_aligned = true;
     let s = pipeline::run(&j).unwrap();
     assert_eq!(s.ok, 4);
-    let aligned = read_path(&out.path().join("aligned/landmarks.csv"), &ReadOptions::default()).unwrap();
+    let aligned = read_path(
+        &out.path().join("aligned/landmarks.csv"),
+        &ReadOptions::default(),
+    )
+    .unwrap();
     assert_eq!(aligned.faces.len(), 4);
     for a in &aligned.faces {
         for b in &aligned.faces {
-            let rms = (a.shape.points.iter().zip(&b.shape.points).map(|(p, q)| (p - q).norm_squared()).sum::<f64>()
+            let rms = (a
+                .shape
+                .points
+                .iter()
+                .zip(&b.shape.points)
+                .map(|(p, q)| (p - q).norm_squared())
+                .sum::<f64>()
                 / a.shape.len() as f64)
                 .sqrt();
             assert!(rms < 2.0, "{} vs {}: {rms} px rms", a.name, b.name);
@@ -216,7 +275,13 @@ fn london_tps_composite_is_sharper_than_similarity() {
     let mut sharp = Vec::new();
     for (model, points) in [(Model::Similarity, "eyes"), (tps(0.0), "all")] {
         let out = tempfile::tempdir().unwrap();
-        let mut j = job(&dir, TemplateSpec::Builtin("frl189".into()), Some((512, 512)), model, out.path());
+        let mut j = job(
+            &dir,
+            TemplateSpec::Builtin("frl189".into()),
+            Some((512, 512)),
+            model,
+            out.path(),
+        );
         j.points = points.into();
         let s = pipeline::run(&j).unwrap();
         assert_eq!(s.failed, 0);
@@ -224,8 +289,16 @@ fn london_tps_composite_is_sharper_than_similarity() {
         let (x0, y0, x1, y1) = face_box(&s.template);
         sharp.push(sharpness(&c, x0, y0, x1, y1));
     }
-    eprintln!("mean gradient in the face box: similarity:eyes {:.5}, tps {:.5}", sharp[0], sharp[1]);
-    assert!(sharp[1] > sharp[0] * 1.05, "tps {} should be sharper than similarity {}", sharp[1], sharp[0]);
+    eprintln!(
+        "mean gradient in the face box: similarity:eyes {:.5}, tps {:.5}",
+        sharp[0], sharp[1]
+    );
+    assert!(
+        sharp[1] > sharp[0] * 1.05,
+        "tps {} should be sharper than similarity {}",
+        sharp[1],
+        sharp[0]
+    );
 }
 
 fn data_dir() -> PathBuf {
@@ -264,10 +337,15 @@ fn synthetic_composite_recovers_the_face() {
         );
         let s = pipeline::run(&j).unwrap();
         assert_eq!(s.failed, 0);
-        let c = image::open(out.path().join("composite.png")).unwrap().to_rgb8();
+        let c = image::open(out.path().join("composite.png"))
+            .unwrap()
+            .to_rgb8();
         results.push(psnr(&c, &truth, 40));
     }
-    eprintln!("PSNR vs the undistorted face: similarity {:.2} dB, tps {:.2} dB", results[0], results[1]);
+    eprintln!(
+        "PSNR vs the undistorted face: similarity {:.2} dB, tps {:.2} dB",
+        results[0], results[1]
+    );
     assert!(results[1] > 28.0, "tps composite PSNR {} dB", results[1]);
     assert!(results[1] > results[0] + 2.0);
 }
@@ -289,7 +367,11 @@ fn forward_and_backward_tps_agree() {
         j.write_aligned = true;
         j.composite = None;
         pipeline::run(&j).unwrap();
-        imgs.push(image::open(out.path().join("aligned/copy00.png")).unwrap().to_rgba8());
+        imgs.push(
+            image::open(out.path().join("aligned/copy00.png"))
+                .unwrap()
+                .to_rgba8(),
+        );
     }
     // Forward and backward maps differ by the inverse's approximation away
     // from the anchors; compare covered pixels near the face.
@@ -324,7 +406,11 @@ fn dlib_to_arcface_crops() {
     let mut csv = format!("{header}\n");
     for (k, r) in rows.iter().enumerate() {
         let (name, rest) = r.split_once(',').unwrap();
-        let folder = if k < 2 { format!("id{k}") } else { "id0/x".into() };
+        let folder = if k < 2 {
+            format!("id{k}")
+        } else {
+            "id0/x".into()
+        };
         std::fs::create_dir_all(tmp.path().join(&folder)).unwrap();
         let target = tmp.path().join(&folder).join("0001.jpg");
         std::fs::copy(dir.join(name), &target).unwrap();
@@ -333,7 +419,13 @@ fn dlib_to_arcface_crops() {
     let csv_path = tmp.path().join("lm.csv");
     std::fs::write(&csv_path, csv).unwrap();
     let out = tmp.path().join("out");
-    let mut j = job(&csv_path, TemplateSpec::Builtin("arcface".into()), Some((112, 112)), Model::Similarity, &out);
+    let mut j = job(
+        &csv_path,
+        TemplateSpec::Builtin("arcface".into()),
+        Some((112, 112)),
+        Model::Similarity,
+        &out,
+    );
     j.write_aligned = true;
     let s = pipeline::run(&j).unwrap();
     assert_eq!(s.ok, 3, "{:?}", s.rows);
@@ -344,14 +436,29 @@ fn dlib_to_arcface_crops() {
     for r in &s.rows {
         // The five derived points land within 3 px rms of the template (a
         // similarity cannot fit five points exactly).
-        assert!(r.all_rms_px.unwrap() < 3.0, "{}: {:?}", r.image, r.all_rms_px);
+        assert!(
+            r.all_rms_px.unwrap() < 3.0,
+            "{}: {:?}",
+            r.image,
+            r.all_rms_px
+        );
     }
     // The whole dlib set.
     let out2 = tmp.path().join("out2");
-    let j2 = job(&dir.join("dlib68_wide.csv"), TemplateSpec::Builtin("arcface".into()), Some((112, 112)), Model::Similarity, &out2);
+    let j2 = job(
+        &dir.join("dlib68_wide.csv"),
+        TemplateSpec::Builtin("arcface".into()),
+        Some((112, 112)),
+        Model::Similarity,
+        &out2,
+    );
     let s2 = pipeline::run(&j2).unwrap();
     assert_eq!(s2.ok, 102);
-    let worst = s2.rows.iter().map(|r| r.all_rms_px.unwrap()).fold(0.0, f64::max);
+    let worst = s2
+        .rows
+        .iter()
+        .map(|r| r.all_rms_px.unwrap())
+        .fold(0.0, f64::max);
     eprintln!("arcface: worst five-point rms {worst:.3} px");
     assert!(worst < 3.0);
 }

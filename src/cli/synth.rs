@@ -29,7 +29,11 @@ pub struct SynthArgs {
 pub fn run(a: SynthArgs) -> Result<Outcome> {
     let (img, pts) = face();
     std::fs::create_dir_all(&a.out)?;
-    facenorm::pipeline::image_io::save(&a.out.join("face.png"), &image::DynamicImage::ImageRgb8(img.clone()), 92)?;
+    facenorm::pipeline::image_io::save(
+        &a.out.join("face.png"),
+        &image::DynamicImage::ImageRgb8(img.clone()),
+        92,
+    )?;
     write_shape(&a.out.join("template.csv"), &pts)?;
     let mut rng = SplitMix(a.seed);
     let mut faces = Vec::new();
@@ -37,7 +41,11 @@ pub fn run(a: SynthArgs) -> Result<Outcome> {
         let map = distortion(&mut rng);
         let (c, shape) = copy(&img, &pts, &map)?;
         let name = format!("copy{k:02}.png");
-        facenorm::pipeline::image_io::save(&a.out.join(&name), &image::DynamicImage::ImageRgb8(c), 92)?;
+        facenorm::pipeline::image_io::save(
+            &a.out.join(&name),
+            &image::DynamicImage::ImageRgb8(c),
+            92,
+        )?;
         faces.push(Face {
             image: Some(a.out.join(&name)),
             name,

@@ -66,7 +66,10 @@ pub fn average(
                     ));
                 }
                 let taken = pool.lock().map_err(|_| poisoned())?.pop();
-                let mut acc = taken.unwrap_or_else(|| Accumulator::new(w, h, 3));
+                let mut acc = match taken {
+        Some(a) => a,
+        None => Accumulator::new(w, h, 3)?,
+    };
                 let r = acc.add(&img).map_err(|e| Error::image(p, e.to_string()));
                 pool.lock().map_err(|_| poisoned())?.push(acc);
                 r

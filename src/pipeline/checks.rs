@@ -44,18 +44,33 @@ pub const OUTLIER_Z: f64 = 3.5;
 /// of the first or the residuals do not vary.
 pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
     let mut out = vec![None; shapes.len()];
-    let Some(n) = shapes.first().map(|s| s.len()) else { return out };
-    let idx: Vec<usize> = (0..shapes.len()).filter(|&i| shapes[i].len() == n).collect();
+    let Some(n) = shapes.first().map(|s| s.len()) else {
+        return out;
+    };
+    let idx: Vec<usize> = (0..shapes.len())
+        .filter(|&i| shapes[i].len() == n)
+        .collect();
     if idx.len() < 5 {
         return out;
     }
     let subset: Vec<Shape> = idx.iter().map(|&i| shapes[i].clone()).collect();
-    let Ok(mean) = procrustes::gpa_mean(&subset) else { return out };
+    let Ok(mean) = procrustes::gpa_mean(&subset) else {
+        return out;
+    };
     let mut res: Vec<(usize, f64)> = Vec::new();
     for &i in &idx {
-        let Ok(s) = procrustes::normalise(&shapes[i]) else { continue };
-        let Ok(t) = Affine2::fit_similarity(&s.points, &mean.points) else { continue };
-        let r = (s.points.iter().zip(&mean.points).map(|(p, q)| (t.apply(*p) - q).norm_squared()).sum::<f64>()
+        let Ok(s) = procrustes::normalise(&shapes[i]) else {
+            continue;
+        };
+        let Ok(t) = Affine2::fit_similarity(&s.points, &mean.points) else {
+            continue;
+        };
+        let r = (s
+            .points
+            .iter()
+            .zip(&mean.points)
+            .map(|(p, q)| (t.apply(*p) - q).norm_squared())
+            .sum::<f64>()
             / n as f64)
             .sqrt();
         res.push((i, r));
@@ -93,7 +108,10 @@ pub fn folded_fraction(map: &Transform, w: u32, h: u32) -> f64 {
         return if a.det() > 0.0 { 0.0 } else { 1.0 };
     }
     let step = (w.max(h) as f64 / 64.0).max(1.0);
-    let (nx, ny) = ((w as f64 / step).ceil() as usize, (h as f64 / step).ceil() as usize);
+    let (nx, ny) = (
+        (w as f64 / step).ceil() as usize,
+        (h as f64 / step).ceil() as usize,
+    );
     let mut folded = 0usize;
     for j in 0..ny {
         for i in 0..nx {
@@ -122,12 +140,22 @@ mod tests {
 
     #[test]
     fn outlier_is_flagged() {
-        let base = [(0.0, 0.0), (10.0, 0.0), (5.0, 8.0), (2.0, 12.0), (8.0, 12.0), (5.0, 16.0)];
+        let base = [
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (5.0, 8.0),
+            (2.0, 12.0),
+            (8.0, 12.0),
+            (5.0, 16.0),
+        ];
         let mut shapes = Vec::new();
         for k in 0..12 {
             let j = 0.05 * ((k * 7 % 5) as f64 - 2.0);
             shapes.push(Shape::new(
-                base.iter().enumerate().map(|(i, &(x, y))| Point::new(x + j * i as f64, y - j)).collect(),
+                base.iter()
+                    .enumerate()
+                    .map(|(i, &(x, y))| Point::new(x + j * i as f64, y - j))
+                    .collect(),
             ));
         }
         // Mouth on the chin.
@@ -141,8 +169,13 @@ mod tests {
 
     #[test]
     fn affine_fold() {
-        let flip = Transform::Affine(Affine2 { m: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]] });
+        let flip = Transform::Affine(Affine2 {
+            m: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        });
         assert_eq!(folded_fraction(&flip, 10, 10), 1.0);
-        assert_eq!(folded_fraction(&Transform::Affine(Affine2::identity()), 10, 10), 0.0);
+        assert_eq!(
+            folded_fraction(&Transform::Affine(Affine2::identity()), 10, 10),
+            0.0
+        );
     }
 }

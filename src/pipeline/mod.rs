@@ -416,7 +416,10 @@ pub fn run(job: &Job) -> Result<Summary> {
 fn add_to(accs: &Mutex<Vec<Accumulator>>, img: &DynamicImage, w: u32, h: u32) -> Result<()> {
     let poisoned = || Error::Invalid("a worker panicked".into());
     let taken = accs.lock().map_err(|_| poisoned())?.pop();
-    let mut acc = taken.unwrap_or_else(|| Accumulator::new(w, h, 3));
+    let mut acc = match taken {
+        Some(a) => a,
+        None => Accumulator::new(w, h, 3)?,
+    };
     let r = acc.add(img);
     accs.lock().map_err(|_| poisoned())?.push(acc);
     r

@@ -417,8 +417,7 @@ pub fn mean(shapes: &[Shape], place: MeanPlacement) -> Result<Template> {
         .collect();
     let pose = Affine2::fit_similarity(&gpa.points, &raw_mean)?;
     let mut shape = Shape::new(gpa.points.iter().map(|p| pose.apply(*p)).collect());
-    let mut t =
-        Template::with_scheme_of("mean".into(), shape.clone(), place.width, place.height);
+    let mut t = Template::with_scheme_of("mean".into(), shape.clone(), place.width, place.height);
     if let Some((_, eyes)) = t.sets.iter().find(|(n, _)| n == "eyes") {
         if let Ok(e) = eyes.apply(&shape) {
             if e.len() == 2 {

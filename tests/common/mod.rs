@@ -11,8 +11,14 @@ pub fn shared() -> Option<PathBuf> {
     if dir.join("DESIGN.md").is_file() {
         return Some(dir);
     }
-    if std::env::var("CI").map(|v| v == "true" || v == "1").unwrap_or(false) {
-        panic!("../shared is missing at {} and CI=true: the real-data tests cannot run", dir.display());
+    if std::env::var("CI")
+        .map(|v| v == "true" || v == "1")
+        .unwrap_or(false)
+    {
+        panic!(
+            "../shared is missing at {} and CI=true: the real-data tests cannot run",
+            dir.display()
+        );
     }
     eprintln!("skipping: ../shared not found at {}", dir.display());
     None
