@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
-use crate::transform::{self, merge_coincident, Model, PerAnchor, Transform, Units};
+use crate::transform::{self, inverse, merge_coincident, Model, PerAnchor, Transform, Units};
 use crate::warp::Direction;
 
 /// How faces are aligned to the template.
@@ -135,13 +135,48 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
         Direction::Backward => match map.inverse() {
             Ok(inv) => Shape::new(face.points.iter().map(|p| inv.apply(*p)).collect()),
             Err(_) => {
+                // Start each landmark that is an alignment point at its
+                // template position (its exact preimage when λ = 0), so
+                // Newton finds the right preimage even where the map folds.
+                let same_scheme = face.len() == template.shape.len();
+                let mut guess = vec![None; face.len()];
+                if same_scheme {
+                    for (item, t) in cfg.selection.items.iter().zip(&tsel) {
+                        if let [k] = item.0.as_slice() {
+                            guess[*k] = Some(*t);
+                        }
+                    }
+                }
                 let mut pts = Vec::with_capacity(face.len());
+                let mut failed = Vec::new();
                 for (i, p) in face.points.iter().enumerate() {
-                    pts.push(map.invert_point(*p).map_err(|e| {
-                        Error::NotConverged(format!(
-                            "carrying landmark {i} into the output frame: {e}"
-                        ))
-                    })?);
+                    let r = match guess[i] {
+                        Some(g) => inverse::invert_point_near(&map, *p, g)
+                            .or_else(|_| map.invert_point(*p)),
+                        None => map.invert_point(*p),
+                    };
+                    match r {
+                        Ok(q) => pts.push(q),
+                        Err(_) => {
+                            failed.push(i);
+                            pts.push(guess[i].unwrap_or_else(|| Point::new(f64::NAN, f64::NAN)));
+                        }
+                    }
+                }
+                if !failed.is_empty() {
+                    let list = failed
+                        .iter()
+                        .map(|i| i.to_string())
+                        .collect::<Vec<_>>()
+                        .join(" ");
+                    if failed.iter().any(|&i| guess[i].is_none()) {
+                        return Err(Error::NotConverged(format!(
+                            "landmarks {list} cannot be carried into the output frame: the map folds there"
+                        )));
+                    }
+                    notes.push(format!(
+                        "landmarks {list} not carried exactly (the map folds there): their template positions are reported"
+                    ));
                 }
                 Shape::new(pts)
             }

@@ -91,7 +91,7 @@ pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
     let med = median(&mut rs);
     let mut dev: Vec<f64> = res.iter().map(|r| (r.1 - med).abs()).collect();
     let mad = median(&mut dev);
-    if !(mad > 0.0) {
+    if mad.is_nan() || mad <= 0.0 {
         return out;
     }
     for (i, r) in res {

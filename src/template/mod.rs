@@ -223,7 +223,7 @@ impl Template {
         s.push_str("points:\n");
         for (i, p) in self.shape.points.iter().enumerate() {
             let label = self.labels.get(i).map(String::as_str).unwrap_or("");
-            s.push_str(&format!("{:.3} {:.3} {label}\n", p.x, p.y).replace(" \n", "\n"));
+            s.push_str(&format!("{} {} {label}\n", p.x, p.y).replace(" \n", "\n"));
         }
         s
     }
@@ -458,7 +458,7 @@ mod tests {
             a.correspondence(68).unwrap().map(|d| d.scheme.as_str()),
             Some("ibug68")
         );
-        assert!(a.correspondence(189).is_err());
+        assert!(a.correspondence(100).is_err());
     }
 
     #[test]

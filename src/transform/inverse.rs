@@ -63,10 +63,27 @@ pub fn invert_point(t: &Transform, q: Point) -> Result<Point> {
     }
 }
 
+/// Newton inversion of one point started from `guess` (for radial-basis
+/// maps; other maps are inverted exactly and ignore it). Where the map folds
+/// and `q` has several preimages, this finds the one nearest the guess: the
+/// pipeline starts each landmark at its template position, which is the
+/// exact answer for an interpolated anchor.
+pub fn invert_point_near(t: &Transform, q: Point, guess: Point) -> Result<Point> {
+    match t {
+        Transform::Rbf(r) if guess.x.is_finite() && guess.y.is_finite() => newton_from(r, q, guess),
+        t => invert_point(t, q),
+    }
+}
+
 fn newton(r: &RbfMap, q: Point) -> Result<Point> {
     // Start from the affine part's inverse: exact where the radial terms
     // vanish, and a good guess for the smooth warps of faces.
-    let mut p = r.affine_part().inverse().map(|a| a.apply(q)).unwrap_or(q);
+    let start = r.affine_part().inverse().map(|a| a.apply(q)).unwrap_or(q);
+    newton_from(r, q, start)
+}
+
+fn newton_from(r: &RbfMap, q: Point, start: Point) -> Result<Point> {
+    let mut p = start;
     let (mut tp, mut j) = r.apply_with_jacobian(p);
     let mut res = (tp - q).norm();
     for _ in 0..NEWTON_MAX_ITER {
