@@ -43,6 +43,9 @@ pub struct Accumulator {
     count: usize,
 }
 
+/// Tag at the start of a checkpointed accumulator.
+const ACC_MAGIC: &[u8; 8] = b"FNACC001";
+
 /// Full scale of the 16-bit values and coverage.
 const FULL: u64 = 65535;
 
@@ -162,6 +165,63 @@ impl Accumulator {
             .for_each(|(a, b)| *a += b);
         self.count += other.count;
         Ok(())
+    }
+
+    /// Writes the exact sums (for checkpoints that `--resume` reads back):
+    /// a magic tag, the canvas, the count, then every sum as little-endian u64.
+    pub fn write_to(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        w.write_all(ACC_MAGIC)?;
+        for v in [
+            self.width as u64,
+            self.height as u64,
+            self.channels as u64,
+            self.count as u64,
+        ] {
+            w.write_all(&v.to_le_bytes())?;
+        }
+        let mut buf = Vec::with_capacity(8 * 4096);
+        for chunk in self.sums.chunks(4096).chain(self.cov.chunks(4096)) {
+            buf.clear();
+            for v in chunk {
+                buf.extend_from_slice(&v.to_le_bytes());
+            }
+            w.write_all(&buf)?;
+        }
+        Ok(())
+    }
+
+    /// Reads sums written by [`Accumulator::write_to`].
+    pub fn read_from(r: &mut impl std::io::Read) -> Result<Self> {
+        let bad = |m: &str| Error::Invalid(format!("composite checkpoint: {m}"));
+        let mut tag = [0u8; 8];
+        r.read_exact(&mut tag).map_err(|_| bad("truncated"))?;
+        if &tag != ACC_MAGIC {
+            return Err(bad("not a facenorm checkpoint"));
+        }
+        let mut word = || -> Result<u64> {
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b).map_err(|_| bad("truncated"))?;
+            Ok(u64::from_le_bytes(b))
+        };
+        let (w, h, c, count) = (word()?, word()?, word()?, word()?);
+        if w > 65_536 || h > 65_536 {
+            return Err(bad("canvas out of range"));
+        }
+        let mut acc = Accumulator::new(w as u32, h as u32, c as usize)?;
+        acc.count = count as usize;
+        let mut buf = vec![0u8; 8 * 4096];
+        for dst in [&mut acc.sums, &mut acc.cov] {
+            for chunk in dst.chunks_mut(4096) {
+                let bytes = &mut buf[..8 * chunk.len()];
+                r.read_exact(bytes).map_err(|_| bad("truncated"))?;
+                for (v, b) in chunk.iter_mut().zip(bytes.chunks_exact(8)) {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(b);
+                    *v = u64::from_le_bytes(a);
+                }
+            }
+        }
+        Ok(acc)
     }
 
     /// The composite on the 16-bit scale: each covered pixel is
@@ -476,5 +536,25 @@ mod tests {
             fwd.finish(Background::MeanBorder),
             b.finish(Background::MeanBorder)
         );
+    }
+
+    #[test]
+    fn checkpoint_round_trip_is_exact() {
+        let mut a = Accumulator::new(5, 3, 3).unwrap();
+        let img = DynamicImage::ImageRgba8(image::RgbaImage::from_fn(5, 3, |x, y| {
+            image::Rgba([x as u8 * 40, y as u8 * 70, 9, 128 + x as u8])
+        }));
+        a.add(&img).unwrap();
+        let mut bytes = Vec::new();
+        a.write_to(&mut bytes).unwrap();
+        let b = Accumulator::read_from(&mut bytes.as_slice()).unwrap();
+        assert_eq!(b.count(), 1);
+        assert_eq!(b.coverage_sum(), a.coverage_sum());
+        assert_eq!(
+            b.finish(Background::MeanBorder),
+            a.finish(Background::MeanBorder)
+        );
+        assert!(Accumulator::read_from(&mut &bytes[..bytes.len() - 1]).is_err());
+        assert!(Accumulator::read_from(&mut &b"garbage!"[..]).is_err());
     }
 }

@@ -3,14 +3,11 @@
 
 mod common;
 
-use facenorm::composite::Background;
 use facenorm::landmarks::{read_path, ReadOptions};
-use facenorm::pipeline::{
-    self, align_face, on_canvas, AlignConfig, AlignedFormat, Job, LoadOptions, Status, TemplateSpec,
-};
+use facenorm::pipeline::{self, align_face, on_canvas, AlignConfig, Job, Status, TemplateSpec};
 use facenorm::template::Template;
 use facenorm::transform::{Kernel, Model, PerAnchor, RbfParams, Units};
-use facenorm::warp::{Direction, WarpOptions};
+use facenorm::warp::Direction;
 use image::GenericImageView;
 use std::path::{Path, PathBuf};
 
@@ -30,25 +27,9 @@ fn job(
     model: Model,
     out: &Path,
 ) -> Job {
-    Job {
-        landmarks: landmarks.to_path_buf(),
-        images: None,
-        template,
-        size,
-        points: "all".into(),
-        model,
-        direction: Direction::Backward,
-        warp: WarpOptions::default(),
-        merge_distance: 0.5,
-        out: out.to_path_buf(),
-        write_aligned: false,
-        aligned_format: AlignedFormat::Png,
-        jpeg_quality: 92,
-        composite: Some(out.join("composite.png")),
-        background: Background::MeanBorder,
-        load: LoadOptions::default(),
-        progress: false,
-    }
+    let mut j = Job::new(landmarks, template, model, out);
+    j.size = size;
+    j
 }
 
 /// Mean Sobel gradient magnitude of the luminance inside a rectangle.
@@ -123,10 +104,11 @@ fn london_tps_exact_on_all_189_points() {
             .iter()
             .filter_map(|n| n.strip_prefix("merged coincident alignment points "))
             .flat_map(|n| {
-                n.split(' ')
+                n.split(" (")
                     .next()
                     .unwrap_or("")
-                    .split('+')
+                    .split(", ")
+                    .flat_map(|g| g.split('+'))
                     .map(|i| i.parse::<usize>().unwrap())
                     .collect::<Vec<_>>()
             })

@@ -112,6 +112,18 @@ pub struct PipelineArgs {
     /// Background of composite pixels nothing covers: mean, black, white, grey, #rrggbb, r,g,b.
     #[arg(long, value_parser = background, default_value = "mean")]
     pub background: Background,
+    /// Treat folded maps and badly conditioned systems as errors, not warnings.
+    #[arg(long)]
+    pub strict: bool,
+    /// Keep faces flagged as outliers (robust z of the Procrustes residual > 5) in the composite.
+    #[arg(long)]
+    pub keep_outliers: bool,
+    /// Finish a killed run from its checkpoint in OUT/.facenorm-resume (same outputs, byte for byte).
+    #[arg(long)]
+    pub resume: bool,
+    /// Least seconds between checkpoints (0 = after every chunk of faces).
+    #[arg(long, value_name = "SECS", default_value = "10")]
+    pub checkpoint: f64,
 }
 
 /// Align faces onto a template; write aligned/<name>.png (alpha = coverage),
@@ -207,6 +219,10 @@ fn job(
             },
         },
         progress,
+        strict: a.strict,
+        keep_outliers: a.keep_outliers,
+        resume: a.resume,
+        checkpoint_secs: a.checkpoint.max(0.0),
     })
 }
 
@@ -228,7 +244,14 @@ fn finish(j: &Job) -> Result<Outcome> {
     for w in &s.written {
         eprintln!("wrote {}", w.display());
     }
-    println!("{} aligned, {} failed", s.ok, s.failed);
+    if s.outliers > 0 {
+        println!(
+            "{} aligned, {} failed, {} outliers",
+            s.ok, s.failed, s.outliers
+        );
+    } else {
+        println!("{} aligned, {} failed", s.ok, s.failed);
+    }
     Ok(if s.failed == 0 {
         Outcome::Ok
     } else if s.ok > 0 {

@@ -4,7 +4,9 @@
 use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
-use crate::transform::{self, inverse, merge_coincident, Model, PerAnchor, Transform, Units};
+use crate::transform::{
+    self, inverse, merge_coincident, Model, PerAnchor, RbfMap, Transform, Units,
+};
 use crate::warp::Direction;
 
 /// How faces are aligned to the template.
@@ -37,6 +39,8 @@ pub struct Alignment {
     pub all_rms: f64,
     /// Notes for the report (merged anchors, ...).
     pub notes: Vec<String>,
+    /// Reciprocal condition estimate of the radial-basis system, if any.
+    pub rcond: Option<f64>,
 }
 
 /// The model with normalised units resolved against a `w × h` canvas
@@ -104,6 +108,7 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
         )));
     }
     let mut notes = Vec::new();
+    let mut rcond = None;
     let (domain, target) = match cfg.direction {
         Direction::Backward => (&tsel, &fsel),
         Direction::Forward => (&fsel, &tsel),
@@ -111,13 +116,20 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
     let map = match &cfg.model {
         Model::Rbf(params) => {
             let m = merge_coincident(domain, target, cfg.merge_distance);
-            for g in &m.groups {
+            if !m.groups.is_empty() {
+                let groups: Vec<String> = m
+                    .groups
+                    .iter()
+                    .map(|g| {
+                        g.iter()
+                            .map(|i| i.to_string())
+                            .collect::<Vec<_>>()
+                            .join("+")
+                    })
+                    .collect();
                 notes.push(format!(
                     "merged coincident alignment points {} (targets averaged)",
-                    g.iter()
-                        .map(|i| i.to_string())
-                        .collect::<Vec<_>>()
-                        .join("+")
+                    groups.join(", ")
                 ));
             }
             let firsts: Vec<usize> = (0..m.src.len())
@@ -126,7 +138,9 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
             let mut p = params.clone();
             p.lambda = remap_per_anchor(&params.lambda, &firsts);
             p.sigma = remap_per_anchor(&params.sigma, &firsts);
-            transform::fit(&Model::Rbf(p), &m.src, &m.dst)?
+            let (map, report) = RbfMap::fit_report(&m.src, &m.dst, &p)?;
+            rcond = Some(report.rcond);
+            Transform::Rbf(map)
         }
         model => transform::fit(model, domain, target)?,
     };
@@ -191,5 +205,6 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
         align_rms,
         all_rms,
         notes,
+        rcond,
     })
 }

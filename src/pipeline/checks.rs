@@ -32,9 +32,16 @@ pub fn fraction_inside(shape: &Shape, w: u32, h: u32) -> f64 {
     inside as f64 / shape.len() as f64
 }
 
-/// Robust z-scores above this flag a face as an outlier (Iglewicz & Hoaglin's
-/// modified z-score threshold).
-pub const OUTLIER_Z: f64 = 3.5;
+/// Radial-basis systems whose reciprocal condition estimate is below this
+/// get a warning (an error under `--strict`); the solver itself refuses
+/// systems below [`crate::transform::rbf::RCOND_MIN`].
+pub const RCOND_WARN: f64 = 1e-10;
+
+/// Robust z-scores above this flag a face as an outlier. Conservative on
+/// purpose (Iglewicz & Hoaglin suggest 3.5): natural variation among the
+/// 102 clean London faces reaches z = 4.1, while a detector's gross error
+/// (a mouth put on the chin) scores far higher.
+pub const OUTLIER_Z: f64 = 5.0;
 
 /// Robust z-scores of each shape's Procrustes residual: the rms distance
 /// between the shape, normalised and aligned by a least-squares similarity,

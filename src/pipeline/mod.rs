@@ -98,6 +98,52 @@ pub struct Job {
     pub load: LoadOptions,
     /// Draw a progress bar (on a terminal).
     pub progress: bool,
+    /// Turn warnings about the maps (folds, bad conditioning) into errors.
+    pub strict: bool,
+    /// Keep outlier faces in the composite.
+    pub keep_outliers: bool,
+    /// Continue a killed run from its checkpoint in `out/.facenorm-resume`.
+    pub resume: bool,
+    /// Least seconds between checkpoints (0: after every chunk of faces).
+    pub checkpoint_secs: f64,
+}
+
+impl Job {
+    /// A job with the defaults of the command line: all points, backward
+    /// bilinear warps within 0.01 px, anchors merged within 0.5 px, no
+    /// aligned images, a composite at `out/composite.png` on the mean border
+    /// colour, checkpoints every 10 s.
+    pub fn new(
+        landmarks: impl Into<PathBuf>,
+        template: TemplateSpec,
+        model: crate::transform::Model,
+        out: impl Into<PathBuf>,
+    ) -> Job {
+        let out = out.into();
+        Job {
+            landmarks: landmarks.into(),
+            images: None,
+            template,
+            size: None,
+            points: "all".into(),
+            model,
+            direction: Direction::Backward,
+            warp: WarpOptions::default(),
+            merge_distance: 0.5,
+            composite: Some(out.join("composite.png")),
+            out,
+            write_aligned: false,
+            aligned_format: AlignedFormat::Png,
+            jpeg_quality: 92,
+            background: Background::MeanBorder,
+            load: LoadOptions::default(),
+            progress: false,
+            strict: false,
+            keep_outliers: false,
+            resume: false,
+            checkpoint_secs: 10.0,
+        }
+    }
 }
 
 /// The outcome of a batch.
@@ -107,6 +153,8 @@ pub struct Summary {
     pub ok: usize,
     /// Faces that failed (read, fit, decode or warp).
     pub failed: usize,
+    /// Faces flagged as outliers (left out of the composite unless kept).
+    pub outliers: usize,
     /// The report's rows, in input order.
     pub rows: Vec<Row>,
     /// The template used, on the output canvas.
@@ -254,19 +302,175 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
     Ok(())
 }
 
+/// What became of one face; kept in checkpoints so `--resume` can rebuild
+/// the report and landmark files exactly.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Done {
-    row: Row,
-    carried: Option<Shape>,
+    name: String,
+    status: String,
+    message: String,
+    align_rms_px: Option<f64>,
+    all_rms_px: Option<f64>,
+    /// Carried landmarks as f64 bit patterns (exact through JSON).
+    carried: Option<Vec<[u64; 2]>>,
+}
+
+impl Done {
+    fn row(&self) -> Row {
+        Row {
+            image: self.name.clone(),
+            status: match self.status.as_str() {
+                "ok" => Status::Ok,
+                "outlier" => Status::Outlier,
+                _ => Status::Error,
+            },
+            message: self.message.clone(),
+            align_rms_px: self.align_rms_px,
+            all_rms_px: self.all_rms_px,
+        }
+    }
+    fn carried(&self) -> Option<Shape> {
+        self.carried.as_ref().map(|v| {
+            Shape::new(
+                v.iter()
+                    .map(|[x, y]| crate::Point::new(f64::from_bits(*x), f64::from_bits(*y)))
+                    .collect(),
+            )
+        })
+    }
+    fn failed(name: &str, status: Status, message: String) -> Done {
+        Done {
+            name: name.to_string(),
+            status: status.as_str().into(),
+            message,
+            align_rms_px: None,
+            all_rms_px: None,
+            carried: None,
+        }
+    }
+}
+
+/// The checkpoint of a run: the faces done and the composite's exact sums.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Checkpoint {
+    fingerprint: String,
+    done: Vec<Done>,
+    /// File (in the checkpoint folder) holding the accumulator, if any.
+    accumulator: Option<String>,
+}
+
+const STATE_DIR: &str = ".facenorm-resume";
+
+/// A fingerprint of everything that determines a run's outputs, so that
+/// `--resume` never mixes two different jobs.
+fn fingerprint(job: &Job, faces: &[Face], template: &Template) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= *b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    let mut j = job.clone();
+    j.progress = false;
+    j.resume = false;
+    j.checkpoint_secs = 0.0;
+    eat(format!("{j:?}").as_bytes());
+    eat(format!("{template:?}").as_bytes());
+    for f in faces {
+        eat(f.name.as_bytes());
+        for p in &f.shape.points {
+            eat(&p.x.to_le_bytes());
+            eat(&p.y.to_le_bytes());
+        }
+    }
+    format!("{h:016x}")
+}
+
+fn load_checkpoint(
+    dir: &Path,
+    fingerprint: &str,
+) -> Result<Option<(Vec<Done>, Option<Accumulator>)>> {
+    let state = dir.join("state.json");
+    if !state.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&state).map_err(|e| Error::io(&state, e))?;
+    let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| {
+        Error::parse(
+            crate::Location::file(&state),
+            format!("unreadable checkpoint: {e}"),
+        )
+    })?;
+    if cp.fingerprint != fingerprint {
+        return Err(Error::Invalid(format!(
+            "{} belongs to a different job (other inputs or options); run without --resume to start again",
+            dir.display()
+        )));
+    }
+    let acc = match &cp.accumulator {
+        Some(name) => {
+            let p = dir.join(name);
+            let f = std::fs::File::open(&p).map_err(|e| Error::io(&p, e))?;
+            Some(Accumulator::read_from(&mut std::io::BufReader::new(f))?)
+        }
+        None => None,
+    };
+    Ok(Some((cp.done, acc)))
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    fingerprint: &str,
+    done: &[Done],
+    acc: Option<&Accumulator>,
+    seq: usize,
+) -> Result<()> {
+    // The accumulator goes to a new file first; the state that names it is
+    // renamed into place last, so a kill at any moment leaves a consistent
+    // checkpoint (the old one or the new one).
+    let accumulator = match acc {
+        Some(a) => {
+            let name = format!("composite-{seq:06}.acc");
+            crate::fsutil::write_atomic_with(&dir.join(&name), |w| a.write_to(w))?;
+            Some(name)
+        }
+        None => None,
+    };
+    let cp = Checkpoint {
+        fingerprint: fingerprint.to_string(),
+        done: done.to_vec(),
+        accumulator: accumulator.clone(),
+    };
+    let text =
+        serde_json::to_string(&cp).map_err(|e| Error::Invalid(format!("checkpoint: {e}")))?;
+    crate::fsutil::write_atomic(&dir.join("state.json"), text.as_bytes())?;
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.ends_with(".acc") && Some(&n) != accumulator.as_ref() {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Runs a batch: align every face, write what the job asks for, and report.
 /// Faces that fail are reported and left out; the rest of the batch goes on.
+///
+/// Outputs do not depend on the thread count or on the order the inputs are
+/// listed in: faces are processed and reported in name order, and the
+/// composite is an exact integer sum. Progress is checkpointed in
+/// `out/.facenorm-resume` (every `checkpoint_secs`), so a killed run
+/// finishes with `resume` and gives the same bytes as an uninterrupted one.
 pub fn run(job: &Job) -> Result<Summary> {
     let read = ReadOptions {
         images_dir: job.images.clone(),
         check_images: true,
     };
-    let set = landmarks::read_path(&job.landmarks, &read)?;
+    let mut set = landmarks::read_path(&job.landmarks, &read)?;
+    set.faces.sort_by(|a, b| a.name.cmp(&b.name));
     let template = resolve_template(&job.template, job.size, &set.faces)?;
     let selection = template.selection(&job.points)?;
     check_outputs(job, &set.faces)?;
@@ -277,25 +481,86 @@ pub fn run(job: &Job) -> Result<Summary> {
         direction: job.direction,
     };
     let (w, h) = (template.width, template.height);
-    // A pool of accumulators: a worker takes one, adds its image with no
-    // lock held (the add may itself run in parallel and steal other faces'
-    // work), and puts it back. The pool grows to the number of adds in
-    // flight, about the thread count.
-    let accs: Mutex<Vec<Accumulator>> = Mutex::new(Vec::new());
-    let pb = progress::bar(set.faces.len() as u64, job.progress, "aligning");
     let aligned_dir = job.out.join("aligned");
     let ext = match job.aligned_format {
         AlignedFormat::Png => "png",
         AlignedFormat::Jpg => "jpg",
     };
 
-    let process = |face: &Face| -> Result<(Alignment, Option<String>)> {
+    // Outliers: faces whose shape fits the set's Procrustes mean far worse
+    // than the others (robust z-score).
+    let shapes: Vec<Shape> = set.faces.iter().map(|f| f.shape.clone()).collect();
+    let scores = checks::outlier_scores(&shapes);
+
+    let state_dir = job.out.join(STATE_DIR);
+    let fp = fingerprint(job, &set.faces, &template);
+    let resumed = if job.resume {
+        load_checkpoint(&state_dir, &fp)?
+    } else {
+        None
+    };
+    if !job.resume && state_dir.exists() {
+        std::fs::remove_dir_all(&state_dir).map_err(|e| Error::io(&state_dir, e))?;
+    }
+    let (mut done, mut master) = resumed.unwrap_or_default();
+    let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
+
+    let pool: Mutex<Vec<Accumulator>> = Mutex::new(Vec::new());
+    let process = |face: &Face, outlier_note: Option<String>| -> Result<Done> {
         let image_path = face
             .image
             .as_ref()
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
+        let (img, rotated) = image_io::load(image_path, &job.load)?;
+        let mut notes = Vec::new();
+        if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
+            return Err(Error::Invalid(format!(
+                "landmark {i} at ({:.1}, {:.1}) lies far outside the {}x{} image (more than {}% of its size beyond an edge)",
+                p.x,
+                p.y,
+                img.width(),
+                img.height(),
+                checks::FAR_OUTSIDE * 100.0
+            )));
+        }
+        let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
+        if inside < 0.6 {
+            let other = checks::fraction_inside(&face.shape, img.height(), img.width());
+            if rotated && other > 0.9 {
+                notes.push(format!(
+                    "warning: only {:.0}% of the landmarks fall inside the EXIF-rotated image but {:.0}% inside the stored one: were they found with the tag ignored? (try --exif ignore)",
+                    100.0 * inside,
+                    100.0 * other
+                ));
+            } else {
+                notes.push(format!(
+                    "warning: only {:.0}% of the landmarks fall inside the image",
+                    100.0 * inside
+                ));
+            }
+        }
         let al = align_face(&face.shape, &template, &cfg)?;
-        let (img, _rotated) = image_io::load(image_path, &job.load)?;
+        notes.extend(al.notes.iter().cloned());
+        if let Some(rc) = al.rcond {
+            if rc < checks::RCOND_WARN {
+                let m = format!("badly conditioned radial-basis system (reciprocal condition estimate {rc:.2e})");
+                if job.strict {
+                    return Err(Error::Singular(m));
+                }
+                notes.push(format!("warning: {m}"));
+            }
+        }
+        let folded = checks::folded_fraction(&al.map, w, h);
+        if folded > 0.0 {
+            let m = format!(
+                "the map folds over {:.2}% of the canvas (negative Jacobian determinant)",
+                100.0 * folded
+            );
+            if job.strict {
+                return Err(Error::Invalid(format!("{m}; --strict refuses folded maps")));
+            }
+            notes.push(format!("warning: {m}"));
+        }
         let out = match cfg.direction {
             Direction::Backward => warp::warp_backward(&img, &al.map, w, h, &job.warp)?,
             Direction::Forward => warp::warp_forward(&img, &al.map, w, h, &job.warp)?,
@@ -307,45 +572,99 @@ pub fn run(job: &Job) -> Result<Summary> {
                 .with_extension(ext);
             image_io::save(&path, &out, job.jpeg_quality)?;
         }
-        if job.composite.is_some() {
-            add_to(&accs, &out, w, h)?;
+        if let Some(n) = &outlier_note {
+            notes.push(n.clone());
         }
-        Ok((al, None))
+        let status = if outlier_note.is_some() {
+            Status::Outlier
+        } else {
+            Status::Ok
+        };
+        Ok(Done {
+            name: face.name.clone(),
+            status: status.as_str().into(),
+            message: notes.join("; "),
+            align_rms_px: Some(al.align_rms),
+            all_rms_px: Some(al.all_rms),
+            carried: Some(
+                al.carried
+                    .points
+                    .iter()
+                    .map(|p| [p.x.to_bits(), p.y.to_bits()])
+                    .collect(),
+            ),
+        })
+        .map(|d| (d, out))
+        .and_then(|(d, out)| {
+            if job.composite.is_some() && (outlier_note.is_none() || job.keep_outliers) {
+                add_to(&pool, &out, w, h)?;
+            }
+            Ok(d)
+        })
     };
 
+    // The faces still to do, in name order; outliers left out are done
+    // without decoding.
+    let mut todo: Vec<(&Face, Option<String>)> = Vec::new();
+    for (face, z) in set.faces.iter().zip(&scores) {
+        if finished.contains(&face.name) {
+            continue;
+        }
+        let note = z.filter(|z| *z > checks::OUTLIER_Z).map(|z| {
+            format!(
+                "outlier: Procrustes residual robust z = {z:.1} > {}; {}",
+                checks::OUTLIER_Z,
+                if job.keep_outliers {
+                    "kept (--keep-outliers)"
+                } else {
+                    "left out of the composite (use --keep-outliers to keep it)"
+                }
+            )
+        });
+        if let (Some(n), false) = (&note, job.keep_outliers) {
+            done.push(Done::failed(&face.name, Status::Outlier, n.clone()));
+            continue;
+        }
+        todo.push((face, note));
+    }
+
+    let pb = progress::bar(set.faces.len() as u64, job.progress, "aligning");
+    pb.inc(finished.len() as u64);
+    let chunk = (8 * rayon::current_num_threads()).max(8);
+    let mut last_checkpoint = std::time::Instant::now();
+    let mut seq = 0usize;
     use rayon::prelude::*;
-    let done: Vec<Done> = set
-        .faces
-        .par_iter()
-        .map(|face| {
-            let r = process(face);
-            pb.inc(1);
-            match r {
-                Ok((al, _)) => Done {
-                    row: Row {
-                        image: face.name.clone(),
-                        status: Status::Ok,
-                        message: al.notes.join("; "),
-                        align_rms_px: Some(al.align_rms),
-                        all_rms_px: Some(al.all_rms),
-                    },
-                    carried: Some(al.carried),
-                },
-                Err(e) => Done {
-                    row: Row {
-                        image: face.name.clone(),
-                        status: Status::Error,
-                        message: e.to_string(),
-                        align_rms_px: None,
-                        all_rms_px: None,
-                    },
-                    carried: None,
-                },
+    for part in todo.chunks(chunk) {
+        let results: Vec<Done> = part
+            .par_iter()
+            .map(|(face, note)| {
+                let r = process(face, note.clone())
+                    .unwrap_or_else(|e| Done::failed(&face.name, Status::Error, e.to_string()));
+                pb.inc(1);
+                r
+            })
+            .collect();
+        done.extend(results);
+        for a in pool
+            .lock()
+            .map_err(|_| Error::Invalid("a worker panicked".into()))?
+            .drain(..)
+        {
+            match &mut master {
+                None => master = Some(a),
+                Some(m) => m.merge(a)?,
             }
-        })
-        .collect();
+        }
+        if last_checkpoint.elapsed().as_secs_f64() >= job.checkpoint_secs {
+            seq += 1;
+            save_checkpoint(&state_dir, &fp, &done, master.as_ref(), seq)?;
+            last_checkpoint = std::time::Instant::now();
+        }
+    }
     pb.finish_and_clear();
 
+    // Report: reading failures first, then every face in name order.
+    done.sort_by(|a, b| a.name.cmp(&b.name));
     let mut rows: Vec<Row> = Vec::with_capacity(done.len() + set.skipped.len());
     for s in &set.skipped {
         rows.push(Row {
@@ -360,19 +679,23 @@ pub fn run(job: &Job) -> Result<Summary> {
             all_rms_px: None,
         });
     }
+    let by_name: std::collections::HashMap<&str, &Face> =
+        set.faces.iter().map(|f| (f.name.as_str(), f)).collect();
     let mut carried_faces = Vec::new();
-    for (face, d) in set.faces.iter().zip(&done) {
-        rows.push(d.row.clone());
-        if let Some(c) = &d.carried {
+    for d in &done {
+        rows.push(d.row());
+        let included = d.status == "ok" || (d.status == "outlier" && job.keep_outliers);
+        if let (Some(c), Some(face), true) = (d.carried(), by_name.get(d.name.as_str()), included) {
             carried_faces.push(Face {
-                shape: c.clone(),
+                shape: c,
                 image: None,
-                ..face.clone()
+                ..(*face).clone()
             });
         }
     }
-    let ok = done.iter().filter(|d| d.row.status == Status::Ok).count();
-    let failed = rows.len() - ok;
+    let ok = done.iter().filter(|d| d.status == "ok").count();
+    let outliers = done.iter().filter(|d| d.status == "outlier").count();
+    let failed = rows.iter().filter(|r| r.status == Status::Error).count();
     let mut written = Vec::new();
 
     let report_path = job.out.join("report.csv");
@@ -384,17 +707,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         written.push(p);
     }
     if let Some(cpath) = &job.composite {
-        let mut total: Option<Accumulator> = None;
-        for a in accs
-            .into_inner()
-            .map_err(|_| Error::Invalid("a worker panicked".into()))?
-        {
-            match &mut total {
-                None => total = Some(a),
-                Some(t) => t.merge(a)?,
-            }
-        }
-        if let Some(acc) = total {
+        if let Some(acc) = &master {
             let img = acc.finish(job.background);
             image_io::save(cpath, &img, job.jpeg_quality)?;
             written.push(cpath.clone());
@@ -403,9 +716,13 @@ pub fn run(job: &Job) -> Result<Summary> {
             }
         }
     }
+    if state_dir.exists() {
+        std::fs::remove_dir_all(&state_dir).map_err(|e| Error::io(&state_dir, e))?;
+    }
     Ok(Summary {
         ok,
         failed,
+        outliers,
         rows,
         template,
         written,

@@ -11,6 +11,9 @@ pub enum Status {
     Ok,
     /// Could not be read, fitted or warped; left out.
     Error,
+    /// Its landmarks fit the set's mean far worse than the others'
+    /// (robust z-score); left out of the composite unless kept.
+    Outlier,
 }
 
 impl Status {
@@ -19,6 +22,7 @@ impl Status {
         match self {
             Status::Ok => "ok",
             Status::Error => "error",
+            Status::Outlier => "outlier",
         }
     }
 }
