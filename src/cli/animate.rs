@@ -1,13 +1,165 @@
-//! `facenorm animate` (being written).
+//! `facenorm animate`: animate a warp by λ or by the anchor positions, or
+//! morph between two faces.
 
-use super::Outcome;
-use anyhow::Result;
+use super::args::{background, size};
+use super::warp::{load_image, not_an_input, AnchorArgs, MapOptions};
+use super::{usage, Outcome};
+use anyhow::{Context, Result};
 use clap::Args;
+use facenorm::composite::Background;
+use facenorm::landmarks::read_shape;
+use facenorm::tools::animate::{frames, frames_dir_for};
+use facenorm::tools::morph::{morph, MorphPair};
+use facenorm::tools::{flatten, write_animation, write_frames, Sweep};
+use image::DynamicImage;
+use std::path::PathBuf;
 
-/// Not yet implemented.
+/// Animate a warp of one image, or morph two faces.
+///
+/// First form: `animate IMAGE --from SRC --to DST --lambdas 1,0.1,0.01,0`
+/// warps IMAGE once per λ (in the order given: from large, near the
+/// least-squares affine map, to 0, the exact warp), or with `--frames N`
+/// moves the anchors from where they are to DST in N steps. Second form:
+/// `animate A --landmarks LA --morph B --morph-landmarks LB --frames N`
+/// morphs A into B (shapes and colours blended by t = 0 … 1; the faces
+/// should be in one frame, e.g. aligned by `facenorm align`).
+///
+/// Writes the frames as PNGs (OUT_frames/frame_000.png, ... or
+/// --frames-dir) and OUT, an animated GIF (.gif) or APNG (.png, .apng).
 #[derive(Args, Debug)]
-pub struct AnimateArgs {}
+pub struct AnimateArgs {
+    /// The image to animate (face A of a morph).
+    image: PathBuf,
+    #[command(flatten)]
+    anchors: AnchorArgs,
+    /// λ values, one frame each, in order (normalised unless --units raw).
+    #[arg(
+        long,
+        value_name = "L,L,...",
+        value_delimiter = ',',
+        conflicts_with = "frames"
+    )]
+    lambdas: Option<Vec<f64>>,
+    /// Number of frames moving the anchors (or morphing) from t = 0 to 1.
+    #[arg(long, value_name = "N")]
+    frames: Option<usize>,
+    /// Morph: face B.
+    #[arg(
+        long,
+        value_name = "B",
+        requires = "landmarks",
+        requires = "morph_landmarks"
+    )]
+    morph: Option<PathBuf>,
+    /// Morph: landmarks of IMAGE (face A).
+    #[arg(long, value_name = "LA")]
+    landmarks: Option<PathBuf>,
+    /// Morph: landmarks of B, same scheme as A's.
+    #[arg(long, value_name = "LB")]
+    morph_landmarks: Option<PathBuf>,
+    #[command(flatten)]
+    map: MapOptions,
+    /// Output canvas [default: the image's size].
+    #[arg(long, value_name = "WxH", value_parser = size)]
+    size: Option<(u32, u32)>,
+    /// Time per frame in milliseconds.
+    #[arg(long, value_name = "MS", default_value = "200")]
+    delay: u32,
+    /// Folder for the frame PNGs [default: OUT_frames beside OUT].
+    #[arg(long, value_name = "DIR")]
+    frames_dir: Option<PathBuf>,
+    /// Background the animation's frames are shown over (GIF has no partial alpha).
+    #[arg(long, value_name = "COLOUR", value_parser = background, default_value = "white")]
+    background: Background,
+    /// Output animation: .gif, or .png / .apng for APNG.
+    #[arg(long)]
+    out: PathBuf,
+}
 
-pub fn run(_a: AnimateArgs) -> Result<Outcome> {
-    anyhow::bail!("facenorm animate is not implemented yet")
+pub fn run(a: AnimateArgs) -> Result<Outcome> {
+    let ext = a
+        .out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "gif" | "png" | "apng") {
+        return Err(usage(format!(
+            "--out {}: write the animation as .gif, .png or .apng",
+            a.out.display()
+        )));
+    }
+    not_an_input(&a.out, &[&a.image])?;
+    if a.delay == 0 {
+        return Err(usage("--delay must be at least 1 ms"));
+    }
+    let img = load_image(&a.image)?;
+    let (w, h) = a.size.unwrap_or((img.width(), img.height()));
+    let spec = a.map.spec(w, h)?;
+    let fr: Vec<DynamicImage> = if let Some(b_path) = &a.morph {
+        if a.lambdas.is_some() {
+            return Err(usage("a morph takes --frames N, not --lambdas"));
+        }
+        if a.anchors.from.is_some() || a.anchors.pairs.is_some() {
+            return Err(usage(
+                "a morph uses --landmarks and --morph-landmarks, not --from/--to/--pairs",
+            ));
+        }
+        let n = a.frames.unwrap_or(5);
+        if n < 2 {
+            return Err(usage("--frames must be at least 2"));
+        }
+        let (Some(la), Some(lb)) = (&a.landmarks, &a.morph_landmarks) else {
+            return Err(usage(
+                "a morph needs --landmarks LA and --morph-landmarks LB",
+            ));
+        };
+        let b = load_image(b_path)?;
+        let (la, lb) = (read_shape(la)?, read_shape(lb)?);
+        let pair = MorphPair {
+            a: &img,
+            la: &la,
+            b: &b,
+            lb: &lb,
+        };
+        // Closed lips and covered irises coincide in many schemes: merge them.
+        let merge = a.map.merge_distance.max(0.5);
+        (0..n)
+            .map(|k| {
+                let t = k as f64 / (n - 1) as f64;
+                morph(&pair, t, &spec.model, w, h, &spec.opts, merge)
+                    .with_context(|| format!("morph frame {k} (t = {t})"))
+            })
+            .collect::<Result<_>>()?
+    } else {
+        let sweep = match (&a.lambdas, a.frames) {
+            (Some(l), None) => Sweep::Lambdas(l.clone()),
+            (None, Some(n)) => Sweep::Frames(n),
+            _ => return Err(usage("give --lambdas L,L,... or --frames N")),
+        };
+        if let Sweep::Frames(n) = sweep {
+            if n < 2 {
+                return Err(usage("--frames must be at least 2"));
+            }
+        }
+        let anchors = a.anchors.read()?;
+        frames(&img, &anchors, &spec, &sweep)?
+    };
+    let dir = a
+        .frames_dir
+        .clone()
+        .unwrap_or_else(|| frames_dir_for(&a.out));
+    let paths = write_frames(&dir, &fr)?;
+    // Shown over the background: GIF transparency is all or nothing.
+    let shown: Vec<DynamicImage> = fr
+        .iter()
+        .map(|f| flatten(f, a.background).map(|i| DynamicImage::ImageRgba8(i.to_rgba8())))
+        .collect::<Result<_, _>>()?;
+    write_animation(&a.out, &shown, a.delay)?;
+    println!(
+        "{} ({} frames in {})",
+        a.out.display(),
+        paths.len(),
+        dir.display()
+    );
+    Ok(Outcome::Ok)
 }

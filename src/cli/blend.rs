@@ -1,13 +1,56 @@
-//! `facenorm blend` (being written).
+//! `facenorm blend`: superimpose aligned images.
 
-use super::Outcome;
+use super::args::background;
+use super::warp::{load_image, not_an_input, save_image};
+use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
+use facenorm::composite::Background;
+use std::path::{Path, PathBuf};
 
-/// Not yet implemented.
+/// Superimpose already aligned images, like Galton's multiple exposure.
+///
+/// Each pixel is the weighted mean over the images that cover it
+/// (alpha = coverage, as `align` and `warp` write them):
+/// Σ w·α·v / Σ w·α, with alpha Σ w·α / Σ w. All images must have one size.
 #[derive(Args, Debug)]
-pub struct BlendArgs {}
+pub struct BlendArgs {
+    /// The images (two or more).
+    #[arg(num_args = 2.., required = true)]
+    images: Vec<PathBuf>,
+    /// Weights, one per image [default: equal].
+    #[arg(long, value_name = "W,W,...", value_delimiter = ',')]
+    weights: Option<Vec<f64>>,
+    /// Background under uncovered pixels for JPEG output.
+    #[arg(long, value_name = "COLOUR", value_parser = background, default_value = "white")]
+    background: Background,
+    /// JPEG quality.
+    #[arg(long, default_value = "92", value_parser = clap::value_parser!(u8).range(1..=100))]
+    quality: u8,
+    /// Output image (.png keeps alpha; .jpg is flattened).
+    #[arg(long)]
+    out: PathBuf,
+}
 
-pub fn run(_a: BlendArgs) -> Result<Outcome> {
-    anyhow::bail!("facenorm blend is not implemented yet")
+pub fn run(a: BlendArgs) -> Result<Outcome> {
+    let inputs: Vec<&Path> = a.images.iter().map(|p| p.as_path()).collect();
+    not_an_input(&a.out, &inputs)?;
+    if let Some(w) = &a.weights {
+        if w.len() != a.images.len() {
+            return Err(usage(format!(
+                "--weights has {} values for {} images",
+                w.len(),
+                a.images.len()
+            )));
+        }
+    }
+    let imgs = a
+        .images
+        .iter()
+        .map(|p| load_image(p))
+        .collect::<Result<Vec<_>>>()?;
+    let out = facenorm::tools::blend(&imgs, a.weights.as_deref())?;
+    save_image(&a.out, &out, a.background, a.quality)?;
+    println!("{}", a.out.display());
+    Ok(Outcome::Ok)
 }
