@@ -1,13 +1,13 @@
 //! `facenorm align` and `facenorm run`: the pipeline over a batch.
 
-use super::args::{background, size, KernelArg, KernelArgs};
+use super::args::{background, size, DirectionArg, KernelArg, KernelArgs, SamplingArg};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use facenorm::composite::Background;
 use facenorm::pipeline::{self, AlignedFormat, Exif, Job, LoadOptions, TemplateSpec};
 use facenorm::transform::{Model, Units};
-use facenorm::warp::{Direction, Sampling, WarpOptions};
+use facenorm::warp::WarpOptions;
 use std::path::PathBuf;
 
 /// Alignment modes.
@@ -23,30 +23,21 @@ pub enum ModeArg {
     Rbf,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum SamplingArg {
-    Nearest,
-    Bilinear,
-    Bicubic,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum DirectionArg {
-    /// Each output pixel samples the source (default).
-    Backward,
-    /// Source pixels are splatted into the output.
-    Forward,
-}
-
+/// Format of aligned images.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum FormatArg {
+    /// PNG, alpha = coverage.
     Png,
+    /// JPEG, no alpha.
     Jpg,
 }
 
+/// EXIF orientation handling.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ExifArg {
+    /// Rotate as the tag says (what a viewer shows).
     Apply,
+    /// Use the stored pixels.
     Ignore,
 }
 
@@ -189,16 +180,9 @@ fn job(
         size: a.size,
         points: a.points.clone(),
         model,
-        direction: match a.direction {
-            DirectionArg::Backward => Direction::Backward,
-            DirectionArg::Forward => Direction::Forward,
-        },
+        direction: a.direction.into(),
         warp: WarpOptions {
-            sampling: match a.sampling {
-                SamplingArg::Nearest => Sampling::Nearest,
-                SamplingArg::Bilinear => Sampling::Bilinear,
-                SamplingArg::Bicubic => Sampling::Bicubic,
-            },
+            sampling: a.sampling.into(),
             max_map_error: a.max_map_error,
         },
         merge_distance: a.merge_distance,

@@ -154,3 +154,42 @@ pub fn background(s: &str) -> Result<Background, String> {
         }
     }
 }
+
+/// Sampling of the source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    /// Nearest pixel.
+    Nearest,
+    /// Bilinear.
+    Bilinear,
+    /// Bicubic (Catmull-Rom).
+    Bicubic,
+}
+
+/// Mapping direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DirectionArg {
+    /// Fit DST → SRC and sample the source at every output pixel (default).
+    Backward,
+    /// Fit SRC → DST and splat the source pixels (the paper's Figures 6, 7).
+    Forward,
+}
+
+impl From<SamplingArg> for facenorm::warp::Sampling {
+    fn from(s: SamplingArg) -> Self {
+        match s {
+            SamplingArg::Nearest => Self::Nearest,
+            SamplingArg::Bilinear => Self::Bilinear,
+            SamplingArg::Bicubic => Self::Bicubic,
+        }
+    }
+}
+
+impl From<DirectionArg> for facenorm::warp::Direction {
+    fn from(d: DirectionArg) -> Self {
+        match d {
+            DirectionArg::Backward => Self::Backward,
+            DirectionArg::Forward => Self::Forward,
+        }
+    }
+}

@@ -2,15 +2,15 @@
 //! Also holds the anchor and map options that `animate`, `grid` and
 //! `overlay` share.
 
-use super::args::{background, size, KernelArg, KernelArgs, UnitsArg};
+use super::args::{background, size, DirectionArg, KernelArg, KernelArgs, SamplingArg, UnitsArg};
 use super::{usage, Outcome};
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use facenorm::composite::Background;
 use facenorm::pipeline::image_io::{load, save, LoadOptions};
 use facenorm::tools::{flatten, warp_image, Anchors, WarpSpec};
 use facenorm::transform::Units;
-use facenorm::warp::{Direction, Sampling, WarpOptions};
+use facenorm::warp::WarpOptions;
 use image::DynamicImage;
 use std::path::{Path, PathBuf};
 
@@ -39,26 +39,6 @@ impl AnchorArgs {
             )),
         }
     }
-}
-
-/// Sampling of the source.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum SamplingArg {
-    /// Nearest pixel.
-    Nearest,
-    /// Bilinear.
-    Bilinear,
-    /// Bicubic (Catmull-Rom).
-    Bicubic,
-}
-
-/// Mapping direction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum DirectionArg {
-    /// Fit DST → SRC and sample the source at every output pixel (default).
-    Backward,
-    /// Fit SRC → DST and splat the source pixels (the paper's Figures 6, 7).
-    Forward,
 }
 
 /// The map and how it is applied.
@@ -105,16 +85,9 @@ impl MapOptions {
         let model = self.params.model(self.kernel, units)?;
         Ok(WarpSpec {
             model,
-            direction: match self.direction {
-                DirectionArg::Backward => Direction::Backward,
-                DirectionArg::Forward => Direction::Forward,
-            },
+            direction: self.direction.into(),
             opts: WarpOptions {
-                sampling: match self.sampling {
-                    SamplingArg::Nearest => Sampling::Nearest,
-                    SamplingArg::Bilinear => Sampling::Bilinear,
-                    SamplingArg::Bicubic => Sampling::Bicubic,
-                },
+                sampling: self.sampling.into(),
                 max_map_error: self.max_map_error,
             },
             size: Some((w, h)),
