@@ -43,13 +43,13 @@ pub const RCOND_WARN: f64 = 1e-10;
 /// (a mouth put on the chin) scores far higher.
 pub const OUTLIER_Z: f64 = 5.0;
 
-/// Robust z-scores of each shape's Procrustes residual: the rms distance
+/// Outlier scores of each shape's Procrustes residual: the rms distance
 /// between the shape, normalised and aligned by a least-squares similarity,
 /// and the generalised-Procrustes mean of all `shapes`;
 /// `z = 0.6745 (r − median) / MAD`. `None` for shapes that could not be
 /// measured, and for every shape when fewer than 5 share the point count
 /// of the first or the residuals do not vary.
-pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
+pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<OutlierScore>> {
     let mut out = vec![None; shapes.len()];
     let Some(n) = shapes.first().map(|s| s.len()) else {
         return out;
@@ -102,9 +102,30 @@ pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
         return out;
     }
     for (i, r) in res {
-        out[i] = Some(0.6745 * (r - med) / mad);
+        out[i] = Some(OutlierScore { z: 0.6745 * (r - med) / mad, ratio: if med > 0.0 { r / med } else { f64::INFINITY } });
     }
     out
+}
+
+/// How far one face's Procrustes residual stands out from the set's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutlierScore {
+    /// Robust z-score, `0.6745 (r − median) / MAD`.
+    pub z: f64,
+    /// The residual over the median residual.
+    pub ratio: f64,
+}
+
+/// A residual must also be this many times the median to count as an
+/// outlier, so that a set of near-identical faces (a tiny MAD) does not
+/// flag ordinary variation.
+pub const OUTLIER_RATIO: f64 = 2.0;
+
+impl OutlierScore {
+    /// Both criteria: `z >` [`OUTLIER_Z`] and `ratio >` [`OUTLIER_RATIO`].
+    pub fn is_outlier(&self) -> bool {
+        self.z > OUTLIER_Z && self.ratio > OUTLIER_RATIO
+    }
 }
 
 /// The fraction of the `w × h` canvas where the map folds (its Jacobian
@@ -170,8 +191,8 @@ mod tests {
         bad.points[5] = Point::new(5.0, 30.0);
         shapes.push(bad);
         let z = outlier_scores(&shapes);
-        assert!(z[12].unwrap() > OUTLIER_Z, "{z:?}");
-        assert!(z[..12].iter().all(|v| v.unwrap() < OUTLIER_Z), "{z:?}");
+        assert!(z[12].unwrap().is_outlier(), "{z:?}");
+        assert!(z[..12].iter().all(|v| !v.unwrap().is_outlier()), "{z:?}");
     }
 
     #[test]

@@ -610,9 +610,11 @@ pub fn run(job: &Job) -> Result<Summary> {
         if finished.contains(&face.name) {
             continue;
         }
-        let note = z.filter(|z| *z > checks::OUTLIER_Z).map(|z| {
+        let note = z.filter(|z| z.is_outlier()).map(|z| {
             format!(
-                "outlier: Procrustes residual robust z = {z:.1} > {}; {}",
+                "outlier: Procrustes residual {:.1}x the median, robust z = {:.1} > {}; {}",
+                z.ratio,
+                z.z,
                 checks::OUTLIER_Z,
                 if job.keep_outliers {
                     "kept (--keep-outliers)"
