@@ -27,6 +27,10 @@ fn collapse(t: &Transform) -> Result<Affine2> {
         Transform::Rbf(_) => Err(Error::Invalid(
             "radial-basis maps have no closed-form inverse; invert points with invert_point".into(),
         )),
+        Transform::PiecewiseAffine(_) => Err(Error::Invalid(
+            "piecewise-affine maps are inverted piece by piece; invert points with invert_point"
+                .into(),
+        )),
         Transform::Compose(ts) => {
             let mut acc = Affine2::identity();
             for t in ts {
@@ -45,6 +49,7 @@ fn collapse(t: &Transform) -> Result<Affine2> {
 ///   is halved until the residual drops. Converges when the residual is at
 ///   most [`NEWTON_TOL`] px, else [`Error::NotConverged`] after
 ///   [`NEWTON_MAX_ITER`] iterations or where the Jacobian is singular.
+/// - Piecewise-affine: exact, piece by piece ([`super::PiecewiseAffine::invert_point`]).
 /// - Composition: each map inverted in turn, from the last back to the first.
 ///
 /// Where the map folds, Newton finds one of the preimages, the one nearest
@@ -59,6 +64,7 @@ pub fn invert_point(t: &Transform, q: Point) -> Result<Point> {
     match t {
         Transform::Affine(a) => Ok(a.inverse()?.apply(q)),
         Transform::Rbf(r) => newton(r, q),
+        Transform::PiecewiseAffine(m) => m.invert_point(q),
         Transform::Compose(ts) => ts.iter().rev().try_fold(q, |q, t| invert_point(t, q)),
     }
 }

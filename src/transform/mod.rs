@@ -8,10 +8,12 @@
 pub mod affine;
 pub mod inverse;
 pub mod kernel;
+pub mod piecewise;
 pub mod rbf;
 
 pub use affine::Affine2;
 pub use kernel::Kernel;
+pub use piecewise::PiecewiseAffine;
 pub use rbf::{
     merge_coincident, FitReport, Merged, PerAnchor, RbfMap, RbfParams, Units, RCOND_MIN,
 };
@@ -30,6 +32,9 @@ pub enum Model {
     Affine,
     /// Affine part plus radial terms, with the given kernel and parameters.
     Rbf(RbfParams),
+    /// One affine map per triangle of the Delaunay triangulation of the
+    /// domain points, continued outside their hull (see [`piecewise`]).
+    PiecewiseAffine,
 }
 
 /// A fitted map of the plane.
@@ -39,6 +44,8 @@ pub enum Transform {
     Affine(Affine2),
     /// A radial-basis map.
     Rbf(RbfMap),
+    /// A piecewise-affine map over a triangulation (boxed: it is large).
+    PiecewiseAffine(Box<PiecewiseAffine>),
     /// `Compose(vec![a, b])` applies `a` first, then `b`.
     Compose(Vec<Transform>),
 }
@@ -49,6 +56,7 @@ impl Transform {
         match self {
             Transform::Affine(a) => a.apply(p),
             Transform::Rbf(r) => r.apply(p),
+            Transform::PiecewiseAffine(m) => m.apply(p),
             Transform::Compose(ts) => ts.iter().fold(p, |q, t| t.apply(q)),
         }
     }
@@ -58,6 +66,7 @@ impl Transform {
         match self {
             Transform::Affine(a) => a.linear(),
             Transform::Rbf(r) => r.jacobian(p),
+            Transform::PiecewiseAffine(m) => m.jacobian(p),
             Transform::Compose(ts) => {
                 let mut q = p;
                 let mut j = Matrix2::identity();
@@ -84,14 +93,14 @@ impl Transform {
     }
 
     /// The inverse map, where it has a closed form (affine maps and
-    /// compositions of them). Radial maps are inverted point by point with
-    /// [`Transform::invert_point`].
+    /// compositions of them). Radial and piecewise-affine maps are inverted
+    /// point by point with [`Transform::invert_point`].
     pub fn inverse(&self) -> Result<Transform> {
         inverse::inverse(self)
     }
 
     /// Finds `p` with `T(p) = q` by damped Newton iteration (exact for affine
-    /// maps). Returns [`crate::Error::NotConverged`] where it does not converge.
+    /// and piecewise-affine maps). Returns [`crate::Error::NotConverged`] where it does not converge.
     pub fn invert_point(&self, q: Point) -> Result<Point> {
         inverse::invert_point(self, q)
     }
@@ -111,5 +120,8 @@ pub fn fit(model: &Model, src: &[Point], dst: &[Point]) -> Result<Transform> {
         Model::Similarity => Affine2::fit_similarity(src, dst).map(Transform::Affine),
         Model::Affine => Affine2::fit_affine(src, dst).map(Transform::Affine),
         Model::Rbf(params) => RbfMap::fit(src, dst, params).map(Transform::Rbf),
+        Model::PiecewiseAffine => {
+            PiecewiseAffine::fit(src, dst).map(|m| Transform::PiecewiseAffine(Box::new(m)))
+        }
     }
 }

@@ -186,6 +186,7 @@ fn aff_apply(m: &Aff, x: f64, y: f64) -> [f64; 2] {
 enum Step {
     Affine(Aff),
     Rbf(RbfEval),
+    Piecewise(Box<crate::transform::PiecewiseAffine>),
 }
 
 /// The exact map: a chain of steps with consecutive affine steps folded.
@@ -217,6 +218,7 @@ impl Exact {
                 }
             }
             Transform::Rbf(r) => steps.push(Step::Rbf(RbfEval::new(r)?)),
+            Transform::PiecewiseAffine(m) => steps.push(Step::Piecewise(m.clone())),
             Transform::Compose(ts) => {
                 for t in ts {
                     Self::push(t, steps)?;
@@ -242,6 +244,7 @@ impl Exact {
             p = match s {
                 Step::Affine(m) => aff_apply(m, p[0], p[1]),
                 Step::Rbf(r) => r.eval(p[0], p[1]),
+                Step::Piecewise(m) => m.eval(p[0], p[1]),
             };
         }
         p
@@ -350,7 +353,8 @@ impl MapField {
         let mut stats = FieldStats::default();
         let kind = if let Some(m) = exact.as_affine() {
             Kind::Affine(m)
-        } else if bound == 0.0 {
+        } else if bound == 0.0 || exact.steps.iter().any(|s| matches!(s, Step::Piecewise(_))) {
+            // Piecewise-affine maps have kinks a smooth grid cannot follow.
             Kind::Exact
         } else {
             let roots_x = w.div_ceil(ROOT_TILE);
