@@ -1,13 +1,140 @@
-//! `facenorm compare` (being written).
+//! `facenorm compare`: align a set under several modes and report numbers,
+//! composites and an HTML page.
 
-use super::Outcome;
+use super::args::{background, size};
+use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
+use facenorm::compare::{self, CompareJob, HeldOut, DEFAULT_MODES};
+use facenorm::composite::Background;
+use facenorm::pipeline::{LoadOptions, TemplateSpec};
+use facenorm::warp::WarpOptions;
+use std::path::PathBuf;
 
-/// Not yet implemented.
+/// Compare alignment modes on one set of faces. Writes OUT/summary.csv (one
+/// row per mode), OUT/per_image.csv (one row per face and mode), the
+/// composites under OUT/composites/, plots under OUT/plots/, thumbnails of
+/// the worst faces under OUT/thumbs/, and OUT/index.html, a self-contained
+/// page (opens from disk, fetches nothing).
 #[derive(Args, Debug)]
-pub struct CompareArgs {}
+pub struct CompareArgs {
+    /// Landmarks: a CSV, a .tem/.pts file, or a folder of .tem/.pts beside images.
+    #[arg(long, value_name = "CSV|DIR")]
+    pub landmarks: PathBuf,
+    /// Folder the CSV's image names are relative to [default: the CSV's folder].
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Template: built-in (frl189, ibug68, fpp106, arcface), a file, or `mean`.
+    #[arg(long, value_name = "NAME|FILE|mean", default_value = "mean")]
+    pub template: String,
+    /// Output canvas [default: the template's canvas].
+    #[arg(long, value_name = "WxH", value_parser = size)]
+    pub size: Option<(u32, u32)>,
+    /// Points of the modes that name no point set of their own.
+    #[arg(long, value_name = "SET", default_value = "all")]
+    pub points: String,
+    /// Modes, comma-separated: FAMILY[:OPTION...], FAMILY one of similarity,
+    /// affine, tps, rbf, piecewise-affine; OPTION a point set (eyes, 0-9), a
+    /// kernel (gaussian, multiquadric, ...) or lambda=, sigma=, alpha=, c=, units=raw.
+    #[arg(long, value_name = "LIST", default_value = DEFAULT_MODES)]
+    pub modes: String,
+    /// Held-out error from a named split: fit on SET, measure the other landmarks.
+    #[arg(long, value_name = "SET", conflicts_with = "folds")]
+    pub split: Option<String>,
+    /// Held-out error from K folds over the landmarks [default: 5].
+    #[arg(long, value_name = "K")]
+    pub folds: Option<usize>,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
+    #[arg(long, value_name = "PX", default_value = "0.01")]
+    pub max_map_error: f64,
+    /// Radial-basis anchors closer than this (canvas px) are merged, targets averaged.
+    #[arg(long, value_name = "PX", default_value = "0.5")]
+    pub merge_distance: f64,
+    /// Background of composite pixels nothing covers.
+    #[arg(long, value_parser = background, default_value = "mean")]
+    pub background: Background,
+    /// Thumbnails per mode of the faces with the largest held-out error.
+    #[arg(long, value_name = "N", default_value = "3")]
+    pub worst: usize,
+    /// Thumbnail width, px.
+    #[arg(long, value_name = "PX", default_value = "240")]
+    pub thumb_width: u32,
+    /// Node spacing (canvas px) of the bending-energy and folding measures.
+    #[arg(long, value_name = "PX", default_value = "8")]
+    pub smooth_step: f64,
+}
 
-pub fn run(_a: CompareArgs, _progress: bool) -> Result<Outcome> {
-    anyhow::bail!("facenorm compare is not implemented yet")
+pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
+    if !(a.max_map_error >= 0.0 && a.max_map_error.is_finite()) {
+        return Err(usage("--max-map-error must be a number ≥ 0"));
+    }
+    if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
+        return Err(usage("--merge-distance must be a number ≥ 0"));
+    }
+    if a.thumb_width == 0 {
+        return Err(usage("--thumb-width must be at least 1"));
+    }
+    let modes = compare::parse_modes(&a.modes).map_err(|e| usage(e.to_string()))?;
+    let held_out = match (a.split, a.folds) {
+        (Some(s), _) => HeldOut::Split(s),
+        (None, k) => HeldOut::Folds(k.unwrap_or(5)),
+    };
+    let job = CompareJob {
+        landmarks: a.landmarks,
+        images: a.images,
+        template: TemplateSpec::parse(&a.template),
+        size: a.size,
+        points: a.points,
+        modes,
+        held_out,
+        warp: WarpOptions {
+            max_map_error: a.max_map_error,
+            ..WarpOptions::default()
+        },
+        merge_distance: a.merge_distance,
+        background: a.background,
+        load: LoadOptions::default(),
+        out: a.out,
+        worst: a.worst,
+        thumb_width: a.thumb_width,
+        smooth_step: a.smooth_step,
+        progress,
+    };
+    let s = compare::run(&job).map_err(|e| match e {
+        facenorm::Error::Invalid(m) => usage(m),
+        e => e.into(),
+    })?;
+    for n in &s.notes {
+        eprintln!("note: {n}");
+    }
+    let mut failed = 0;
+    for r in s.rows.iter().filter(|r| !r.error.is_empty()) {
+        failed += 1;
+        eprintln!(
+            "failed: {} ({}): {}",
+            r.image, s.modes[r.mode].mode.label, r.error
+        );
+    }
+    for m in &s.modes {
+        println!(
+            "{:<28} held-out {:>7.2} px  sharpness {:>6.3}  spread {:>6.2} px  {:>6.1} ms/face  ({} ok)",
+            m.mode.label,
+            m.heldout_mean,
+            m.sharpness.gradient,
+            m.spread_mean,
+            m.time_ms_mean,
+            m.ok
+        );
+    }
+    eprintln!("wrote {}", job.out.join("index.html").display());
+    Ok(if failed == 0 {
+        Outcome::Ok
+    } else if s.modes.iter().any(|m| m.ok > 0) {
+        Outcome::Partial
+    } else {
+        Outcome::Failed
+    })
 }

@@ -1,0 +1,693 @@
+//! The files of a comparison: `summary.csv`, `per_image.csv`, SVG plots
+//! (plotters), difference images and a self-contained `index.html` (every
+//! image and plot inlined as a data URI, no script or style from outside).
+
+use super::{thumbs, CompareJob, CompareSummary, HeldOut};
+use crate::error::{Error, Result};
+use crate::fsutil::write_atomic;
+use crate::pipeline::image_io;
+use image::DynamicImage;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Writes every report file under `job.out`; returns the paths written.
+/// `composites` are the 8-bit composites, in the modes' order.
+pub fn write_all(
+    job: &CompareJob,
+    s: &CompareSummary,
+    composites: &[DynamicImage],
+) -> Result<Vec<PathBuf>> {
+    let out = &job.out;
+    let mut written = Vec::new();
+    let p = out.join("summary.csv");
+    write_atomic(&p, summary_csv(s)?.as_bytes())?;
+    written.push(p);
+    let p = out.join("per_image.csv");
+    write_atomic(&p, per_image_csv(s)?.as_bytes())?;
+    written.push(p);
+    let heldout = heldout_svg(s)?;
+    let p = out.join("plots").join("heldout.svg");
+    write_atomic(&p, heldout.as_bytes())?;
+    written.push(p);
+    let spread = spread_svg(s)?;
+    let p = out.join("plots").join("spread.svg");
+    write_atomic(&p, spread.as_bytes())?;
+    written.push(p);
+    let (a, b) = default_pair(s);
+    let diff = thumbs::difference(&composites[a], &composites[b])?;
+    let diff_path = out.join(format!(
+        "diff_{}_vs_{}.png",
+        s.modes[a].mode.slug(),
+        s.modes[b].mode.slug()
+    ));
+    let diff = DynamicImage::ImageRgb8(diff);
+    image_io::save(&diff_path, &diff, 92)?;
+    written.push(diff_path);
+    let html = html(job, s, composites, &diff, (a, b), &heldout, &spread)?;
+    let p = out.join("index.html");
+    write_atomic(&p, html.as_bytes())?;
+    written.push(p);
+    Ok(written)
+}
+
+/// The pair shown by default in the difference image: the first mode
+/// against the first thin-plate mode (else the last mode).
+fn default_pair(s: &CompareSummary) -> (usize, usize) {
+    let n = s.modes.len();
+    let b = s
+        .modes
+        .iter()
+        .position(|m| m.mode.label.starts_with("tps"))
+        .filter(|&i| i != 0)
+        .unwrap_or(n - 1);
+    (0, b)
+}
+
+fn num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.6}")
+    } else {
+        String::new()
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(num).unwrap_or_default()
+}
+
+fn csv_err(e: impl std::fmt::Display) -> Error {
+    Error::Invalid(format!("writing CSV: {e}"))
+}
+
+/// `summary.csv`: one row per mode.
+pub fn summary_csv(s: &CompareSummary) -> Result<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "mode",
+        "description",
+        "images_ok",
+        "images_failed",
+        "heldout_rms_mean_px",
+        "heldout_rms_median_px",
+        "sharpness_gradient_mean",
+        "sharpness_laplacian_var",
+        "spread_mean_px",
+        "bending_energy_mean",
+        "folded_fraction_mean",
+        "time_ms_per_image",
+    ])
+    .map_err(csv_err)?;
+    for m in &s.modes {
+        w.write_record([
+            m.mode.label.clone(),
+            m.mode.describe(),
+            m.ok.to_string(),
+            m.failed.to_string(),
+            num(m.heldout_mean),
+            num(m.heldout_median),
+            num(m.sharpness.gradient),
+            num(m.sharpness.laplacian_var),
+            num(m.spread_mean),
+            num(m.bending_mean),
+            num(m.folded_mean),
+            num(m.time_ms_mean),
+        ])
+        .map_err(csv_err)?;
+    }
+    String::from_utf8(w.into_inner().map_err(csv_err)?).map_err(csv_err)
+}
+
+/// `per_image.csv`: one row per image and mode; failed measures are empty
+/// and `error` says why.
+pub fn per_image_csv(s: &CompareSummary) -> Result<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "image",
+        "mode",
+        "heldout_rms_px",
+        "heldout_points",
+        "worst_fold",
+        "heldout_lost",
+        "carry_lost",
+        "align_rms_px",
+        "all_rms_px",
+        "bending_energy",
+        "folded_fraction",
+        "time_ms",
+        "error",
+    ])
+    .map_err(csv_err)?;
+    for r in &s.rows {
+        w.write_record([
+            r.image.clone(),
+            s.modes[r.mode].mode.label.clone(),
+            opt(r.heldout_rms),
+            r.heldout_points.to_string(),
+            r.worst_fold.to_string(),
+            r.heldout_lost.to_string(),
+            r.carry_lost.to_string(),
+            opt(r.align_rms),
+            opt(r.all_rms),
+            opt(r.bending),
+            opt(r.folded),
+            opt(r.time_ms),
+            r.error.clone(),
+        ])
+        .map_err(csv_err)?;
+    }
+    String::from_utf8(w.into_inner().map_err(csv_err)?).map_err(csv_err)
+}
+
+fn plot_err(e: impl std::fmt::Display) -> Error {
+    Error::Invalid(format!("drawing a plot: {e}"))
+}
+
+/// Colours of the modes in the plots (Tableau 10).
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn quartiles(v: &mut [f64]) -> [f64; 5] {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        let x = p * (v.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x - x.floor());
+        if i + 1 < v.len() {
+            v[i] * (1.0 - f) + v[i + 1] * f
+        } else {
+            v[i]
+        }
+    };
+    [v[0], q(0.25), q(0.5), q(0.75), v[v.len() - 1]]
+}
+
+/// Box and strip plot of the per-image held-out error per mode (SVG).
+pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
+    let nm = s.modes.len();
+    let per: Vec<Vec<f64>> = (0..nm)
+        .map(|m| {
+            s.rows
+                .iter()
+                .filter(|r| r.mode == m)
+                .filter_map(|r| r.heldout_rms)
+                .filter(|v| v.is_finite())
+                .collect()
+        })
+        .collect();
+    let ymax = per
+        .iter()
+        .flatten()
+        .copied()
+        .fold(0.0f64, f64::max)
+        .max(1e-6)
+        * 1.08;
+    let width = (170 * nm as u32 + 120).max(700);
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (width, 460)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .margin_bottom(44)
+            .x_label_area_size(10)
+            .y_label_area_size(64)
+            .caption(
+                "Held-out landmark error per image (canvas px)",
+                ("sans-serif", 18),
+            )
+            .build_cartesian_2d(-0.5f64..nm as f64 - 0.5, 0f64..ymax)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_desc("rms error of held-out points (px)")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(plot_err)?;
+        for (m, vals) in per.iter().enumerate() {
+            let c = PALETTE[m % PALETTE.len()];
+            let x = m as f64;
+            if !vals.is_empty() {
+                let mut v = vals.clone();
+                let [lo, q1, med, q3, hi] = quartiles(&mut v);
+                let iqr = q3 - q1;
+                let wlo = v
+                    .iter()
+                    .copied()
+                    .find(|&y| y >= q1 - 1.5 * iqr)
+                    .unwrap_or(lo);
+                let whi = v
+                    .iter()
+                    .rev()
+                    .copied()
+                    .find(|&y| y <= q3 + 1.5 * iqr)
+                    .unwrap_or(hi);
+                chart
+                    .draw_series([Rectangle::new(
+                        [(x - 0.3, q1), (x + 0.3, q3)],
+                        c.mix(0.18).filled(),
+                    )])
+                    .map_err(plot_err)?;
+                chart
+                    .draw_series([Rectangle::new(
+                        [(x - 0.3, q1), (x + 0.3, q3)],
+                        c.stroke_width(2),
+                    )])
+                    .map_err(plot_err)?;
+                let lines = [
+                    vec![(x - 0.3, med), (x + 0.3, med)],
+                    vec![(x, q3), (x, whi)],
+                    vec![(x, q1), (x, wlo)],
+                    vec![(x - 0.12, whi), (x + 0.12, whi)],
+                    vec![(x - 0.12, wlo), (x + 0.12, wlo)],
+                ];
+                for (k, l) in lines.into_iter().enumerate() {
+                    let w = if k == 0 { 3 } else { 1 };
+                    chart
+                        .draw_series([PathElement::new(l, c.stroke_width(w))])
+                        .map_err(plot_err)?;
+                }
+            }
+            // The strip: every image, jittered deterministically (golden ratio).
+            chart
+                .draw_series(vals.iter().enumerate().map(|(k, &y)| {
+                    let j = ((k as f64 * 0.618_034).fract() - 0.5) * 0.5;
+                    Circle::new((x + j, y), 2, c.mix(0.65).filled())
+                }))
+                .map_err(plot_err)?;
+        }
+        // Mode names under the axis, in pixel coordinates of the root.
+        let style = ("sans-serif", 13).into_font().color(&BLACK).pos(
+            plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            ),
+        );
+        for m in 0..nm {
+            let (px, py) = chart.backend_coord(&(m as f64, 0.0));
+            root.draw(&Text::new(
+                s.modes[m].mode.label.clone(),
+                (px, py + 8),
+                style.clone(),
+            ))
+            .map_err(plot_err)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    Ok(buf)
+}
+
+/// Small multiples of the template, one per mode: a circle at each
+/// landmark whose radius is its spread across images, at the canvas scale (SVG).
+pub fn spread_svg(s: &CompareSummary) -> Result<String> {
+    let nm = s.modes.len();
+    let cols = nm.min(3);
+    let rows = nm.div_ceil(cols);
+    let t = &s.template;
+    let (w, h) = (t.width as f64, t.height as f64);
+    let pw = 330u32;
+    let ph = ((pw as f64 - 20.0) * h / w + 44.0).round() as u32;
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (pw * cols as u32, ph * rows as u32))
+            .into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let panels = root.split_evenly((rows, cols));
+        for (m, area) in panels.iter().enumerate().take(nm) {
+            let ms = &s.modes[m];
+            let c = PALETTE[m % PALETTE.len()];
+            let mut chart = ChartBuilder::on(area)
+                .margin(10)
+                .caption(
+                    format!("{}: mean {:.2} px", ms.mode.label, ms.spread_mean),
+                    ("sans-serif", 14),
+                )
+                .build_cartesian_2d(0f64..w, h..0f64)
+                .map_err(plot_err)?;
+            chart
+                .plotting_area()
+                .fill(&RGBColor(246, 246, 246))
+                .map_err(plot_err)?;
+            let (x0, _) = chart.backend_coord(&(0.0, 0.0));
+            let (x1, _) = chart.backend_coord(&(w, 0.0));
+            let k = (x1 - x0) as f64 / w;
+            chart
+                .draw_series(t.shape.points.iter().zip(&ms.spread).map(|(p, &sd)| {
+                    let r = (sd * k).round().max(1.0) as i32;
+                    Circle::new((p.x, p.y), r, c.mix(0.35).filled())
+                }))
+                .map_err(plot_err)?;
+            chart
+                .draw_series(
+                    t.shape
+                        .points
+                        .iter()
+                        .map(|p| Circle::new((p.x, p.y), 1, BLACK.filled())),
+                )
+                .map_err(plot_err)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    Ok(buf)
+}
+
+const B64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+
+/// Standard base64 with padding.
+pub fn base64(data: &[u8]) -> String {
+    let mut s = String::with_capacity(data.len().div_ceil(3) * 4);
+    for c in data.chunks(3) {
+        let b = [c[0], *c.get(1).unwrap_or(&0), *c.get(2).unwrap_or(&0)];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        for k in 0..4 {
+            if k <= c.len() {
+                s.push(B64[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+fn png_uri(img: &DynamicImage) -> Result<String> {
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png)
+        .map_err(|e| Error::Invalid(format!("encoding a PNG for the report: {e}")))?;
+    Ok(format!("data:image/png;base64,{}", base64(buf.get_ref())))
+}
+
+fn file_uri(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    Ok(format!("data:image/png;base64,{}", base64(&bytes)))
+}
+
+fn svg_uri(svg: &str) -> String {
+    format!("data:image/svg+xml;base64,{}", base64(svg.as_bytes()))
+}
+
+/// Escapes text for HTML.
+pub fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn fmt(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "–".into()
+    }
+}
+
+const CSS: &str = r#"
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:24px auto;max-width:1320px;color:#222;line-height:1.45;padding:0 16px}
+h1{font-size:26px;margin-bottom:4px}h2{font-size:20px;margin-top:34px;border-bottom:1px solid #ddd;padding-bottom:4px}
+.meta{color:#555;font-size:14px}.grid{display:flex;flex-wrap:wrap;gap:14px}
+figure{margin:0;background:#fafafa;border:1px solid #e2e2e2;border-radius:6px;padding:8px}
+figure img,figure canvas{display:block}figcaption{font-size:13px;max-width:300px;margin-top:6px}
+figcaption b{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:13px}
+.comp img{width:300px;height:auto}
+table{border-collapse:collapse;font-size:14px;margin-top:8px}th,td{border:1px solid #ddd;padding:5px 9px;text-align:right}
+th{background:#f3f3f3;font-weight:600}td.l,th.l{text-align:left}td.best{font-weight:700;background:#eef7ee}
+code{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:13px;background:#f3f3f3;padding:1px 4px;border-radius:3px}
+.worst{display:flex;gap:10px;align-items:flex-start;margin-bottom:14px}.worst h3{width:190px;font-size:14px;margin:4px 0;font-family:ui-monospace,Menlo,Consolas,monospace}
+.plot{max-width:100%;height:auto;border:1px solid #e2e2e2;border-radius:6px}
+select{font-size:14px;padding:2px 4px}.note{font-size:13px;color:#555;max-width:960px}
+.key span{display:inline-block;width:10px;height:10px;border-radius:5px;margin:0 4px 0 12px;vertical-align:middle}
+"#;
+
+#[allow(clippy::too_many_arguments)]
+fn html(
+    job: &CompareJob,
+    s: &CompareSummary,
+    composites: &[DynamicImage],
+    diff: &DynamicImage,
+    pair: (usize, usize),
+    heldout_svg: &str,
+    spread_svg: &str,
+) -> Result<String> {
+    let t = &s.template;
+    let mut h = String::new();
+    let w = |h: &mut String, s: &str| h.push_str(s);
+    w(
+        &mut h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n",
+    );
+    w(
+        &mut h,
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n",
+    );
+    w(&mut h, "<title>facenorm compare</title>\n<style>");
+    w(&mut h, CSS);
+    w(&mut h, "</style></head><body>\n");
+    let held = match &job.held_out {
+        HeldOut::Split(n) => format!(
+            "split <code>{}</code> → the other {} landmarks",
+            esc(n),
+            s.folds.first().map(|f| f.len()).unwrap_or(0)
+        ),
+        HeldOut::Folds(k) => format!(
+            "{k}-fold over {} landmarks (landmark <i>i</i> in fold <i>i</i> mod {k})",
+            s.folds.iter().map(|f| f.len()).sum::<usize>()
+        ),
+    };
+    let _ = writeln!(
+        h,
+        "<h1>Comparison of alignment modes</h1>\n<p class=\"meta\">{} faces from <code>{}</code> · template <code>{}</code> ({} points) on a {}×{} canvas · modes without their own point set align on <code>{}</code> · held-out error: {}.</p>",
+        s.faces,
+        esc(&job.landmarks.display().to_string()),
+        esc(&t.name),
+        t.shape.len(),
+        t.width,
+        t.height,
+        esc(&job.points),
+        held
+    );
+
+    // Composites.
+    w(&mut h, "<h2>Composites</h2>\n<p class=\"note\">Each mode's composite of every face, at the same scale (each image is shown at 300 px wide from its ");
+    let _ = writeln!(
+        h,
+        "{}×{} canvas).</p>\n<div class=\"grid comp\">",
+        t.width, t.height
+    );
+    for (m, (ms, img)) in s.modes.iter().zip(composites).enumerate() {
+        let _ = writeln!(
+        h,
+        "<figure><img id=\"comp{m}\" src=\"{}\" alt=\"composite {}\" width=\"{}\" height=\"{}\"><figcaption><b>{}</b><br>{}<br>{} faces</figcaption></figure>",
+            png_uri(img)?,
+            esc(&ms.mode.label),
+            img.width(),
+            img.height(),
+            esc(&ms.mode.label),
+            esc(&ms.mode.describe()),
+            ms.ok
+        );
+    }
+    w(&mut h, "</div>\n");
+
+    // Difference.
+    w(&mut h, "<h2>Difference between two modes</h2>\n<p class=\"note\">Luma of A minus luma of B, ×4: <span style=\"color:#d22\">red</span> where A is brighter, <span style=\"color:#22d\">blue</span> where B is, white where they agree. Pick any two modes.</p>\n<p>A <select id=\"da\">");
+    let options = |sel: usize| {
+        s.modes
+            .iter()
+            .enumerate()
+            .map(|(m, ms)| {
+                format!(
+                    "<option value=\"{m}\"{}>{}</option>",
+                    if m == sel { " selected" } else { "" },
+                    esc(&ms.mode.label)
+                )
+            })
+            .collect::<String>()
+    };
+    w(&mut h, &options(pair.0));
+    w(&mut h, "</select> B <select id=\"db\">");
+    w(&mut h, &options(pair.1));
+    w(&mut h, "</select></p>\n<div class=\"grid\">");
+    let _ = writeln!(
+        h,
+        "<figure><img id=\"diffimg\" class=\"compdiff\" src=\"{}\" alt=\"difference\" width=\"{}\" height=\"{}\" style=\"width:450px;height:auto\"><canvas id=\"diffcanvas\" width=\"{}\" height=\"{}\" style=\"width:450px;height:auto;display:none\"></canvas><figcaption id=\"diffcap\"><b>{}</b> − <b>{}</b></figcaption></figure></div>",
+        png_uri(diff)?,
+        diff.width(),
+        diff.height(),
+        diff.width(),
+        diff.height(),
+        esc(&s.modes[pair.0].mode.label),
+        esc(&s.modes[pair.1].mode.label)
+    );
+
+    // Summary table.
+    w(&mut h, "<h2>Summary</h2>\n<table id=\"summary\"><thead><tr><th class=\"l\">mode</th><th class=\"l\">parameters</th><th>faces</th><th>held-out rms, mean (px)</th><th>median (px)</th><th>sharpness: mean gradient</th><th>Laplacian variance</th><th>landmark spread, mean (px)</th><th>bending energy</th><th>folded area (%)</th><th>time per face (ms)</th></tr></thead><tbody>\n");
+    type Col = (fn(&super::ModeSummary) -> f64, bool, usize, f64);
+    let cols: [Col; 8] = [
+        (|m| m.heldout_mean, false, 2, 1.0),
+        (|m| m.heldout_median, false, 2, 1.0),
+        (|m| m.sharpness.gradient, true, 3, 1.0),
+        (|m| m.sharpness.laplacian_var, true, 3, 1.0),
+        (|m| m.spread_mean, false, 2, 1.0),
+        (|m| m.bending_mean, false, 4, 1.0),
+        (|m| m.folded_mean, false, 3, 100.0),
+        (|m| m.time_ms_mean, false, 1, 1.0),
+    ];
+    let best: Vec<f64> = cols
+        .iter()
+        .map(|(f, hi, _, _)| {
+            let v = s.modes.iter().map(f).filter(|v| v.is_finite());
+            if *hi {
+                v.fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                v.fold(f64::INFINITY, f64::min)
+            }
+        })
+        .collect();
+    for ms in &s.modes {
+        let _ = write!(
+            h,
+            "<tr class=\"mode-row\"><td class=\"l\"><code>{}</code></td><td class=\"l\">{}</td><td>{}{}</td>",
+            esc(&ms.mode.label),
+            esc(&ms.mode.describe()),
+            ms.ok,
+            if ms.failed > 0 {
+                format!(" (+{} failed)", ms.failed)
+            } else {
+                String::new()
+            }
+        );
+        for ((f, _, d, k), b) in cols.iter().zip(&best) {
+            let v = f(ms);
+            let cls = if v == *b && s.modes.len() > 1 {
+                " class=\"best\""
+            } else {
+                ""
+            };
+            let _ = write!(h, "<td{cls}>{}</td>", fmt(v * k, *d));
+        }
+        w(&mut h, "</tr>\n");
+    }
+    w(&mut h, "</tbody></table>\n<p class=\"note\">Bold: the best value of each column. <b>Held-out rms</b>: each mode is fitted on the training points only, and the other landmarks, carried into the template frame, are compared with the template (canvas px; lower is better). <b>Sharpness</b> is measured on the composite's luma (0–255) inside the convex hull of the template; higher means a crisper average. <b>Spread</b>: per-landmark standard deviation of the aligned landmarks across faces (the alignment points of interpolating modes have spread 0 by construction). <b>Bending energy</b>: ∬ u<sub>xx</sub>² + 2u<sub>xy</sub>² + u<sub>yy</sub>² (both coordinates) of the map over the canvas, in canvas units, from the Jacobian at nodes ");
+    let _ = writeln!(
+        h,
+        "{} px apart; for piecewise-affine maps the true value is infinite (kinks at the edges) and the estimate grows as the spacing shrinks. <b>Folded area</b>: share of those nodes where the Jacobian determinant is ≤ 0. <b>Time</b>: wall time to fit, carry the landmarks and warp one face. Full numbers: <code>summary.csv</code>, <code>per_image.csv</code>.</p>", job.smooth_step);
+
+    // Plots.
+    w(&mut h, "<h2>Held-out error per image</h2>\n");
+    let _ = writeln!(
+        h,
+        "<img class=\"plot\" src=\"{}\" alt=\"held-out error per mode\">",
+        svg_uri(heldout_svg)
+    );
+    w(&mut h, "<p class=\"note\">Boxes: quartiles and median; whiskers: the furthest points within 1.5 IQR; dots: one per face.</p>\n<h2>Landmark spread on the template</h2>\n");
+    let _ = writeln!(
+        h,
+        "<img class=\"plot\" src=\"{}\" alt=\"per-landmark spread\">",
+        svg_uri(spread_svg)
+    );
+    w(&mut h, "<p class=\"note\">Each landmark of the template (black dot) with a disc whose radius is the standard deviation of that landmark across the aligned faces, at the canvas's scale.</p>\n");
+
+    // Worst images.
+    let _ = writeln!(
+        h,
+        "<h2>Worst faces per mode</h2>\n<p class=\"note key\">The {} faces with the largest held-out error for each mode, aligned by the held-out fit (of the fold where the face did worst). <span style=\"border:2px solid rgb(40,220,90);background:none;width:6px;height:6px\"></span>template position of a held-out landmark <span style=\"background:rgb(235,40,40)\"></span>where that landmark of the face landed; yellow lines join them.</p>", job.worst);
+    for (m, ms) in s.modes.iter().enumerate() {
+        let _ = write!(h, "<div class=\"worst\"><h3>{}</h3>", esc(&ms.mode.label));
+        for th in s.thumbs.iter().filter(|t| t.mode == m) {
+            let fold = if s.folds.len() > 1 {
+                format!(", fold {}", th.fold)
+            } else {
+                String::new()
+            };
+            let _ = write!(
+                h,
+                "<figure><img src=\"{}\" alt=\"{}\" width=\"{}\"><figcaption><b>{}</b><br>held-out rms {:.2} px{}</figcaption></figure>",
+                file_uri(&th.path)?,
+                esc(&th.image),
+                job.thumb_width,
+                esc(&th.image),
+                th.heldout_rms,
+                fold
+            );
+        }
+        w(&mut h, "</div>\n");
+    }
+    if !s.notes.is_empty() {
+        w(&mut h, "<h2>Notes</h2>\n<ul class=\"note\">");
+        for n in &s.notes {
+            let _ = write!(h, "<li>{}</li>", esc(n));
+        }
+        w(&mut h, "</ul>\n");
+    }
+    w(&mut h, "<p class=\"note\">Piecewise-affine maps: one affine map per triangle of the Delaunay triangulation of the template's alignment points; outside their convex hull the map continues from the nearest hull point with the linear part of the least-squares affine fit, which keeps it continuous. Written by <code>facenorm compare</code>; this page loads nothing from the network.</p>\n");
+    w(&mut h, SCRIPT);
+    w(&mut h, "</body></html>\n");
+    Ok(h)
+}
+
+/// The difference picker: draws both composites into canvases and writes
+/// the same colour map as [`thumbs::difference`]. Data-URI images do not
+/// taint a canvas, so this works from `file://`.
+const SCRIPT: &str = r#"<script>
+(function(){
+  var da=document.getElementById('da'),db=document.getElementById('db'),
+      img=document.getElementById('diffimg'),cv=document.getElementById('diffcanvas'),
+      cap=document.getElementById('diffcap');
+  function pix(i){var e=document.getElementById('comp'+i),c=document.createElement('canvas');
+    c.width=e.naturalWidth;c.height=e.naturalHeight;var x=c.getContext('2d');x.drawImage(e,0,0);
+    return x.getImageData(0,0,c.width,c.height);}
+  function update(){
+    try{var a=pix(da.value),b=pix(db.value),x=cv.getContext('2d'),o=x.createImageData(a.width,a.height);
+      for(var i=0;i<a.data.length;i+=4){
+        var la=0.2126*a.data[i]+0.7152*a.data[i+1]+0.0722*a.data[i+2];
+        var lb=0.2126*b.data[i]+0.7152*b.data[i+1]+0.0722*b.data[i+2];
+        var d=Math.max(-255,Math.min(255,(la-lb)*4)),f=Math.round(255-Math.abs(d));
+        if(d>=0){o.data[i]=255;o.data[i+1]=f;o.data[i+2]=f;}else{o.data[i]=f;o.data[i+1]=f;o.data[i+2]=255;}
+        o.data[i+3]=255;}
+      x.putImageData(o,0,0);img.style.display='none';cv.style.display='block';
+      cap.innerHTML='<b>'+da.options[da.selectedIndex].text+'</b> \u2212 <b>'+db.options[db.selectedIndex].text+'</b>';
+    }catch(e){cap.textContent='cannot compute the difference here: '+e;}
+  }
+  da.addEventListener('change',update);db.addEventListener('change',update);
+})();
+</script>
+"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_matches_rfc4648() {
+        for (i, o) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(i.as_bytes()), o);
+        }
+        assert_eq!(esc("<a&\"b\">"), "&lt;a&amp;&quot;b&quot;&gt;");
+    }
+
+    #[test]
+    fn quartiles_of_a_known_set() {
+        let mut v = vec![5.0, 1.0, 3.0, 2.0, 4.0];
+        assert_eq!(quartiles(&mut v), [1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
+}
