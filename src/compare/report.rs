@@ -204,13 +204,24 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
                 .collect()
         })
         .collect();
+    // A log axis: errors of different modes differ by orders of magnitude,
+    // and one failing mode must not flatten the others.
     let ymax = per
         .iter()
         .flatten()
         .copied()
         .fold(0.0f64, f64::max)
-        .max(1e-6)
-        * 1.08;
+        .max(1e-3)
+        * 1.3;
+    let ymin = per
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|&v| v > 0.0)
+        .fold(f64::INFINITY, f64::min)
+        .min(ymax / 10.0)
+        .max(1e-4)
+        / 1.3;
     let width = (170 * nm as u32 + 120).max(700);
     let mut buf = String::new();
     {
@@ -225,13 +236,14 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
                 "Held-out landmark error per image (canvas px)",
                 ("sans-serif", 18),
             )
-            .build_cartesian_2d(-0.5f64..nm as f64 - 0.5, 0f64..ymax)
+            .build_cartesian_2d(-0.5f64..nm as f64 - 0.5, (ymin..ymax).log_scale())
             .map_err(plot_err)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(0)
-            .y_desc("rms error of held-out points (px)")
+            .y_desc("rms error of held-out points (px, log scale)")
+            .y_label_formatter(&|v| format!("{v}"))
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(plot_err)?;
@@ -283,7 +295,7 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
             chart
                 .draw_series(vals.iter().enumerate().map(|(k, &y)| {
                     let j = ((k as f64 * 0.618_034).fract() - 0.5) * 0.5;
-                    Circle::new((x + j, y), 2, c.mix(0.65).filled())
+                    Circle::new((x + j, y.max(ymin)), 2, c.mix(0.65).filled())
                 }))
                 .map_err(plot_err)?;
         }
@@ -295,7 +307,7 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
             ),
         );
         for m in 0..nm {
-            let (px, py) = chart.backend_coord(&(m as f64, 0.0));
+            let (px, py) = chart.backend_coord(&(m as f64, ymin));
             root.draw(&Text::new(
                 s.modes[m].mode.label.clone(),
                 (px, py + 8),
@@ -479,7 +491,7 @@ fn html(
     );
 
     // Composites.
-    w(&mut h, "<h2>Composites</h2>\n<p class=\"note\">Each mode's composite of every face, at the same scale (each image is shown at 300 px wide from its ");
+    w(&mut h, "<h2 id=\"composites\">Composites</h2>\n<p class=\"note\">Each mode's composite of every face, at the same scale (each image is shown at 300 px wide from its ");
     let _ = writeln!(
         h,
         "{}×{} canvas).</p>\n<div class=\"grid comp\">",
@@ -501,7 +513,7 @@ fn html(
     w(&mut h, "</div>\n");
 
     // Difference.
-    w(&mut h, "<h2>Difference between two modes</h2>\n<p class=\"note\">Luma of A minus luma of B, ×4: <span style=\"color:#d22\">red</span> where A is brighter, <span style=\"color:#22d\">blue</span> where B is, white where they agree. Pick any two modes.</p>\n<p>A <select id=\"da\">");
+    w(&mut h, "<h2 id=\"difference\">Difference between two modes</h2>\n<p class=\"note\">Luma of A minus luma of B, ×4: <span style=\"color:#d22\">red</span> where A is brighter, <span style=\"color:#22d\">blue</span> where B is, white where they agree. Pick any two modes.</p>\n<p>A <select id=\"da\">");
     let options = |sel: usize| {
         s.modes
             .iter()
@@ -532,7 +544,7 @@ fn html(
     );
 
     // Summary table.
-    w(&mut h, "<h2>Summary</h2>\n<table id=\"summary\"><thead><tr><th class=\"l\">mode</th><th class=\"l\">parameters</th><th>faces</th><th>held-out rms, mean (px)</th><th>median (px)</th><th>sharpness: mean gradient</th><th>Laplacian variance</th><th>landmark spread, mean (px)</th><th>bending energy</th><th>folded area (%)</th><th>time per face (ms)</th></tr></thead><tbody>\n");
+    w(&mut h, "<h2 id=\"summary-table\">Summary</h2>\n<table id=\"summary\"><thead><tr><th class=\"l\">mode</th><th class=\"l\">parameters</th><th>faces</th><th>held-out rms, mean (px)</th><th>median (px)</th><th>sharpness: mean gradient</th><th>Laplacian variance</th><th>landmark spread, mean (px)</th><th>bending energy</th><th>folded area (%)</th><th>time per face (ms)</th></tr></thead><tbody>\n");
     type Col = (fn(&super::ModeSummary) -> f64, bool, usize, f64);
     let cols: [Col; 8] = [
         (|m| m.heldout_mean, false, 2, 1.0),
@@ -579,19 +591,19 @@ fn html(
         }
         w(&mut h, "</tr>\n");
     }
-    w(&mut h, "</tbody></table>\n<p class=\"note\">Bold: the best value of each column. <b>Held-out rms</b>: each mode is fitted on the training points only, and the other landmarks, carried into the template frame, are compared with the template (canvas px; lower is better). <b>Sharpness</b> is measured on the composite's luma (0–255) inside the convex hull of the template; higher means a crisper average. <b>Spread</b>: per-landmark standard deviation of the aligned landmarks across faces (the alignment points of interpolating modes have spread 0 by construction). <b>Bending energy</b>: ∬ u<sub>xx</sub>² + 2u<sub>xy</sub>² + u<sub>yy</sub>² (both coordinates) of the map over the canvas, in canvas units, from the Jacobian at nodes ");
+    w(&mut h, "</tbody></table>\n<p class=\"note\">Bold: the best value of each column. <b>Held-out rms</b>: each mode is fitted on the training points only, and the other landmarks, carried into the template frame, are compared with the template (canvas px; lower is better). <b>Sharpness</b> is measured on the composite's luma (0–255) inside the convex hull of the template; higher means a crisper average, but a map that folds (see folded area) adds spurious edges that raise it too, so read it together with the folded area. <b>Spread</b>: per-landmark standard deviation of the aligned landmarks across faces (the alignment points of interpolating modes have spread 0 by construction). <b>Bending energy</b>: ∬ u<sub>xx</sub>² + 2u<sub>xy</sub>² + u<sub>yy</sub>² (both coordinates) of the map over the canvas, in canvas units, from the Jacobian at nodes ");
     let _ = writeln!(
         h,
         "{} px apart; for piecewise-affine maps the true value is infinite (kinks at the edges) and the estimate grows as the spacing shrinks. <b>Folded area</b>: share of those nodes where the Jacobian determinant is ≤ 0. <b>Time</b>: wall time to fit, carry the landmarks and warp one face. Full numbers: <code>summary.csv</code>, <code>per_image.csv</code>.</p>", job.smooth_step);
 
     // Plots.
-    w(&mut h, "<h2>Held-out error per image</h2>\n");
+    w(&mut h, "<h2 id=\"heldout\">Held-out error per image</h2>\n");
     let _ = writeln!(
         h,
         "<img class=\"plot\" src=\"{}\" alt=\"held-out error per mode\">",
         svg_uri(heldout_svg)
     );
-    w(&mut h, "<p class=\"note\">Boxes: quartiles and median; whiskers: the furthest points within 1.5 IQR; dots: one per face.</p>\n<h2>Landmark spread on the template</h2>\n");
+    w(&mut h, "<p class=\"note\">Boxes: quartiles and median; whiskers: the furthest points within 1.5 IQR; dots: one per face.</p>\n<h2 id=\"spread\">Landmark spread on the template</h2>\n");
     let _ = writeln!(
         h,
         "<img class=\"plot\" src=\"{}\" alt=\"per-landmark spread\">",
@@ -602,7 +614,7 @@ fn html(
     // Worst images.
     let _ = writeln!(
         h,
-        "<h2>Worst faces per mode</h2>\n<p class=\"note key\">The {} faces with the largest held-out error for each mode, aligned by the held-out fit (of the fold where the face did worst). <span style=\"border:2px solid rgb(40,220,90);background:none;width:6px;height:6px\"></span>template position of a held-out landmark <span style=\"background:rgb(235,40,40)\"></span>where that landmark of the face landed; yellow lines join them.</p>", job.worst);
+        "<h2 id=\"worst\">Worst faces per mode</h2>\n<p class=\"note key\">The {} faces with the largest held-out error for each mode, aligned by the held-out fit (of the fold where the face did worst). <span style=\"border:2px solid rgb(40,220,90);background:none;width:6px;height:6px\"></span>template position of a held-out landmark <span style=\"background:rgb(235,40,40)\"></span>where that landmark of the face landed; yellow lines join them.</p>", job.worst);
     for (m, ms) in s.modes.iter().enumerate() {
         let _ = write!(h, "<div class=\"worst\"><h3>{}</h3>", esc(&ms.mode.label));
         for th in s.thumbs.iter().filter(|t| t.mode == m) {
@@ -625,7 +637,7 @@ fn html(
         w(&mut h, "</div>\n");
     }
     if !s.notes.is_empty() {
-        w(&mut h, "<h2>Notes</h2>\n<ul class=\"note\">");
+        w(&mut h, "<h2 id=\"notes\">Notes</h2>\n<ul class=\"note\">");
         for n in &s.notes {
             let _ = write!(h, "<li>{}</li>", esc(n));
         }

@@ -1,0 +1,300 @@
+//! `facenorm compare` on the London set and on the synthetic set, and the
+//! piecewise-affine map on real landmarks.
+
+mod common;
+
+use facenorm::compare::{self, parse_modes, CompareJob, HeldOut};
+use facenorm::composite::Background;
+use facenorm::landmarks::{read_path, ReadOptions};
+use facenorm::pipeline::{LoadOptions, TemplateSpec};
+use facenorm::template::Template;
+use facenorm::transform::{fit, Affine2, Model, Transform};
+use facenorm::warp::WarpOptions;
+use facenorm::Point;
+use std::path::{Path, PathBuf};
+
+fn job(
+    landmarks: &Path,
+    template: TemplateSpec,
+    size: u32,
+    modes: &str,
+    held: HeldOut,
+    out: &Path,
+) -> CompareJob {
+    CompareJob {
+        landmarks: landmarks.to_path_buf(),
+        images: None,
+        template,
+        size: Some((size, size)),
+        points: "all".into(),
+        modes: parse_modes(modes).unwrap(),
+        held_out: held,
+        warp: WarpOptions::default(),
+        merge_distance: 0.5,
+        background: Background::MeanBorder,
+        load: LoadOptions::default(),
+        out: out.to_path_buf(),
+        worst: 2,
+        thumb_width: 120,
+        smooth_step: 8.0,
+        progress: false,
+    }
+}
+
+fn synthetic() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic")
+}
+
+/// Reads a CSV into its header and rows.
+fn read_csv(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut r = csv::Reader::from_path(p).unwrap();
+    let head = r.headers().unwrap().iter().map(String::from).collect();
+    let rows = r
+        .records()
+        .map(|x| x.unwrap().iter().map(String::from).collect())
+        .collect();
+    (head, rows)
+}
+
+#[test]
+fn london_heldout_orders_tps_affine_similarity_and_tps_is_sharper() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let out = tempfile::tempdir().unwrap();
+    let j = job(
+        &dir,
+        TemplateSpec::Builtin("frl189".into()),
+        256,
+        "similarity:eyes,affine,tps",
+        HeldOut::Split("eyes-mouth".into()),
+        out.path(),
+    );
+    let s = compare::run(&j).unwrap();
+    assert_eq!(s.faces, 102);
+    let (sim, aff, tps) = (&s.modes[0], &s.modes[1], &s.modes[2]);
+    for m in &s.modes {
+        assert_eq!((m.ok, m.failed), (102, 0), "{}", m.mode.label);
+    }
+    eprintln!(
+        "held-out rms (eyes-mouth → rest, 256 px canvas): similarity:eyes {:.3}, affine {:.3}, tps {:.3} px; sharpness (mean gradient) similarity:eyes {:.3}, tps {:.3}",
+        sim.heldout_mean, aff.heldout_mean, tps.heldout_mean, sim.sharpness.gradient, tps.sharpness.gradient
+    );
+    // Three alignment points: the thin-plate map through them is the
+    // affine map through them, so tps = affine exactly (up to rounding);
+    // the two-point similarity cannot follow the mouth and does worse.
+    assert!(
+        tps.heldout_mean <= aff.heldout_mean + 1e-6,
+        "tps {} affine {}",
+        tps.heldout_mean,
+        aff.heldout_mean
+    );
+    assert!((tps.heldout_mean - aff.heldout_mean).abs() < 1e-6);
+    assert!(
+        aff.heldout_mean < sim.heldout_mean,
+        "affine {} similarity {}",
+        aff.heldout_mean,
+        sim.heldout_mean
+    );
+    // Composites on all points (tps) against Galton's two points.
+    assert!(
+        tps.sharpness.gradient > 1.1 * sim.sharpness.gradient,
+        "tps {:?} similarity:eyes {:?}",
+        tps.sharpness,
+        sim.sharpness
+    );
+    assert!(tps.sharpness.laplacian_var > sim.sharpness.laplacian_var);
+    // Thin-plate through all points puts every landmark on the template
+    // (merged near-coincident pairs keep half their spread).
+    assert!(
+        tps.spread_mean < 0.2 * sim.spread_mean,
+        "{} {}",
+        tps.spread_mean,
+        sim.spread_mean
+    );
+    assert!(out.path().join("index.html").is_file());
+}
+
+#[test]
+fn synthetic_report_has_a_row_per_mode_and_per_image_and_mode() {
+    let out = tempfile::tempdir().unwrap();
+    let modes = "similarity:0-1,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.2,piecewise-affine";
+    let j = job(
+        &synthetic().join("landmarks.csv"),
+        TemplateSpec::File(synthetic().join("template.csv")),
+        160,
+        modes,
+        HeldOut::Folds(4),
+        out.path(),
+    );
+    let s = compare::run(&j).unwrap();
+    let n_img = s.faces;
+    assert_eq!(n_img, 8);
+    let (head, rows) = read_csv(&out.path().join("summary.csv"));
+    assert_eq!(rows.len(), 6);
+    let labels: Vec<&str> = modes.split(',').collect();
+    for (r, l) in rows.iter().zip(&labels) {
+        assert_eq!(&r[0], l);
+        assert_eq!(r[2], "8", "{l}: images_ok");
+        for (h, v) in head.iter().zip(r).skip(4) {
+            let x: f64 = v.parse().unwrap_or_else(|_| panic!("{l} {h}: '{v}'"));
+            assert!(x.is_finite(), "{l} {h}: {v}");
+        }
+    }
+    let (head, rows) = read_csv(&out.path().join("per_image.csv"));
+    assert_eq!(rows.len(), 6 * n_img);
+    for r in &rows {
+        assert_eq!(r.last().unwrap(), "", "error column: {r:?}");
+        for (h, v) in head.iter().zip(r).skip(2).take(head.len() - 3) {
+            let x: f64 = v.parse().unwrap_or_else(|_| panic!("{h}: '{v}' in {r:?}"));
+            assert!(x.is_finite(), "{h}: {v}");
+        }
+    }
+    // Every image and mode appears exactly once.
+    for l in &labels {
+        assert_eq!(rows.iter().filter(|r| r[1] == *l).count(), n_img);
+    }
+    // The synthetic copies are warps of one face: interpolating maps
+    // predict held-out points better than a two-point similarity.
+    let he = |l: &str| {
+        s.modes
+            .iter()
+            .find(|m| m.mode.label == l)
+            .unwrap()
+            .heldout_mean
+    };
+    assert!(
+        he("tps") < he("similarity:0-1"),
+        "{} {}",
+        he("tps"),
+        he("similarity:0-1")
+    );
+    // Composites, plots, thumbnails and the page.
+    for l in &s.modes {
+        assert!(l.composite.is_file());
+    }
+    assert_eq!(s.thumbs.len(), 6 * 2);
+    assert!(s.thumbs.iter().all(|t| t.path.is_file()));
+    let html = std::fs::read_to_string(out.path().join("index.html")).unwrap();
+    assert_eq!(html.matches("<tr class=\"mode-row\">").count(), 6);
+    assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
+    assert!(html.matches("<img ").count() >= 6 + 1 + 2 + 12);
+    let svg = std::fs::read_to_string(out.path().join("plots/heldout.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("piecewise-affine"));
+}
+
+#[test]
+fn cli_compare_runs_and_rejects_bad_modes() {
+    let out = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_facenorm");
+    let lm = synthetic().join("landmarks.csv");
+    let tm = synthetic().join("template.csv");
+    let base = |modes: &str| {
+        std::process::Command::new(bin)
+            .args(["compare", "-q", "--landmarks"])
+            .arg(&lm)
+            .arg("--template")
+            .arg(&tm)
+            .args(["--size", "96x96", "--folds", "3", "--modes", modes, "--out"])
+            .arg(out.path())
+            .output()
+            .unwrap()
+    };
+    let bad = base("tps,spline");
+    assert_eq!(
+        bad.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown family 'spline'"));
+    let ok = base("affine,piecewise-affine");
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        stdout.contains("piecewise-affine") && stdout.contains("held-out"),
+        "{stdout}"
+    );
+    let (_, rows) = read_csv(&out.path().join("summary.csv"));
+    assert_eq!(rows.len(), 2);
+}
+
+/// The affine map of one triangle, from its three vertices and targets.
+fn tri_map(m: &facenorm::transform::PiecewiseAffine, t: [usize; 3]) -> Affine2 {
+    let s: Vec<Point> = t.iter().map(|&i| m.vertices[i]).collect();
+    let d: Vec<Point> = t.iter().map(|&i| m.targets[i]).collect();
+    Affine2::fit_affine(&s, &d).unwrap()
+}
+
+#[test]
+fn piecewise_affine_reproduces_landmarks_and_is_continuous_on_real_faces() {
+    // Template → each synthetic face (25 distinct points), and template →
+    // a London face (189 points, near-coincident pairs merged).
+    let t = facenorm::landmarks::read_shape(&synthetic().join("template.csv")).unwrap();
+    let set = read_path(&synthetic().join("landmarks.csv"), &ReadOptions::default()).unwrap();
+    let mut cases: Vec<(Vec<Point>, Vec<Point>)> = set
+        .faces
+        .iter()
+        .map(|f| (t.points.clone(), f.shape.points.clone()))
+        .collect();
+    if let Some(dir) = common::faces("frl_london_neutral") {
+        let tl = Template::builtin("frl189").unwrap();
+        let face = facenorm::landmarks::read_shape(&dir.join("001_03.tem")).unwrap();
+        cases.push((tl.shape.points.clone(), face.points));
+    }
+    for (k, (src, dst)) in cases.iter().enumerate() {
+        let Transform::PiecewiseAffine(m) = fit(&Model::PiecewiseAffine, src, dst).unwrap() else {
+            panic!("not a piecewise-affine map")
+        };
+        // Every landmark exactly; merged groups go to the mean of their targets.
+        let merged: Vec<usize> = m.merged.iter().flatten().copied().collect();
+        for (i, (p, q)) in src.iter().zip(dst).enumerate() {
+            if merged.contains(&i) {
+                continue;
+            }
+            let e = (m.apply(*p) - q).norm();
+            assert!(e < 1e-9, "case {k}, landmark {i}: off by {e}");
+        }
+        if k < set.faces.len() {
+            assert!(m.merged.is_empty(), "synthetic points are distinct");
+        }
+        for g in &m.merged {
+            let mean = g
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |a, &i| a + dst[i].coords)
+                / g.len() as f64;
+            let at = g
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |a, &i| a + src[i].coords)
+                / g.len() as f64;
+            assert!((m.apply(Point::from(at)).coords - mean).norm() < 1e-9);
+        }
+        // Continuity: at every edge midpoint, just either side of the edge,
+        // the map agrees with the affine map of each triangle sharing it.
+        let mut checked = 0;
+        for t in &m.triangles {
+            let a = tri_map(&m, *t);
+            for e in 0..3 {
+                let (p, q) = (m.vertices[t[e]], m.vertices[t[(e + 1) % 3]]);
+                let mid = Point::from((p.coords + q.coords) / 2.0);
+                let n = nalgebra::Vector2::new(q.y - p.y, p.x - q.x).normalize() * 1e-6;
+                for x in [mid + n, mid - n, mid] {
+                    let d = (m.apply(x) - a.apply(x)).norm();
+                    // Off the triangle the map follows its neighbour, which
+                    // agrees on the edge: the gap is O(|n| · |ΔJ|).
+                    assert!(d < 1e-4, "case {k}: jump {d} at {x}");
+                }
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 3 * m.triangles.len());
+        // Exact inversion of every landmark.
+        for p in src.iter().take(30) {
+            let q = m.apply(*p);
+            assert!((m.apply(m.invert_point(q).unwrap()) - q).norm() < 1e-8);
+        }
+    }
+}
