@@ -15,7 +15,6 @@ use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
 use crate::transform::{self, merge_coincident, Model, Transform};
-use nalgebra::Vector2;
 
 /// Newton residual accepted when carrying landmarks, px: far below any
 /// error a comparison reports.
@@ -81,7 +80,9 @@ impl Fit {
             let q = self.face.points[i];
             let p = match &self.map {
                 Transform::PiecewiseAffine(m) => m.invert_point(q).ok(),
-                t => newton(t, q, template.shape.points[i]).or_else(|| t.invert_point(q).ok()),
+                t => crate::transform::inverse::invert_point_near(t, q, template.shape.points[i])
+                    .or_else(|_| t.invert_point(q))
+                    .ok(),
             };
             out.push(p.unwrap_or_else(|| {
                 failed += 1;
@@ -90,37 +91,6 @@ impl Fit {
         }
         (out, failed)
     }
-}
-
-/// Damped Newton for `t(p) = q` from `start`; `None` unless the residual
-/// reaches [`CARRY_TOL`].
-fn newton(t: &Transform, q: Point, start: Point) -> Option<Point> {
-    let mut p = start;
-    let mut r = t.apply(p) - q;
-    let mut res = r.norm();
-    for _ in 0..60 {
-        if res <= CARRY_TOL {
-            return Some(p);
-        }
-        let j = t.jacobian(p);
-        let step: Vector2<f64> = j.try_inverse()? * (-r);
-        let mut s = 1.0;
-        let mut moved = false;
-        for _ in 0..30 {
-            let c = p + step * s;
-            let rc = t.apply(c) - q;
-            if rc.norm() < res {
-                (p, r, res) = (c, rc, rc.norm());
-                moved = true;
-                break;
-            }
-            s *= 0.5;
-        }
-        if !moved {
-            break;
-        }
-    }
-    (res <= CARRY_TOL && res.is_finite()).then_some(p)
 }
 
 #[cfg(test)]

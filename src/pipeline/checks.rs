@@ -102,7 +102,10 @@ pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<OutlierScore>> {
         return out;
     }
     for (i, r) in res {
-        out[i] = Some(OutlierScore { z: 0.6745 * (r - med) / mad, ratio: if med > 0.0 { r / med } else { f64::INFINITY } });
+        out[i] = Some(OutlierScore {
+            z: 0.6745 * (r - med) / mad,
+            ratio: if med > 0.0 { r / med } else { f64::INFINITY },
+        });
     }
     out
 }
