@@ -27,7 +27,7 @@ fn job(
         template,
         size: Some((size, size)),
         points: "all".into(),
-        modes: parse_modes(modes).unwrap(),
+        modes: Some(parse_modes(modes).unwrap()),
         held_out: held,
         warp: WarpOptions::default(),
         merge_distance: 0.5,
@@ -188,16 +188,26 @@ fn cli_compare_runs_and_rejects_bad_modes() {
     let lm = synthetic().join("landmarks.csv");
     let tm = synthetic().join("template.csv");
     let base = |modes: &str| {
-        std::process::Command::new(bin)
-            .args(["compare", "-q", "--landmarks"])
+        let mut c = std::process::Command::new(bin);
+        c.args(["compare", "-q", "--landmarks"])
             .arg(&lm)
             .arg("--template")
             .arg(&tm)
-            .args(["--size", "96x96", "--folds", "3", "--modes", modes, "--out"])
-            .arg(out.path())
-            .output()
-            .unwrap()
+            .args(["--size", "96x96", "--folds", "3"]);
+        if !modes.is_empty() {
+            c.args(["--modes", modes]);
+        }
+        c.arg("--out").arg(out.path()).output().unwrap()
     };
+    // The default modes on a template without an eyes set: similarity
+    // falls back to all points, with a note, instead of failing.
+    let def = base("");
+    let err = String::from_utf8_lossy(&def.stderr);
+    assert_eq!(def.status.code(), Some(0), "{err}");
+    assert!(err.contains("no 'eyes' point set"), "{err}");
+    let (_, rows) = read_csv(&out.path().join("summary.csv"));
+    assert_eq!(rows.len(), 6);
+    assert_eq!(rows[0][0], "similarity");
     let bad = base("tps,spline");
     assert_eq!(
         bad.status.code(),

@@ -5,7 +5,7 @@ use super::args::{background, size};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
-use facenorm::compare::{self, CompareJob, HeldOut, DEFAULT_MODES};
+use facenorm::compare::{self, CompareJob, HeldOut};
 use facenorm::composite::Background;
 use facenorm::pipeline::{LoadOptions, TemplateSpec};
 use facenorm::warp::WarpOptions;
@@ -36,8 +36,10 @@ pub struct CompareArgs {
     /// Modes, comma-separated: FAMILY[:OPTION...], FAMILY one of similarity,
     /// affine, tps, rbf, piecewise-affine; OPTION a point set (eyes, 0-9), a
     /// kernel (gaussian, multiquadric, ...) or lambda=, sigma=, alpha=, c=, units=raw.
-    #[arg(long, value_name = "LIST", default_value = DEFAULT_MODES)]
-    pub modes: String,
+    /// [default: similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05,
+    /// piecewise-affine; plain `similarity` when the template has no eyes set]
+    #[arg(long, value_name = "LIST")]
+    pub modes: Option<String>,
     /// Held-out error from a named split: fit on SET, measure the other landmarks.
     #[arg(long, value_name = "SET", conflicts_with = "folds")]
     pub split: Option<String>,
@@ -77,7 +79,12 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     if a.thumb_width == 0 {
         return Err(usage("--thumb-width must be at least 1"));
     }
-    let modes = compare::parse_modes(&a.modes).map_err(|e| usage(e.to_string()))?;
+    let modes = a
+        .modes
+        .as_deref()
+        .map(compare::parse_modes)
+        .transpose()
+        .map_err(|e| usage(e.to_string()))?;
     let held_out = match (a.split, a.folds) {
         (Some(s), _) => HeldOut::Split(s),
         (None, k) => HeldOut::Folds(k.unwrap_or(5)),

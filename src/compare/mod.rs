@@ -24,7 +24,7 @@ pub mod modes;
 pub mod report;
 pub mod thumbs;
 
-pub use modes::{parse_mode, parse_modes, Mode, DEFAULT_MODES};
+pub use modes::{default_modes, parse_mode, parse_modes, Mode, DEFAULT_MODES};
 
 use crate::composite::{Accumulator, Background};
 use crate::error::{Error, Result};
@@ -64,8 +64,9 @@ pub struct CompareJob {
     pub size: Option<(u32, u32)>,
     /// The point set of modes that name none (`all`, `eyes`, ...).
     pub points: String,
-    /// The modes to compare.
-    pub modes: Vec<Mode>,
+    /// The modes to compare; `None` for [`default_modes`] (fitted to the
+    /// template's point sets).
+    pub modes: Option<Vec<Mode>>,
     /// The held-out scheme.
     pub held_out: HeldOut,
     /// Sampling and fast-map error bound of the warps.
@@ -197,6 +198,7 @@ fn indices(sel: &Selection) -> BTreeSet<usize> {
 
 fn plan(
     job: &CompareJob,
+    modes: &[Mode],
     template: &Template,
     own: &[Option<Selection>],
     default: &Selection,
@@ -207,7 +209,7 @@ fn plan(
         HeldOut::Split(name) => {
             let s = template.selection(name)?;
             let used = indices(&s);
-            for (m, o) in job.modes.iter().zip(own) {
+            for (m, o) in modes.iter().zip(own) {
                 if let Some(o) = o {
                     if let Some(i) = indices(o).difference(&used).next() {
                         return Err(Error::Invalid(format!(
@@ -293,7 +295,7 @@ fn heldout_fit(
 
 /// Runs a comparison (see the module documentation) and writes its report.
 pub fn run(job: &CompareJob) -> Result<CompareSummary> {
-    if job.modes.is_empty() {
+    if job.modes.as_ref().is_some_and(|m| m.is_empty()) {
         return Err(Error::Invalid("no modes to compare".into()));
     }
     if !(job.smooth_step >= 1.0 && job.smooth_step.is_finite()) {
@@ -314,10 +316,25 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         )));
     }
     let template = pipeline::resolve_template(&job.template, job.size, &set.faces)?;
+    let mut early_notes = Vec::new();
+    let resolved;
+    let job = match &job.modes {
+        Some(_) => job,
+        None => {
+            let has_eyes = template.sets.iter().any(|(n, _)| n == "eyes");
+            let (modes, note) = default_modes(has_eyes);
+            early_notes.extend(note);
+            resolved = CompareJob {
+                modes: Some(modes),
+                ..job.clone()
+            };
+            &resolved
+        }
+    };
+    let job_modes: &[Mode] = job.modes.as_deref().unwrap_or_default();
     let (w, h) = (template.width, template.height);
     let default_sel = template.selection(&job.points)?;
-    let own: Vec<Option<Selection>> = job
-        .modes
+    let own: Vec<Option<Selection>> = job_modes
         .iter()
         .map(|m| {
             m.points
@@ -326,13 +343,12 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                 .transpose()
         })
         .collect::<Result<_>>()?;
-    let plan = plan(job, &template, &own, &default_sel)?;
-    let models: Vec<Model> = job
-        .modes
+    let plan = plan(job, job_modes, &template, &own, &default_sel)?;
+    let models: Vec<Model> = job_modes
         .iter()
         .map(|m| on_canvas(&m.model, w as f64, h as f64))
         .collect();
-    let nm = job.modes.len();
+    let nm = job_modes.len();
     let faces = &set.faces;
 
     // Pass 1: held-out error, landmarks only.
@@ -347,7 +363,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                         let sel = plan.training[f][m].clone().ok_or_else(|| {
                             format!(
                                 "fold {f} leaves mode '{}' no alignment point",
-                                job.modes[m].label
+                                job_modes[m].label
                             )
                         })?;
                         let (fs, fnn, fbad) = heldout_fit(
@@ -447,7 +463,8 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         pools: &[Mutex<Vec<Accumulator>>],
         thumbs_dir: &std::path::Path,
     ) -> PassOut {
-        let nm = job.modes.len();
+        let job_modes = job.modes.as_deref().unwrap_or_default();
+        let nm = job_modes.len();
         let (w, h) = (template.width, template.height);
         let img = match face
             .image
@@ -522,7 +539,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                     &job.warp,
                 )?;
                 let path = thumbs_dir
-                    .join(job.modes[m].slug())
+                    .join(job_modes[m].slug())
                     .join(pipeline::output_stem(&face.name))
                     .with_extension("png");
                 image_io::save(&path, &image::DynamicImage::ImageRgb8(t), 92)?;
@@ -535,7 +552,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                 })
             })();
             thumbs.push(
-                r.map_err(|e| format!("thumbnail of {} ({}): {e}", face.name, job.modes[m].label)),
+                r.map_err(|e| format!("thumbnail of {} ({}): {e}", face.name, job_modes[m].label)),
             );
         }
         (per, thumbs)
@@ -543,6 +560,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
 
     // Collect rows.
     let mut notes: Vec<String> = set.notes.clone();
+    notes.append(&mut early_notes);
     for s in &set.skipped {
         notes.push(format!("skipped while reading: {}", s.error));
     }
@@ -600,7 +618,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
             }
         }
     }
-    for (m, mode) in job.modes.iter().enumerate() {
+    for (m, mode) in job_modes.iter().enumerate() {
         let mr = rows.iter().filter(|r| r.mode == m);
         let (lost, faces_hit) = mr.fold((0, 0), |(l, f), r| {
             let k = r.heldout_lost + r.carry_lost;
@@ -642,7 +660,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         let path = job
             .out
             .join("composites")
-            .join(format!("{}.png", job.modes[m].slug()));
+            .join(format!("{}.png", job_modes[m].slug()));
         image_io::save(&path, &img, 92)?;
         written.push(path.clone());
         let mrows: Vec<&ImageRow> = rows.iter().filter(|r| r.mode == m).collect();
@@ -653,7 +671,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         let spread = measures::spread(&carried[m]);
         let ok = mrows.iter().filter(|r| r.error.is_empty()).count();
         summaries.push(ModeSummary {
-            mode: job.modes[m].clone(),
+            mode: job_modes[m].clone(),
             ok,
             failed: mrows.len() - ok,
             heldout_mean: measures::mean(&he),
@@ -739,7 +757,7 @@ mod tests {
             template: TemplateSpec::Builtin("frl189".into()),
             size: None,
             points: "all".into(),
-            modes: parse_modes(modes).unwrap(),
+            modes: Some(parse_modes(modes).unwrap()),
             held_out: held,
             warp: WarpOptions::default(),
             merge_distance: 0.5,
@@ -756,6 +774,7 @@ mod tests {
     fn own_of(j: &CompareJob, t: &Template) -> Vec<Option<Selection>> {
         j.modes
             .iter()
+            .flatten()
             .map(|m| m.points.as_deref().map(|p| t.selection(p).unwrap()))
             .collect()
     }
@@ -767,7 +786,14 @@ mod tests {
             "similarity:eyes,affine,tps",
             HeldOut::Split("eyes-mouth".into()),
         );
-        let p = plan(&j, &t, &own_of(&j, &t), &Selection::all(189)).unwrap();
+        let p = plan(
+            &j,
+            j.modes.as_deref().unwrap(),
+            &t,
+            &own_of(&j, &t),
+            &Selection::all(189),
+        )
+        .unwrap();
         assert_eq!(p.held.len(), 1);
         assert_eq!(p.held[0].len(), 189 - 4);
         assert!(!p.held[0].contains(&87) && !p.held[0].contains(&0));
@@ -775,7 +801,7 @@ mod tests {
         assert_eq!(p.training[0][2].as_ref().unwrap().len(), 3);
         let bad = job("tps:0-5", HeldOut::Split("eyes".into()));
         assert!(
-            matches!(plan(&bad, &t, &own_of(&bad, &t), &Selection::all(189)), Err(Error::Invalid(m)) if m.contains("holds out"))
+            matches!(plan(&bad, bad.modes.as_deref().unwrap(), &t, &own_of(&bad, &t), &Selection::all(189)), Err(Error::Invalid(m)) if m.contains("holds out"))
         );
     }
 
@@ -783,7 +809,14 @@ mod tests {
     fn folds_cover_every_free_point_once() {
         let t = tmpl();
         let j = job("similarity:eyes,tps", HeldOut::Folds(5));
-        let p = plan(&j, &t, &own_of(&j, &t), &Selection::all(189)).unwrap();
+        let p = plan(
+            &j,
+            j.modes.as_deref().unwrap(),
+            &t,
+            &own_of(&j, &t),
+            &Selection::all(189),
+        )
+        .unwrap();
         let mut all: Vec<usize> = p.held.iter().flatten().copied().collect();
         all.sort();
         assert_eq!(all, (2..189).collect::<Vec<_>>());
@@ -793,6 +826,13 @@ mod tests {
             assert_eq!(tr.len() + h.len(), 189);
         }
         let bad = job("tps", HeldOut::Folds(1));
-        assert!(plan(&bad, &t, &own_of(&bad, &t), &Selection::all(189)).is_err());
+        assert!(plan(
+            &bad,
+            bad.modes.as_deref().unwrap(),
+            &t,
+            &own_of(&bad, &t),
+            &Selection::all(189)
+        )
+        .is_err());
     }
 }

@@ -94,6 +94,29 @@ fn per_anchor(p: &PerAnchor) -> String {
 pub const DEFAULT_MODES: &str =
     "similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05,piecewise-affine";
 
+/// The default modes for a template: [`DEFAULT_MODES`], except that
+/// `similarity:eyes` becomes plain `similarity` (all points) on a template
+/// that names no `eyes` set (a template read from a plain CSV, say). The
+/// second value says so when it happens.
+pub fn default_modes(has_eyes: bool) -> (Vec<Mode>, Option<String>) {
+    let mut modes = parse_modes(DEFAULT_MODES).expect("the default modes parse");
+    let mut note = None;
+    if !has_eyes {
+        for m in modes
+            .iter_mut()
+            .filter(|m| m.points.as_deref() == Some("eyes"))
+        {
+            let label = m.label.clone();
+            m.points = None;
+            m.label = label.trim_end_matches(":eyes").to_string();
+            note = Some(format!(
+                "the template has no 'eyes' point set, so the default mode '{label}' aligns on the run's --points instead (give --modes to choose)"
+            ));
+        }
+    }
+    (modes, note)
+}
+
 /// Parses a comma-separated list of modes. Fails with [`Error::Invalid`]
 /// naming the mode and the option at fault; duplicate labels are refused
 /// (their reports would collide).
@@ -255,6 +278,11 @@ mod tests {
     #[test]
     fn parses_the_default_list() {
         let m = parse_modes(DEFAULT_MODES).unwrap();
+        assert_eq!(default_modes(true).0, m);
+        let (plain, note) = default_modes(false);
+        assert_eq!(plain[0].label, "similarity");
+        assert_eq!(plain[0].points, None);
+        assert!(note.unwrap().contains("no 'eyes' point set"));
         assert_eq!(m.len(), 6);
         assert_eq!(m[0].model, Model::Similarity);
         assert_eq!(m[0].points.as_deref(), Some("eyes"));

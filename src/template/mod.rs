@@ -316,7 +316,7 @@ impl Template {
                 .chain(self.sets.iter().map(|(n, _)| n.as_str()))
                 .collect();
             return Err(Error::Invalid(format!(
-                "template {} has no point set '{spec}'; its sets are: {}",
+                "template '{}' has no point set '{spec}'; its sets are: {}",
                 self.name,
                 names.join(", ")
             )));
