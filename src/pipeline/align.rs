@@ -68,6 +68,50 @@ fn rms(a: &[Point], b: &[Point]) -> f64 {
         .sqrt()
 }
 
+/// Refuses alignment points that cannot define a map with an affine part:
+/// all coincident, or all on one line (such a map would flatten the image
+/// onto a point or a line and the warp would give a grey or smeared image
+/// without any other error). `whose` names the point set in the message.
+fn check_spread(points: &[Point], whose: &str, model: &Model) -> Result<()> {
+    // Similarities are fine with collinear points (two points always are);
+    // their zero-scale case is refused by the fit itself.
+    if matches!(model, Model::Similarity) || points.len() < 2 {
+        return Ok(());
+    }
+    let n = points.len() as f64;
+    let c = points
+        .iter()
+        .fold(nalgebra::Vector2::zeros(), |s, p| s + p.coords)
+        / n;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let d = p.coords - c;
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    let (sxx, sxy, syy) = (sxx / n, sxy / n, syy / n);
+    // Eigenvalues of the covariance: the squared rms spread along the main
+    // axis and across it (the latter as det / major, which keeps precision).
+    let major = 0.5 * (sxx + syy) + (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt();
+    let minor = ((sxx * syy - sxy * sxy) / major).max(0.0);
+    let count = points.len();
+    if major.is_nan() || major.sqrt() <= 1e-6 {
+        return Err(Error::Degenerate(format!(
+            "all {count} alignment points of {whose} coincide at ({:.2}, {:.2})",
+            c.x, c.y
+        )));
+    }
+    if minor.is_nan() || minor.sqrt() <= 1e-6 * major.sqrt() {
+        return Err(Error::Degenerate(format!(
+            "all {count} alignment points of {whose} lie on one line (rms spread across it {:.2e} px): \
+             an affine or radial-basis map would flatten the image onto it",
+            minor.sqrt()
+        )));
+    }
+    Ok(())
+}
+
 /// Keeps per-anchor values of the anchors that survive a merge (each merged
 /// group takes the value of its first member).
 fn remap_per_anchor(p: &PerAnchor, groups_first: &[usize]) -> PerAnchor {
@@ -107,6 +151,8 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
             "landmark {i} is not a finite number"
         )));
     }
+    check_spread(&tsel, "the template", &cfg.model)?;
+    check_spread(&fsel, "the face", &cfg.model)?;
     let mut notes = Vec::new();
     let mut rcond = None;
     let (domain, target) = match cfg.direction {
@@ -207,4 +253,25 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
         notes,
         rcond,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_refuses_coincident_and_collinear_points() {
+        let line: Vec<Point> = (0..5)
+            .map(|i| Point::new(i as f64 * 7.0, 3.0 + i as f64 * 3.5))
+            .collect();
+        let e = check_spread(&line, "the face", &Model::Affine).unwrap_err();
+        assert!(e.to_string().contains("lie on one line"), "{e}");
+        assert!(check_spread(&line, "the face", &Model::Similarity).is_ok());
+        let same = vec![Point::new(4.0, 4.0); 6];
+        let e = check_spread(&same, "the face", &Model::Affine).unwrap_err();
+        assert!(e.to_string().contains("coincide at (4.00, 4.00)"), "{e}");
+        let mut tri = line.clone();
+        tri[2].y += 0.5;
+        assert!(check_spread(&tri, "the face", &Model::Affine).is_ok());
+    }
 }

@@ -32,6 +32,49 @@ pub fn fraction_inside(shape: &Shape, w: u32, h: u32) -> f64 {
     inside as f64 / shape.len() as f64
 }
 
+/// The linear part of the map from stored to displayed pixel coordinates
+/// that an EXIF orientation applies (x right, y down; translations do not
+/// matter to the fits below).
+pub fn orientation_linear(o: image::metadata::Orientation) -> [[f64; 2]; 2] {
+    use image::metadata::Orientation as O;
+    match o {
+        O::NoTransforms => [[1.0, 0.0], [0.0, 1.0]],
+        O::Rotate90 => [[0.0, -1.0], [1.0, 0.0]],
+        O::Rotate180 => [[-1.0, 0.0], [0.0, -1.0]],
+        O::Rotate270 => [[0.0, 1.0], [-1.0, 0.0]],
+        O::FlipHorizontal => [[-1.0, 0.0], [0.0, 1.0]],
+        O::FlipVertical => [[1.0, 0.0], [0.0, -1.0]],
+        O::Rotate90FlipH => [[0.0, 1.0], [1.0, 0.0]],
+        O::Rotate270FlipH => [[0.0, -1.0], [-1.0, 0.0]],
+    }
+}
+
+/// How a face's points sit against the template's: the least-squares
+/// similarity from `template` to `face`, its rms residual in template
+/// units (so that frames of any scale compare) and its roll in degrees.
+pub fn similarity_fit(template: &[Point], face: &[Point]) -> Option<(f64, f64)> {
+    let t = Affine2::fit_similarity(template, face).ok()?;
+    let (a, b) = (t.m[0][0], t.m[1][0]);
+    let scale = (a * a + b * b).sqrt();
+    let rms = (template
+        .iter()
+        .zip(face)
+        .map(|(p, q)| (t.apply(*p) - q).norm_squared())
+        .sum::<f64>()
+        / template.len().max(1) as f64)
+        .sqrt();
+    Some((rms / scale, b.atan2(a).to_degrees()))
+}
+
+/// Whether landmarks fit another frame of their image much better than the
+/// one they are used in: a residual less than half as large (a mirrored
+/// frame), or, with `by_roll`, a face lying on its side (roll over 45°)
+/// that stands upright (under 20°) in the other frame. `used` and `other`
+/// are [`similarity_fit`]s.
+pub fn other_frame_fits_better(used: (f64, f64), other: (f64, f64), by_roll: bool) -> bool {
+    other.0 < 0.5 * used.0 || (by_roll && used.1.abs() > 45.0 && other.1.abs() < 20.0)
+}
+
 /// Radial-basis systems whose reciprocal condition estimate is below this
 /// get a warning (an error under `--strict`); the solver itself refuses
 /// systems below [`crate::transform::rbf::RCOND_MIN`].
@@ -43,32 +86,39 @@ pub const RCOND_WARN: f64 = 1e-10;
 /// (a mouth put on the chin) scores far higher.
 pub const OUTLIER_Z: f64 = 5.0;
 
+/// Fewer faces than this get no outlier scores: a median absolute
+/// deviation of so few residuals is itself noise (a clean 5-face subset of
+/// the London set scores z = 5.2), while clean subsets of 10, 15 and 20
+/// London faces stay below z = 2.5.
+pub const OUTLIER_MIN_FACES: usize = 10;
+
 /// Robust z-scores of each shape's Procrustes residual: the rms distance
 /// between the shape, normalised and aligned by a least-squares similarity,
 /// and the generalised-Procrustes mean of all `shapes`;
 /// `z = 0.6745 (r − median) / MAD`. `None` for shapes that could not be
-/// measured, and for every shape when fewer than 5 share the point count
-/// of the first or the residuals do not vary.
+/// measured, and for every shape when fewer than [`OUTLIER_MIN_FACES`]
+/// share the point count of the first or the residuals do not vary.
 pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
     let mut out = vec![None; shapes.len()];
     let Some(n) = shapes.first().map(|s| s.len()) else {
         return out;
     };
-    let idx: Vec<usize> = (0..shapes.len())
+    // Shapes that cannot be normalised (all points coincident) have no
+    // score; they must not spoil the mean of the others (the alignment
+    // reports them as errors).
+    let idx: Vec<(usize, Shape)> = (0..shapes.len())
         .filter(|&i| shapes[i].len() == n)
+        .filter_map(|i| procrustes::normalise(&shapes[i]).ok().map(|s| (i, s)))
         .collect();
-    if idx.len() < 5 {
+    if idx.len() < OUTLIER_MIN_FACES {
         return out;
     }
-    let subset: Vec<Shape> = idx.iter().map(|&i| shapes[i].clone()).collect();
+    let subset: Vec<Shape> = idx.iter().map(|(_, s)| s.clone()).collect();
     let Ok(mean) = procrustes::gpa_mean(&subset) else {
         return out;
     };
     let mut res: Vec<(usize, f64)> = Vec::new();
-    for &i in &idx {
-        let Ok(s) = procrustes::normalise(&shapes[i]) else {
-            continue;
-        };
+    for (i, s) in idx {
         let Ok(t) = Affine2::fit_similarity(&s.points, &mean.points) else {
             continue;
         };
@@ -105,6 +155,71 @@ pub fn outlier_scores(shapes: &[Shape]) -> Vec<Option<f64>> {
         out[i] = Some(0.6745 * (r - med) / mad);
     }
     out
+}
+
+/// Why a JPEG file is incomplete, or `None` when its marker structure runs
+/// from the start-of-image to the end-of-image marker (bytes after it are
+/// allowed). The decoder fills a truncated scan with grey without an
+/// error, so a cut-off download would otherwise be averaged in silently.
+/// Files that do not start with a JPEG signature give `None`.
+pub fn jpeg_incomplete(bytes: &[u8]) -> Option<String> {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return None;
+    }
+    let n = bytes.len();
+    let cut = |at: usize, what: &str| {
+        Some(format!(
+            "truncated JPEG: the file ends at byte {n} {what} (at byte {at}), before the end-of-image marker"
+        ))
+    };
+    let mut i = 2;
+    loop {
+        // Markers are 0xFF (fill bytes allowed) then a code; skip stray
+        // bytes between segments as decoders do.
+        while i < n && bytes[i] != 0xFF {
+            i += 1;
+        }
+        while i < n && bytes[i] == 0xFF {
+            i += 1;
+        }
+        let Some(&code) = bytes.get(i) else {
+            return cut(i, "looking for a marker");
+        };
+        i += 1;
+        match code {
+            0xD9 => return None,
+            0x01 | 0xD0..=0xD7 => continue,
+            _ => {}
+        }
+        let Some(len) = bytes
+            .get(i..i + 2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]) as usize)
+        else {
+            return cut(i, "inside a segment header");
+        };
+        if len < 2 {
+            return Some(format!("corrupt JPEG: segment of length {len} at byte {i}"));
+        }
+        i += len;
+        if i > n {
+            return cut(i - len, "inside a segment");
+        }
+        if code == 0xDA {
+            // Entropy-coded data runs to the next marker that is not a
+            // stuffed 0xFF00 or a restart marker.
+            loop {
+                let Some(k) = bytes[i..].iter().position(|&b| b == 0xFF) else {
+                    return cut(i, "inside the compressed image data");
+                };
+                i += k;
+                match bytes.get(i + 1) {
+                    None => return cut(i, "inside the compressed image data"),
+                    Some(0x00 | 0xD0..=0xD7 | 0xFF) => i += 1,
+                    Some(_) => break,
+                }
+            }
+        }
+    }
 }
 
 /// The fraction of the `w × h` canvas where the map folds (its Jacobian
@@ -172,6 +287,100 @@ mod tests {
         let z = outlier_scores(&shapes);
         assert!(z[12].unwrap() > OUTLIER_Z, "{z:?}");
         assert!(z[..12].iter().all(|v| v.unwrap() < OUTLIER_Z), "{z:?}");
+    }
+
+    #[test]
+    fn other_frame_by_roll_and_mirror() {
+        let t = [
+            Point::new(0.0, 0.0),
+            Point::new(10.0, 0.0),
+            Point::new(5.0, 8.0),
+            Point::new(2.0, 12.0),
+        ];
+        let turn = |m: [[f64; 2]; 2], p: &Point| {
+            Point::new(m[0][0] * p.x + m[0][1] * p.y, m[1][0] * p.x + m[1][1] * p.y)
+        };
+        let o = orientation_linear(image::metadata::Orientation::Rotate90);
+        // Landmarks of a face on its side; upright once turned.
+        let side: Vec<Point> = t
+            .iter()
+            .map(|p| {
+                turn(
+                    orientation_linear(image::metadata::Orientation::Rotate270),
+                    p,
+                )
+            })
+            .collect();
+        let used = similarity_fit(&t, &side).unwrap();
+        assert!((used.1.abs() - 90.0).abs() < 1e-9, "{used:?}");
+        let other: Vec<Point> = side.iter().map(|p| turn(o, p)).collect();
+        let other = similarity_fit(&t, &other).unwrap();
+        assert!(other.1.abs() < 1e-9 && other.0 < 1e-12, "{other:?}");
+        assert!(other_frame_fits_better(used, other, true));
+        assert!(!other_frame_fits_better(used, other, false));
+        assert!(!other_frame_fits_better(other, used, true));
+        // A mirrored face fits no similarity until it is flipped back.
+        let m = orientation_linear(image::metadata::Orientation::FlipHorizontal);
+        let mirrored: Vec<Point> = t.iter().map(|p| turn(m, p)).collect();
+        let used = similarity_fit(&t, &mirrored).unwrap();
+        let back: Vec<Point> = mirrored.iter().map(|p| turn(m, p)).collect();
+        let other = similarity_fit(&t, &back).unwrap();
+        assert!(
+            used.0 > 0.1 && other_frame_fits_better(used, other, false),
+            "{used:?}"
+        );
+    }
+
+    #[test]
+    fn jpeg_structure() {
+        // SOI, an APP0 of length 4, SOS of length 3 with data, EOI.
+        let ok = [
+            0xFF, 0xD8, 0xFF, 0xE0, 0, 4, 1, 2, 0xFF, 0xDA, 0, 3, 9, 1, 0xFF, 0, 0xFF, 0xD3, 2,
+            0xFF, 0xD9,
+        ];
+        assert_eq!(jpeg_incomplete(&ok), None);
+        let mut trailing = ok.to_vec();
+        trailing.extend_from_slice(b"trailer");
+        assert_eq!(jpeg_incomplete(&trailing), None);
+        for cut in 2..ok.len() - 1 {
+            let m = jpeg_incomplete(&ok[..cut]);
+            assert!(
+                m.as_deref().is_some_and(|m| m.contains("truncated")),
+                "{cut}: {m:?}"
+            );
+        }
+        assert_eq!(jpeg_incomplete(b"\x89PNG"), None);
+        assert!(jpeg_incomplete(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 1]).is_some());
+    }
+
+    #[test]
+    fn coincident_shape_does_not_hide_outliers() {
+        let base = [
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (5.0, 8.0),
+            (2.0, 12.0),
+            (8.0, 12.0),
+        ];
+        let mut shapes = vec![Shape::new(vec![Point::new(3.0, 3.0); 5])];
+        for k in 0..12 {
+            let j = 0.05 * ((k * 3 % 4) as f64 - 1.5);
+            shapes.push(Shape::new(
+                base.iter()
+                    .map(|&(x, y)| Point::new(x + j, y - j * x / 10.0))
+                    .collect(),
+            ));
+        }
+        let mut line = shapes[1].clone();
+        for p in &mut line.points {
+            p.y = 0.5 * p.x;
+        }
+        shapes.push(line);
+        let z = outlier_scores(&shapes);
+        assert_eq!(z[0], None);
+        assert!(z[13].is_some_and(|z| z > OUTLIER_Z), "{z:?}");
+        // Too few faces: no scores at all.
+        assert!(outlier_scores(&shapes[..9]).iter().all(Option::is_none));
     }
 
     #[test]

@@ -229,9 +229,12 @@ pub fn resolve_template(
             let n = faces.first().map(|f| f.shape.len()).ok_or_else(|| {
                 Error::Invalid("--template mean needs at least one readable face".into())
             })?;
+            // A face whose points all coincide has no shape to average;
+            // leave it to its own error instead of failing the whole run.
             let shapes: Vec<Shape> = faces
                 .iter()
                 .filter(|f| f.shape.len() == n)
+                .filter(|f| template::procrustes::normalise(&f.shape).is_ok())
                 .map(|f| f.shape.clone())
                 .collect();
             // The inputs' frame: the first image's size (all faces of a set
@@ -280,6 +283,10 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
     ];
     if let Some(c) = &job.composite {
         outs.push(c.clone());
+        // The mean landmarks written beside it.
+        for ext in ["tem", "pts", "csv"] {
+            outs.push(c.with_extension(ext));
+        }
     }
     for o in outs {
         if inputs.contains(&canon(&o)) {
@@ -424,14 +431,16 @@ fn save_checkpoint(
     fingerprint: &str,
     done: &[Done],
     acc: Option<&Accumulator>,
-    seq: usize,
 ) -> Result<()> {
     // The accumulator goes to a new file first; the state that names it is
     // renamed into place last, so a kill at any moment leaves a consistent
     // checkpoint (the old one or the new one).
     let accumulator = match acc {
         Some(a) => {
-            let name = format!("composite-{seq:06}.acc");
+            // Named by the number of faces done, which grows with every
+            // checkpoint, also across resumed runs: a new accumulator never
+            // replaces the one the current state names.
+            let name = format!("composite-{:08}.acc", done.len());
             crate::fsutil::write_atomic_with(&dir.join(&name), |w| a.write_to(w))?;
             Some(name)
         }
@@ -511,10 +520,11 @@ pub fn run(job: &Job) -> Result<Summary> {
             .image
             .as_ref()
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
+        check_jpeg(image_path)?;
         let (img, rotated) = image_io::load(image_path, &job.load)?;
         let mut notes = Vec::new();
         if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
-            return Err(Error::Invalid(format!(
+            return Err(Error::parse(face.source.clone(), format!(
                 "landmark {i} at ({:.1}, {:.1}) lies far outside the {}x{} image (more than {}% of its size beyond an edge)",
                 p.x,
                 p.y,
@@ -522,6 +532,11 @@ pub fn run(job: &Job) -> Result<Summary> {
                 img.height(),
                 checks::FAR_OUTSIDE * 100.0
             )));
+        }
+        if let Some(w) =
+            orientation_warning(face, &template, &cfg, image_path, job.load.exif, rotated)
+        {
+            notes.push(w);
         }
         let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
         if inside < 0.6 {
@@ -560,6 +575,20 @@ pub fn run(job: &Job) -> Result<Summary> {
                 return Err(Error::Invalid(format!("{m}; --strict refuses folded maps")));
             }
             notes.push(format!("warning: {m}"));
+        }
+        // An outlier left out of the composite has passed every check (an
+        // error outranks the outlier flag) but is not warped.
+        let left_out = outlier_note.is_some() && !job.keep_outliers;
+        if left_out {
+            notes.extend(outlier_note.iter().cloned());
+            return Ok(Done {
+                status: Status::Outlier.as_str().into(),
+                message: notes.join("; "),
+                align_rms_px: Some(al.align_rms),
+                all_rms_px: Some(al.all_rms),
+                carried: None,
+                name: face.name.clone(),
+            });
         }
         let out = match cfg.direction {
             Direction::Backward => warp::warp_backward(&img, &al.map, w, h, &job.warp)?,
@@ -603,8 +632,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         })
     };
 
-    // The faces still to do, in name order; outliers left out are done
-    // without decoding.
+    // The faces still to do, in name order.
     let mut todo: Vec<(&Face, Option<String>)> = Vec::new();
     for (face, z) in set.faces.iter().zip(&scores) {
         if finished.contains(&face.name) {
@@ -621,10 +649,6 @@ pub fn run(job: &Job) -> Result<Summary> {
                 }
             )
         });
-        if let (Some(n), false) = (&note, job.keep_outliers) {
-            done.push(Done::failed(&face.name, Status::Outlier, n.clone()));
-            continue;
-        }
         todo.push((face, note));
     }
 
@@ -632,14 +656,14 @@ pub fn run(job: &Job) -> Result<Summary> {
     pb.inc(finished.len() as u64);
     let chunk = (8 * rayon::current_num_threads()).max(8);
     let mut last_checkpoint = std::time::Instant::now();
-    let mut seq = 0usize;
     use rayon::prelude::*;
     for part in todo.chunks(chunk) {
         let results: Vec<Done> = part
             .par_iter()
             .map(|(face, note)| {
-                let r = process(face, note.clone())
-                    .unwrap_or_else(|e| Done::failed(&face.name, Status::Error, e.to_string()));
+                let r = process(face, note.clone()).unwrap_or_else(|e| {
+                    Done::failed(&face.name, Status::Error, describe(face, &e))
+                });
                 pb.inc(1);
                 r
             })
@@ -656,8 +680,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             }
         }
         if last_checkpoint.elapsed().as_secs_f64() >= job.checkpoint_secs {
-            seq += 1;
-            save_checkpoint(&state_dir, &fp, &done, master.as_ref(), seq)?;
+            save_checkpoint(&state_dir, &fp, &done, master.as_ref())?;
             last_checkpoint = std::time::Instant::now();
         }
     }
@@ -667,14 +690,20 @@ pub fn run(job: &Job) -> Result<Summary> {
     done.sort_by(|a, b| a.name.cmp(&b.name));
     let mut rows: Vec<Row> = Vec::with_capacity(done.len() + set.skipped.len());
     for s in &set.skipped {
+        // An entry with no name (a repeated header line) is named by its
+        // place in the file.
+        let place = match &s.error {
+            Error::Parse { at, .. } => at.to_string(),
+            _ => String::new(),
+        };
         rows.push(Row {
             image: s
                 .name
                 .clone()
                 .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
-                .unwrap_or_default(),
+                .unwrap_or(place),
             status: Status::Error,
-            message: s.error.to_string(),
+            message: s.error.to_string().trim_end().to_string(),
             align_rms_px: None,
             all_rms_px: None,
         });
@@ -728,6 +757,97 @@ pub fn run(job: &Job) -> Result<Summary> {
         written,
         notes: set.notes,
     })
+}
+
+/// The report message for a face's error: it names the face's landmark
+/// file (and line) unless the error already names a file; decoders' trailing
+/// newlines are dropped.
+fn describe(face: &Face, e: &Error) -> String {
+    let m = match e {
+        Error::Io { .. } | Error::Image { .. } | Error::Parse { .. } => e.to_string(),
+        _ => format!("{}: {e}", face.source),
+    };
+    m.trim_end().to_string()
+}
+
+/// A warning when the landmarks fit the image's other EXIF frame (stored
+/// or displayed) much better than the one they are used in: found with
+/// the tag ignored but used with it applied, or the other way round. Under
+/// `--exif apply` a face lying on its side that stands upright in the
+/// stored frame counts too (a displayed photo is upright); a mirrored
+/// frame shows as a much larger residual either way. `None` when the image
+/// has no orientation tag or the fit cannot be measured.
+fn orientation_warning(
+    face: &Face,
+    template: &Template,
+    cfg: &AlignConfig,
+    path: &Path,
+    exif: Exif,
+    rotated: bool,
+) -> Option<String> {
+    if exif == Exif::Apply && !rotated {
+        return None;
+    }
+    // Only the header is read again, for the tag that `load` applied (or
+    // ignored).
+    let o = image::ImageReader::open(path)
+        .ok()?
+        .with_guessed_format()
+        .ok()?
+        .into_decoder()
+        .ok()
+        .and_then(|mut d| image::ImageDecoder::orientation(&mut d).ok())?;
+    if o == image::metadata::Orientation::NoTransforms {
+        return None;
+    }
+    let tsel = cfg.selection.apply(&template.shape).ok()?;
+    let fsel = cfg
+        .selection
+        .apply(&template.to_scheme(&face.shape).ok()?)
+        .ok()?;
+    // Stored → displayed for landmarks used as displayed, and back (the
+    // transpose of an orthogonal matrix) for landmarks used as stored.
+    let m = checks::orientation_linear(o);
+    let m = match exif {
+        Exif::Apply => m,
+        Exif::Ignore => [[m[0][0], m[1][0]], [m[0][1], m[1][1]]],
+    };
+    let turned: Vec<crate::Point> = fsel
+        .iter()
+        .map(|p| crate::Point::new(m[0][0] * p.x + m[0][1] * p.y, m[1][0] * p.x + m[1][1] * p.y))
+        .collect();
+    let used = checks::similarity_fit(&tsel, &fsel)?;
+    let other = checks::similarity_fit(&tsel, &turned)?;
+    if !checks::other_frame_fits_better(used, other, exif == Exif::Apply) {
+        return None;
+    }
+    let (frame, fix) = match exif {
+        Exif::Apply => ("stored (EXIF tag ignored)", "--exif ignore"),
+        Exif::Ignore => ("displayed (EXIF tag applied)", "--exif apply"),
+    };
+    Some(format!(
+        "warning: the landmarks fit the image's {frame} frame much better (roll {:.0}° against {:.0}°, residual {:.3} against {:.3}): were they found in that frame? (try {fix})",
+        other.1, used.1, other.0, used.0
+    ))
+}
+
+/// Refuses a JPEG whose data stops before its end-of-image marker (see
+/// [`checks::jpeg_incomplete`]); other files are left to the decoder.
+fn check_jpeg(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return Ok(());
+    };
+    let mut head = [0u8; 2];
+    if f.read_exact(&mut head).is_err() || head != [0xFF, 0xD8] {
+        return Ok(());
+    }
+    let mut bytes = head.to_vec();
+    f.read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    match checks::jpeg_incomplete(&bytes) {
+        Some(m) => Err(Error::image(path, m)),
+        None => Ok(()),
+    }
 }
 
 fn add_to(accs: &Mutex<Vec<Accumulator>>, img: &DynamicImage, w: u32, h: u32) -> Result<()> {
