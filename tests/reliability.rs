@@ -334,6 +334,32 @@ fn empty_and_truncated_images_are_errors_not_grey_faces() {
 }
 
 #[test]
+fn composite_of_aligned_images_refuses_a_truncated_jpeg() {
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    copy_london(&src, &dir, 3);
+    let out = tmp.path().join("out");
+    let r = run_frl(&dir, &out, &["--keep-aligned", "--format", "jpg"]);
+    assert_eq!(r.code, 0, "{r}");
+    let aligned = out.join("aligned");
+    let ids = london_ids(&src, 3);
+    let cut = aligned.join(format!("{}.jpg", ids[0]));
+    let full = bytes(&cut);
+    std::fs::write(&cut, &full[..full.len() / 2]).unwrap();
+    let r = facenorm([
+        OsString::from("-q"),
+        "composite".into(),
+        aligned.into(),
+        "--out".into(),
+        tmp.path().join("c.png").into(),
+    ]);
+    assert_eq!(r.code, 3, "{r}");
+    assert!(r.stdout.contains("2 averaged, 1 failed"), "{r}");
+    assert!(r.stderr.contains("truncated JPEG"), "{r}");
+}
+
+#[test]
 fn files_that_are_not_images_are_errors() {
     let src = require!(london());
     let tmp = tempfile::tempdir().unwrap();

@@ -58,6 +58,8 @@ pub fn average(
         .par_iter()
         .filter_map(|p| {
             let r = (|| -> Result<()> {
+                // A truncated JPEG decodes to grey without an error.
+                crate::pipeline::check_jpeg(p)?;
                 let (img, _) = image_io::load(p, &image_io::LoadOptions::default())?;
                 if (img.width(), img.height()) != (w, h) {
                     return Err(Error::image(

@@ -833,7 +833,7 @@ fn orientation_warning(
 
 /// Refuses a JPEG whose data stops before its end-of-image marker (see
 /// [`checks::jpeg_incomplete`]); other files are left to the decoder.
-fn check_jpeg(path: &Path) -> Result<()> {
+pub(crate) fn check_jpeg(path: &Path) -> Result<()> {
     use std::io::Read;
     let Ok(mut f) = std::fs::File::open(path) else {
         return Ok(());
