@@ -1,7 +1,7 @@
 //! Backward warp: every output pixel samples the source at `map(p)`.
 
 use super::fastmap::MapField;
-use super::sample::{sample_run, Px, Src};
+use super::sample::{sample_affine_run, sample_run, Px, Src};
 use super::Sampling;
 use rayon::prelude::*;
 
@@ -18,8 +18,13 @@ pub(crate) fn warp<T: Px, const C: usize, const CO: usize>(
     out.par_chunks_mut(w * CO).enumerate().for_each_init(
         || (vec![0.0; w], vec![0.0; w]),
         |(xs, ys), (y, row)| {
-            field.row(y as u32, xs, ys);
-            sample_run::<T, C, CO>(src, sampling, xs, ys, row);
+            if let Some(line) = field.affine_row(y) {
+                // Affine rows: coordinates computed inside the sampling loop.
+                sample_affine_run::<T, C, CO>(src, sampling, line, xs, ys, row);
+            } else {
+                field.row(y as u32, xs, ys);
+                sample_run::<T, C, CO>(src, sampling, xs, ys, row);
+            }
         },
     );
 }

@@ -24,11 +24,37 @@
 //! [`RbfMap`](crate::transform::RbfMap): `T(x) = Σ_i weights[i] ·
 //! g(|x − centres[i]|², sigma[i]) + affine · [1, x, y]`.
 
+use super::kernels::{accumulate, Anchors, Batch};
 use super::WarpOptions;
 use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// A multiply-rotate hasher for the memo's integer keys: the default
+/// SipHash cost a sizeable share of the build.
+#[derive(Default)]
+struct PointHasher(u64);
+
+impl Hasher for PointHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+}
+
+type Memo = HashMap<(i64, i64), [f64; 2], BuildHasherDefault<PointHasher>>;
 
 /// Side, in pixels, of the root tiles of the adaptive grid.
 pub const ROOT_TILE: usize = 256;
@@ -61,8 +87,12 @@ struct Anchor {
 #[derive(Debug, Clone)]
 struct RbfEval {
     kernel: Kernel,
+    /// Array of structures for the scalar reference evaluation.
     anchors: Vec<Anchor>,
     affine: Aff,
+    /// The same anchors as a structure of arrays, for the batched kernels.
+    soa: Anchors,
+    batch: Batch,
 }
 
 impl RbfEval {
@@ -115,11 +145,37 @@ impl RbfEval {
                 inv_s2,
             });
         }
+        let soa = Anchors {
+            x: anchors.iter().map(|a| a.x).collect(),
+            y: anchors.iter().map(|a| a.y).collect(),
+            wu: anchors.iter().map(|a| a.wu).collect(),
+            wv: anchors.iter().map(|a| a.wv).collect(),
+            is2: anchors.iter().map(|a| a.inv_s2).collect(),
+        };
         Ok(RbfEval {
             kernel: r.kernel,
             anchors,
             affine: r.affine,
+            soa,
+            batch: Batch::of(r.kernel),
         })
+    }
+
+    /// The map at the points `(px[j], py[j])` into `(u[j], v[j])`, with the
+    /// batched kernels (equal to [`RbfEval::eval`] within a few ulp per term).
+    fn eval_batch(&self, px: &[f64], py: &[f64], u: &mut [f64], v: &mut [f64]) {
+        let a = &self.affine;
+        for (((&x, &y), ou), ov) in px.iter().zip(py).zip(u.iter_mut()).zip(v.iter_mut()) {
+            *ou = a[0][0] + a[0][1] * x + a[0][2] * y;
+            *ov = a[1][0] + a[1][1] * x + a[1][2] * y;
+        }
+        accumulate(self.batch, &self.soa, None, px, py, u, v);
+    }
+
+    /// Adds the radial terms of the anchors `which` at `(px[j], py[j])`
+    /// into `(u[j], v[j])`.
+    fn add_terms(&self, which: &[u32], px: &[f64], py: &[f64], u: &mut [f64], v: &mut [f64]) {
+        accumulate(self.batch, &self.soa, Some(which), px, py, u, v);
     }
 
     /// The exact map at `(x, y)`. The common kernels get their own loop so
@@ -192,13 +248,21 @@ enum Step {
 #[derive(Debug, Clone)]
 struct Exact {
     steps: Vec<Step>,
+    /// Use the batched kernels (a few ulp per term from the standard
+    /// library's `ln`/`exp`); off for error bounds so small that this
+    /// rounding could matter, and for exact mode, which is bit-exact.
+    fast: bool,
 }
+
+/// Smallest error bound for which the batched kernels are used: their
+/// rounding (a few ulp of `Σ|w_i g_i|`) stays many orders below it.
+const FAST_KERNEL_MIN_BOUND: f64 = 1e-6;
 
 impl Exact {
     fn new(t: &Transform) -> Result<Self> {
         let mut steps = Vec::new();
         Self::push(t, &mut steps)?;
-        Ok(Exact { steps })
+        Ok(Exact { steps, fast: true })
     }
 
     fn push(t: &Transform, steps: &mut Vec<Step>) -> Result<()> {
@@ -246,7 +310,49 @@ impl Exact {
         }
         p
     }
+
+    /// The map at `(px[j], py[j])` into `(u[j], v[j])`, with the batched
+    /// kernels (at most [`BATCH`] points per call).
+    fn eval_batch(&self, px: &[f64], py: &[f64], u: &mut [f64], v: &mut [f64]) {
+        let n = px.len().min(py.len()).min(u.len()).min(v.len()).min(BATCH);
+        let (u, v) = (&mut u[..n], &mut v[..n]);
+        if !self.fast {
+            for k in 0..n {
+                [u[k], v[k]] = self.eval(px[k], py[k]);
+            }
+            return;
+        }
+        u.copy_from_slice(&px[..n]);
+        v.copy_from_slice(&py[..n]);
+        let (mut tx, mut ty) = ([0.0; BATCH], [0.0; BATCH]);
+        for s in &self.steps {
+            match s {
+                Step::Affine(m) => {
+                    for (x, y) in u.iter_mut().zip(v.iter_mut()) {
+                        [*x, *y] = aff_apply(m, *x, *y);
+                    }
+                }
+                Step::Rbf(r) => {
+                    tx[..n].copy_from_slice(u);
+                    ty[..n].copy_from_slice(v);
+                    r.eval_batch(&tx[..n], &ty[..n], u, v);
+                }
+            }
+        }
+    }
+
+    /// The map's only step when it is one radial map (the maps the pipeline
+    /// fits), for local correction.
+    fn single_rbf(&self) -> Option<&RbfEval> {
+        match self.steps.as_slice() {
+            [Step::Rbf(r)] => Some(r),
+            _ => None,
+        }
+    }
 }
+
+/// Points per batched evaluation call.
+const BATCH: usize = 64;
 
 /// Catmull-Rom weights of the four nodes around a point at fraction `t` of a cell.
 #[inline]
@@ -271,6 +377,10 @@ struct Leaf {
     /// `NODES × NODES` node values, row-major; node `(i, j)` sits at
     /// `(x0 + (i − 1)·h, y0 + (j − 1)·h)`. Empty for an exact tile.
     nodes: Vec<[f64; 2]>,
+    /// Local correction: the anchors near the tile, whose radial terms are
+    /// left out of the nodes and added exactly at every pixel, so that the
+    /// grid interpolates only the smooth remainder (empty: none).
+    near: Vec<u32>,
 }
 
 /// The adaptive quadtree of one root tile.
@@ -295,6 +405,11 @@ pub struct FieldStats {
     pub grid_tiles: usize,
     /// Tiles evaluated exactly per pixel because no grid met the bound.
     pub exact_tiles: usize,
+    /// Interpolated tiles with local correction (near anchors exact per pixel).
+    pub corrected_tiles: usize,
+    /// Exact radial terms evaluated per field pass by the corrected tiles
+    /// (pixels × near anchors), a measure of their per-pixel cost.
+    pub near_terms: usize,
     /// Smallest cell side used, in px (0 when no grid is used).
     pub min_cell: usize,
     /// Largest error found at the test points, in px (an estimate of the
@@ -346,7 +461,8 @@ impl MapField {
             )));
         }
         let (w, h) = (width as usize, height as usize);
-        let exact = Exact::new(map)?;
+        let mut exact = Exact::new(map)?;
+        exact.fast = bound >= FAST_KERNEL_MIN_BOUND;
         let mut stats = FieldStats::default();
         let kind = if let Some(m) = exact.as_affine() {
             Kind::Affine(m)
@@ -361,10 +477,11 @@ impl MapField {
                 .map(|r| {
                     let mut b = Builder {
                         exact: &exact,
+                        rbf: exact.single_rbf().filter(|_| exact.fast),
                         w,
                         h,
                         target,
-                        memo: HashMap::new(),
+                        memo: Memo::default(),
                         stats: FieldStats::default(),
                     };
                     let t = b.build(
@@ -380,6 +497,8 @@ impl MapField {
                 stats.exact_evaluations += s.exact_evaluations;
                 stats.grid_tiles += s.grid_tiles;
                 stats.exact_tiles += s.exact_tiles;
+                stats.corrected_tiles += s.corrected_tiles;
+                stats.near_terms += s.near_terms;
                 if s.min_cell > 0 && (stats.min_cell == 0 || s.min_cell < stats.min_cell) {
                     stats.min_cell = s.min_cell;
                 }
@@ -420,6 +539,23 @@ impl MapField {
     /// and `max_map_error = 0`).
     pub fn is_exact(&self) -> bool {
         !matches!(self.kind, Kind::Grid { .. })
+    }
+
+    /// For an affine field, row `y` as `[u0, v0, du, dv]`: pixel `x` maps
+    /// to `(u0 + x·du, v0 + x·dv)`, the same arithmetic as [`MapField::row`].
+    pub(crate) fn affine_row(&self, y: usize) -> Option<[f64; 4]> {
+        match &self.kind {
+            Kind::Affine(m) => {
+                let yf = y as f64;
+                Some([
+                    m[0][1] * yf + m[0][2],
+                    m[1][1] * yf + m[1][2],
+                    m[0][0],
+                    m[1][0],
+                ])
+            }
+            _ => None,
+        }
     }
 
     /// The exact map at any point `(x, y)`, not only pixel centres.
@@ -481,11 +617,31 @@ impl MapField {
 
     /// Exact values for the pixels `x0..x0 + xs.len()` of row `y`.
     fn exact_run(&self, x0: usize, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        let yf = y as f64;
-        for (i, (ox, oy)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
-            let [u, v] = self.exact.eval((x0 + i) as f64, yf);
-            *ox = u;
-            *oy = v;
+        let py = [y as f64; BATCH];
+        let mut px = [0.0; BATCH];
+        for (c, (cx, cy)) in xs.chunks_mut(BATCH).zip(ys.chunks_mut(BATCH)).enumerate() {
+            let n = cx.len();
+            for (k, p) in px[..n].iter_mut().enumerate() {
+                *p = (x0 + c * BATCH + k) as f64;
+            }
+            self.exact.eval_batch(&px[..n], &py[..n], cx, cy);
+        }
+    }
+
+    /// Adds the near anchors' exact terms of a corrected leaf to the
+    /// interpolated pixels `x0..x0 + xs.len()` of row `y`.
+    fn add_near(&self, near: &[u32], x0: usize, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        let Some(r) = self.exact.single_rbf() else {
+            return;
+        };
+        let py = [y as f64; BATCH];
+        let mut px = [0.0; BATCH];
+        for (c, (cx, cy)) in xs.chunks_mut(BATCH).zip(ys.chunks_mut(BATCH)).enumerate() {
+            let n = cx.len();
+            for (k, p) in px[..n].iter_mut().enumerate() {
+                *p = (x0 + c * BATCH + k) as f64;
+            }
+            r.add_terms(near, &px[..n], &py[..n], cx, cy);
         }
     }
 
@@ -506,7 +662,12 @@ impl MapField {
         match t {
             Tile::Outside => {}
             Tile::Exact => self.exact_run(tx, y, xs, ys),
-            Tile::Grid(leaf) => leaf_row(leaf, y, xs, ys, &weights[leaf.h]),
+            Tile::Grid(leaf) => {
+                leaf_row(leaf, y, xs, ys, &weights[leaf.h]);
+                if !leaf.near.is_empty() {
+                    self.add_near(&leaf.near, tx, y, xs, ys);
+                }
+            }
             Tile::Split(q) => {
                 let half = side / 2;
                 let (top, cy) = if y < ty + half {
@@ -589,21 +750,72 @@ fn weight_tables() -> Vec<Vec<[f64; 4]>> {
 /// so that a refined tile reuses its parent's nodes and test points.
 struct Builder<'a> {
     exact: &'a Exact,
+    /// The map's radial step when it is a single radial map: tiles may then
+    /// be locally corrected.
+    rbf: Option<&'a RbfEval>,
     w: usize,
     h: usize,
     target: f64,
-    memo: HashMap<(i64, i64), [f64; 2]>,
+    memo: Memo,
     stats: FieldStats,
 }
 
+/// Reach of the local correction, in tile sides (see [`near_anchors`]).
+const NEAR_DISTANCE: f64 = 2.0;
+
+/// Largest cost of a corrected tile, in exact radial terms per field pass
+/// per anchor of the map: about what one more level of refinement costs
+/// (four tiles of nodes and test points, each a full evaluation).
+const NEAR_BUDGET: usize = 4 * (NODES * NODES + 4 * CELLS * CELLS);
+
 impl Builder<'_> {
-    fn eval(&mut self, x: i64, y: i64) -> [f64; 2] {
-        let exact = self.exact;
-        let stats = &mut self.stats;
-        *self.memo.entry((x, y)).or_insert_with(|| {
-            stats.exact_evaluations += 1;
-            exact.eval(x as f64, y as f64)
-        })
+    /// Exact values at the integer points `pts`, from the memo or evaluated
+    /// in batches.
+    fn eval_points(&mut self, pts: &[(i64, i64)]) -> Vec<[f64; 2]> {
+        let mut missing: Vec<(i64, i64)> = pts
+            .iter()
+            .filter(|p| !self.memo.contains_key(p))
+            .copied()
+            .collect();
+        missing.sort_unstable();
+        missing.dedup();
+        self.stats.exact_evaluations += missing.len();
+        let (mut px, mut py) = ([0.0; BATCH], [0.0; BATCH]);
+        let (mut u, mut v) = ([0.0; BATCH], [0.0; BATCH]);
+        for chunk in missing.chunks(BATCH) {
+            let n = chunk.len();
+            for (k, &(x, y)) in chunk.iter().enumerate() {
+                px[k] = x as f64;
+                py[k] = y as f64;
+            }
+            self.exact
+                .eval_batch(&px[..n], &py[..n], &mut u[..n], &mut v[..n]);
+            for (k, &p) in chunk.iter().enumerate() {
+                self.memo.insert(p, [u[k], v[k]]);
+            }
+        }
+        pts.iter()
+            .map(|p| self.memo.get(p).copied().unwrap_or([f64::NAN; 2]))
+            .collect()
+    }
+
+    /// The largest distance between the exact values `want` at `pts` and
+    /// `leaf`'s interpolation plus its near terms (∞ for NaN).
+    fn leaf_error(&self, leaf: &Leaf, pts: &[(i64, i64)], want: &[[f64; 2]]) -> f64 {
+        let near = near_terms(self.rbf, &leaf.near, pts);
+        let mut err: f64 = 0.0;
+        for (k, (&(x, y), e)) in pts.iter().zip(want).enumerate() {
+            let f = leaf_point(leaf, x as usize, y as usize);
+            let (du, dv) = (e[0] - f[0] - near[k][0], e[1] - f[1] - near[k][1]);
+            let d2 = du * du + dv * dv;
+            // NaN (a map that overflows) counts as too large.
+            err = if d2.is_nan() {
+                f64::INFINITY
+            } else {
+                err.max(d2)
+            };
+        }
+        err.sqrt()
     }
 
     fn build(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
@@ -617,46 +829,65 @@ impl Builder<'_> {
         }
         let ncx = (self.w - x0).min(side).div_ceil(h);
         let ncy = (self.h - y0).min(side).div_ceil(h);
-        let mut nodes = Vec::with_capacity(NODES * NODES);
+        let mut node_pts = Vec::with_capacity(NODES * NODES);
         for j in 0..NODES {
             for i in 0..NODES {
-                let x = x0 as i64 + (i as i64 - 1) * h as i64;
-                let y = y0 as i64 + (j as i64 - 1) * h as i64;
-                nodes.push(self.eval(x, y));
+                node_pts.push((
+                    x0 as i64 + (i as i64 - 1) * h as i64,
+                    y0 as i64 + (j as i64 - 1) * h as i64,
+                ));
             }
         }
-        let leaf = Leaf { x0, y0, h, nodes };
+        let nodes = self.eval_points(&node_pts);
         // Test points: the four quarter points of every cell, clipped to
         // this tile's pixels inside the canvas (the only ones it serves).
         // Catmull-Rom's error on a cubic, t(2t − 1)(t − 1), vanishes at the
         // nodes and at the cell midpoint and peaks at t ≈ 0.21 and 0.79, so
         // the quarter points (97% of that peak) see it and midpoints would not.
-        let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
-        let mut err: f64 = 0.0;
         // A quarter point beyond the tile's last pixel is pulled back onto
         // it, so that a sliver of a tile at the canvas edge is tested too.
-        let ty: Vec<usize> = quarter_points(y0, h, ncy, yend);
-        let tx: Vec<usize> = quarter_points(x0, h, ncx, xend);
-        'test: for &y in &ty {
-            for &x in &tx {
-                let e = self.eval(x as i64, y as i64);
-                let f = leaf_point(&leaf, x, y);
-                let d = (e[0] - f[0]).hypot(e[1] - f[1]);
-                // NaN (a map that overflows) counts as too large.
-                if d.is_nan() || d > self.target {
-                    err = f64::INFINITY;
-                    break 'test;
-                }
-                err = err.max(d);
-            }
-        }
+        let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
+        let ty = quarter_points(y0, h, ncy, yend);
+        let tx = quarter_points(x0, h, ncx, xend);
+        let test_pts: Vec<(i64, i64)> = ty
+            .iter()
+            .flat_map(|&y| tx.iter().map(move |&x| (x as i64, y as i64)))
+            .collect();
+        let want = self.eval_points(&test_pts);
+        let leaf = Leaf {
+            x0,
+            y0,
+            h,
+            nodes,
+            near: Vec::new(),
+        };
+        let err = self.leaf_error(&leaf, &test_pts, &want);
         if err <= self.target {
-            self.stats.grid_tiles += 1;
-            self.stats.estimated_error = self.stats.estimated_error.max(err);
-            if self.stats.min_cell == 0 || h < self.stats.min_cell {
-                self.stats.min_cell = h;
+            return self.accept(leaf, err, side);
+        }
+        // Local correction: leave the anchors near the tile out of the grid
+        // (their terms make the map rough there) and add them per pixel.
+        if let Some(r) = self.rbf {
+            let near = near_anchors(r, x0, y0, side);
+            let cost = side * side * near.len();
+            if !near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len() {
+                let at_nodes = near_terms(self.rbf, &near, &node_pts);
+                let nodes = leaf
+                    .nodes
+                    .iter()
+                    .zip(&at_nodes)
+                    .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
+                    .collect();
+                let corrected = Leaf {
+                    nodes,
+                    near,
+                    ..leaf
+                };
+                let err = self.leaf_error(&corrected, &test_pts, &want);
+                if err <= self.target {
+                    return self.accept(corrected, err, side);
+                }
             }
-            return Tile::Grid(leaf);
         }
         let s = side / 2;
         Tile::Split(Box::new([
@@ -666,6 +897,66 @@ impl Builder<'_> {
             self.build(x0 + s, y0 + s, s),
         ]))
     }
+
+    fn accept(&mut self, leaf: Leaf, err: f64, side: usize) -> Tile {
+        self.stats.grid_tiles += 1;
+        if !leaf.near.is_empty() {
+            self.stats.corrected_tiles += 1;
+            let (cw, ch) = ((self.w - leaf.x0).min(side), (self.h - leaf.y0).min(side));
+            self.stats.near_terms += cw * ch * leaf.near.len();
+        }
+        self.stats.estimated_error = self.stats.estimated_error.max(err);
+        if self.stats.min_cell == 0 || leaf.h < self.stats.min_cell {
+            self.stats.min_cell = leaf.h;
+        }
+        Tile::Grid(leaf)
+    }
+}
+
+/// The anchors of `r` within [`NEAR_DISTANCE`] tile sides of the tile at
+/// `(x0, y0)` (side `side`): beyond that an anchor is at least eight cells
+/// from every pixel of the tile, where its term is smooth on the grid's
+/// scale. (Measured on the London maps: 0.5 and 1 side left more tiles
+/// exact, 2 sides gave the fastest thin-plate fields.)
+fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize) -> Vec<u32> {
+    let d = NEAR_DISTANCE * side as f64;
+    let (lx, ly) = (x0 as f64, y0 as f64);
+    let (hx, hy) = (lx + side as f64 - 1.0, ly + side as f64 - 1.0);
+    r.anchors
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| {
+            let dx = (lx - a.x).max(a.x - hx).max(0.0);
+            let dy = (ly - a.y).max(a.y - hy).max(0.0);
+            dx * dx + dy * dy <= d * d
+        })
+        .map(|(i, _)| i as u32)
+        .collect()
+}
+
+/// The radial terms of the anchors `near` at the points `pts` (zeros when
+/// there are none).
+fn near_terms(rbf: Option<&RbfEval>, near: &[u32], pts: &[(i64, i64)]) -> Vec<[f64; 2]> {
+    let mut out = vec![[0.0; 2]; pts.len()];
+    let Some(r) = rbf.filter(|_| !near.is_empty()) else {
+        return out;
+    };
+    let (mut px, mut py) = ([0.0; BATCH], [0.0; BATCH]);
+    let (mut u, mut v) = ([0.0; BATCH], [0.0; BATCH]);
+    for (c, chunk) in pts.chunks(BATCH).enumerate() {
+        let n = chunk.len();
+        for (k, &(x, y)) in chunk.iter().enumerate() {
+            px[k] = x as f64;
+            py[k] = y as f64;
+        }
+        u[..n].fill(0.0);
+        v[..n].fill(0.0);
+        r.add_terms(near, &px[..n], &py[..n], &mut u[..n], &mut v[..n]);
+        for k in 0..n {
+            out[c * BATCH + k] = [u[k], v[k]];
+        }
+    }
+    out
 }
 
 /// The quarter points `start + k·h + h/4` and `start + k·h + 3h/4` of `n`

@@ -26,6 +26,7 @@
 mod backward;
 pub mod fastmap;
 mod forward;
+mod kernels;
 mod sample;
 
 pub use fastmap::{map_error, FieldStats, MapField};

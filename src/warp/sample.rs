@@ -25,6 +25,13 @@ pub(crate) trait Px: Copy + Default + Send + Sync + 'static {
     fn to_f32(self) -> f32;
     /// Rounds a float to the type, clamping to its range (NaN gives 0).
     fn from_f32(v: f32) -> Self;
+    /// The bilinear loop over a run of coordinates (8-bit images have a
+    /// fixed-point fast path).
+    fn bilinear_run<const C: usize, const CO: usize, P: Coords>(
+        src: &Src<'_, Self, C>,
+        pts: &P,
+        out: &mut [Self],
+    );
 }
 
 impl Px for u8 {
@@ -50,6 +57,14 @@ impl Px for u8 {
     fn from_f32(v: f32) -> u8 {
         (v.clamp(0.0, 255.0) + 0.5) as u8
     }
+    #[inline(always)]
+    fn bilinear_run<const C: usize, const CO: usize, P: Coords>(
+        src: &Src<'_, u8, C>,
+        pts: &P,
+        out: &mut [u8],
+    ) {
+        bilinear_u8::<C, CO, P>(src, pts, out);
+    }
 }
 
 impl Px for u16 {
@@ -72,6 +87,14 @@ impl Px for u16 {
     #[inline(always)]
     fn from_f32(v: f32) -> u16 {
         (v.clamp(0.0, 65535.0) + 0.5) as u16
+    }
+    #[inline(always)]
+    fn bilinear_run<const C: usize, const CO: usize, P: Coords>(
+        src: &Src<'_, u16, C>,
+        pts: &P,
+        out: &mut [u16],
+    ) {
+        bilinear_generic::<u16, C, CO, P>(src, pts, out);
     }
 }
 
@@ -241,8 +264,402 @@ pub(crate) fn sample_run<T: Px, const C: usize, const CO: usize>(
     debug_assert!(out.len() == xs.len() * CO && xs.len() == ys.len());
     match sampling {
         Sampling::Nearest => run::<T, C, CO, 0>(src, xs, ys, out),
-        Sampling::Bilinear => run::<T, C, CO, 1>(src, xs, ys, out),
+        Sampling::Bilinear => T::bilinear_run::<C, CO, _>(src, &Points { xs, ys }, out),
         Sampling::Bicubic => run::<T, C, CO, 2>(src, xs, ys, out),
+    }
+}
+
+/// Samples `src` along an affine run: pixel `i` of `out` takes the source
+/// value at `(u0 + i·du, v0 + i·dv)`, exactly as [`sample_run`] would from
+/// those coordinates (the same expression, so the results are identical),
+/// without writing the coordinates out. `xs` and `ys` are scratch space of
+/// the run's length, used by the samplers that have no fused path.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sample_affine_run<T: Px, const C: usize, const CO: usize>(
+    src: &Src<'_, T, C>,
+    sampling: Sampling,
+    [u0, v0, du, dv]: [f64; 4],
+    xs: &mut [f64],
+    ys: &mut [f64],
+    out: &mut [T],
+) {
+    if sampling == Sampling::Bilinear {
+        let n = out.len() / CO;
+        T::bilinear_run::<C, CO, _>(src, &Line { u0, v0, du, dv, n }, out);
+        return;
+    }
+    for (i, (x, y)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
+        let fi = i as f64;
+        *x = u0 + du * fi;
+        *y = v0 + dv * fi;
+    }
+    sample_run::<T, C, CO>(src, sampling, xs, ys, out);
+}
+
+/// Source coordinates of a run of output pixels, read inside the
+/// monomorphised sampling loop.
+pub(crate) trait Coords {
+    /// Number of pixels in the run.
+    fn len(&self) -> usize;
+    /// Source position of pixel `i < len()`.
+    fn at(&self, i: usize) -> (f64, f64);
+    /// Source positions of pixels `i..i + 8` (`i + 8 ≤ len()`).
+    #[inline(always)]
+    fn at8(&self, i: usize) -> ([f64; 8], [f64; 8]) {
+        let (mut x, mut y) = ([0.0; 8], [0.0; 8]);
+        for k in 0..8 {
+            (x[k], y[k]) = self.at(i + k);
+        }
+        (x, y)
+    }
+}
+
+/// Coordinates given per pixel.
+struct Points<'a> {
+    xs: &'a [f64],
+    ys: &'a [f64],
+}
+
+impl Coords for Points<'_> {
+    #[inline(always)]
+    fn len(&self) -> usize {
+        self.xs.len().min(self.ys.len())
+    }
+    #[inline(always)]
+    fn at(&self, i: usize) -> (f64, f64) {
+        (self.xs[i], self.ys[i])
+    }
+}
+
+/// Coordinates along a line: `start + i·step`, not a running sum, so that
+/// nothing drifts and the values equal [`MapField::row`](super::MapField::row)'s.
+struct Line {
+    u0: f64,
+    v0: f64,
+    du: f64,
+    dv: f64,
+    n: usize,
+}
+
+impl Coords for Line {
+    #[inline(always)]
+    fn len(&self) -> usize {
+        self.n
+    }
+    #[inline(always)]
+    fn at(&self, i: usize) -> (f64, f64) {
+        let fi = i as f64;
+        (self.u0 + self.du * fi, self.v0 + self.dv * fi)
+    }
+    #[inline(always)]
+    fn at8(&self, i: usize) -> ([f64; 8], [f64; 8]) {
+        // One integer conversion, then exact small-integer additions, so
+        // that the loop vectorises and each value equals `at(i + k)`.
+        let fi = i as f64;
+        let (mut x, mut y) = ([0.0; 8], [0.0; 8]);
+        for k in 0..8 {
+            let f = fi + k as f64;
+            x[k] = self.u0 + self.du * f;
+            y[k] = self.v0 + self.dv * f;
+        }
+        (x, y)
+    }
+}
+
+/// The generic bilinear loop over any coordinate source (the slow path's
+/// per-pixel arithmetic, border and coverage included).
+#[inline(always)]
+fn bilinear_generic<T: Px, const C: usize, const CO: usize, P: Coords>(
+    src: &Src<'_, T, C>,
+    pts: &P,
+    out: &mut [T],
+) {
+    for (i, o) in out.chunks_exact_mut(CO).take(pts.len()).enumerate() {
+        let (sx, sy) = pts.at(i);
+        pixel::<T, C, CO, 1>(src, sx, sy, o);
+    }
+}
+
+/// The 8-bit bilinear loop: the AVX2 kernel for 3 and 4 channels where
+/// the CPU has it, else the scalar loop; both give the same values.
+#[inline(always)]
+fn bilinear_u8<const C: usize, const CO: usize, P: Coords>(
+    src: &Src<'_, u8, C>,
+    pts: &P,
+    out: &mut [u8],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if (C == 3 || C == 4) && CO == 4 && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { avx2::bilinear_rgba::<C, CO, P>(src, pts, out) };
+        return;
+    }
+    let n = pts.len().min(out.len() / CO);
+    bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
+}
+
+/// The scalar 8-bit bilinear loop over pixels `from..to` of the run.
+/// Pixels whose four taps lie inside the image (`0 ≤ sx`, `0 ≤ sy`, the
+/// rounded fixed-point position below `w − 1`, `h − 1`: coverage 1, no
+/// clamping) take a fixed-point path with no clamps and no coverage
+/// arithmetic; the rest (the border ramp, outside, NaN) go through the
+/// general [`pixel`]. The fixed-point position `X = ⌊256·sx + ½⌋` gives the
+/// generic sampler's tap and weight (`⌊sx⌋`, `round(256·frac)`) except
+/// where the weight rounds to 256, where it gives the next tap with weight
+/// 0: the same value.
+#[inline(always)]
+fn bilinear_u8_scalar<const C: usize, const CO: usize, P: Coords>(
+    src: &Src<'_, u8, C>,
+    pts: &P,
+    from: usize,
+    to: usize,
+    out: &mut [u8],
+) {
+    let data: &[u8] = &src.data;
+    let stride = src.stride;
+    let lim = Interior::new(src);
+    for (i, o) in out
+        .chunks_exact_mut(CO)
+        .enumerate()
+        .take(to.min(pts.len()))
+        .skip(from)
+    {
+        let (sx, sy) = pts.at(i);
+        let Some((x0, wx, y0, wy)) = lim.taps(sx, sy) else {
+            pixel::<u8, C, CO, 1>(src, sx, sy, o);
+            continue;
+        };
+        let k = y0 * stride + x0 * C;
+        let (Some(r0), Some(r1)) = (
+            data.get(k..k + 2 * C),
+            data.get(k + stride..k + stride + 2 * C),
+        ) else {
+            // Unreachable for a consistent `Src`; the general path is safe.
+            pixel::<u8, C, CO, 1>(src, sx, sy, o);
+            continue;
+        };
+        let (ix, iy) = (256 - wx, 256 - wy);
+        let mut v = [0u8; C];
+        for c in 0..C {
+            let top = r0[c] as u32 * ix + r0[C + c] as u32 * wx;
+            let bot = r1[c] as u32 * ix + r1[C + c] as u32 * wx;
+            v[c] = ((top * iy + bot * wy + (1 << 15)) >> 16) as u8;
+        }
+        if C == CO && v[C - 1] == 0 {
+            o.fill(0);
+            continue;
+        }
+        o[..C].copy_from_slice(&v);
+        if CO > C {
+            o[CO - 1] = 255;
+        }
+    }
+}
+
+/// The interior of a source in 8-bit fixed point: positions whose four
+/// bilinear taps exist and whose coverage is 1.
+#[derive(Clone, Copy)]
+struct Interior {
+    /// `256·(w − 1)` and `256·(h − 1)`: fixed-point positions must be below.
+    xl: i64,
+    yl: i64,
+}
+
+impl Interior {
+    fn new<T: Px, const C: usize>(src: &Src<'_, T, C>) -> Self {
+        Interior {
+            xl: 256 * (src.w as i64 - 1),
+            yl: 256 * (src.h as i64 - 1),
+        }
+    }
+
+    /// `(x0, wx, y0, wy)` for an interior position, else `None`.
+    #[inline(always)]
+    fn taps(&self, sx: f64, sy: f64) -> Option<(usize, u32, usize, u32)> {
+        // NaN fails the comparisons; huge values saturate in `as i64`.
+        if !(sx >= 0.0 && sy >= 0.0) {
+            return None;
+        }
+        let fx = (sx * 256.0 + 0.5) as i64;
+        let fy = (sy * 256.0 + 0.5) as i64;
+        if fx >= self.xl || fy >= self.yl {
+            return None;
+        }
+        Some((
+            (fx >> 8) as usize,
+            (fx & 255) as u32,
+            (fy >> 8) as usize,
+            (fy & 255) as u32,
+        ))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The 8-bit bilinear kernel for 3- and 4-channel sources with AVX2:
+    //! eight output pixels per step, with the scalar loop's arithmetic
+    //! (fixed-point position, 8-bit weights, exact rounding), so that the
+    //! results are identical.
+    use super::{bilinear_u8_scalar, Coords, Src};
+    use std::arch::x86_64::*;
+
+    /// Samples the run `pts` into `out` (RGBA8). Blocks of eight pixels that
+    /// all lie in the interior go through the vector path; any other block,
+    /// and the tail, through the scalar loop.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn bilinear_rgba<const C: usize, const CO: usize, P: Coords>(
+        src: &Src<'_, u8, C>,
+        pts: &P,
+        out: &mut [u8],
+    ) {
+        let n = pts.len().min(out.len() / CO);
+        let data: &[u8] = &src.data;
+        let stride = src.stride;
+        // Offsets are computed in i32 and every 8-byte tap-row load must
+        // stay inside `data`: k + stride + 8 ≤ len. Sources too large for
+        // that take the scalar loop.
+        let fits = CO == 4
+            && data.len() < i32::MAX as usize
+            && data.len() >= stride + 8
+            && src.w >= 2
+            && src.h >= 2;
+        if !fits {
+            bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
+            return;
+        }
+        let kmax = (data.len() - stride - 8) as i32;
+        let xl = _mm256_set1_epi32((256 * (src.w - 1)) as i32);
+        let yl = _mm256_set1_epi32((256 * (src.h - 1)) as i32);
+        let kmax1 = _mm256_set1_epi32(kmax + 1);
+        let minus1 = _mm256_set1_epi32(-1);
+        let c256 = _mm256_set1_pd(256.0);
+        let half = _mm256_set1_pd(0.5);
+        let zero = _mm256_setzero_pd();
+        let m255 = _mm256_set1_epi32(255);
+        let i256 = _mm256_set1_epi32(256);
+        let vstride = _mm256_set1_epi32(stride as i32);
+        let round = _mm256_set1_epi32(1 << 15);
+        let alpha = _mm256_set1_epi32(0xff00_0000u32 as i32);
+        // Interleaves the two pixels of a tap row channel by channel as
+        // 16-bit lanes [c(x0), c(x0 + 1)] (0x80: zero); for 3 channels the
+        // fourth pair is zero (alpha is set afterwards).
+        let shuf = if C == 4 {
+            _mm256_setr_epi8(
+                0, -128, 4, -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128, 0, -128, 4,
+                -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128,
+            )
+        } else {
+            _mm256_setr_epi8(
+                0, -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128, 0,
+                -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
+            )
+        };
+        // Lane selectors: pixel 2j in the low half, 2j + 1 in the high half.
+        let sel = [
+            _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1),
+            _mm256_setr_epi32(2, 2, 2, 2, 3, 3, 3, 3),
+            _mm256_setr_epi32(4, 4, 4, 4, 5, 5, 5, 5),
+            _mm256_setr_epi32(6, 6, 6, 6, 7, 7, 7, 7),
+        ];
+        // After the two packs, 32-bit pixels come in the order 0 2 4 6 1 3 5 7.
+        let unzip = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        let base = data.as_ptr();
+        let mut i = 0;
+        while i + 8 <= n {
+            let (xs, ys) = pts.at8(i);
+            let sx0 = _mm256_loadu_pd(xs.as_ptr());
+            let sx1 = _mm256_loadu_pd(xs.as_ptr().add(4));
+            let sy0 = _mm256_loadu_pd(ys.as_ptr());
+            let sy1 = _mm256_loadu_pd(ys.as_ptr().add(4));
+            // sx, sy ≥ 0 (false for NaN).
+            let ge = _mm256_movemask_pd(_mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(sx0, zero),
+                _mm256_cmp_pd::<_CMP_GE_OQ>(sy0, zero),
+            )) | (_mm256_movemask_pd(_mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(sx1, zero),
+                _mm256_cmp_pd::<_CMP_GE_OQ>(sy1, zero),
+            )) << 4);
+            // X = ⌊256·s + ½⌋; out-of-range values convert to i32::MIN.
+            let fix = |a: __m256d| {
+                _mm256_cvttpd_epi32(_mm256_floor_pd(_mm256_add_pd(_mm256_mul_pd(a, c256), half)))
+            };
+            let fx = _mm256_set_m128i(fix(sx1), fix(sx0));
+            let fy = _mm256_set_m128i(fix(sy1), fix(sy0));
+            let x0 = _mm256_srai_epi32::<8>(fx);
+            let y0 = _mm256_srai_epi32::<8>(fy);
+            let k = _mm256_add_epi32(
+                _mm256_mullo_epi32(y0, vstride),
+                if C == 4 {
+                    _mm256_slli_epi32::<2>(x0)
+                } else {
+                    _mm256_add_epi32(x0, _mm256_slli_epi32::<1>(x0))
+                },
+            );
+            let inside = _mm256_and_si256(
+                _mm256_and_si256(_mm256_cmpgt_epi32(fx, minus1), _mm256_cmpgt_epi32(xl, fx)),
+                _mm256_and_si256(
+                    _mm256_and_si256(_mm256_cmpgt_epi32(fy, minus1), _mm256_cmpgt_epi32(yl, fy)),
+                    _mm256_cmpgt_epi32(kmax1, k),
+                ),
+            );
+            if ge != 0xff || _mm256_movemask_ps(_mm256_castsi256_ps(inside)) != 0xff {
+                bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 8, out);
+                i += 8;
+                continue;
+            }
+            let mut ks = [0i32; 8];
+            _mm256_storeu_si256(ks.as_mut_ptr().cast(), k);
+            let wx = _mm256_and_si256(fx, m255);
+            let wy = _mm256_and_si256(fy, m255);
+            // [256 − wx, wx] as two i16 per pixel, for madd.
+            let wxp = _mm256_or_si256(_mm256_sub_epi32(i256, wx), _mm256_slli_epi32::<16>(wx));
+            let iy = _mm256_sub_epi32(i256, wy);
+            let mut res = [_mm256_setzero_si256(); 4];
+            for (j, r) in res.iter_mut().enumerate() {
+                // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 (checked in
+                // `inside`), so both 8-byte loads lie inside `data`.
+                let (a, b) = (ks[2 * j] as usize, ks[2 * j + 1] as usize);
+                let r0 = _mm256_set_m128i(
+                    _mm_loadl_epi64(base.add(b).cast()),
+                    _mm_loadl_epi64(base.add(a).cast()),
+                );
+                let r1 = _mm256_set_m128i(
+                    _mm_loadl_epi64(base.add(b + stride).cast()),
+                    _mm_loadl_epi64(base.add(a + stride).cast()),
+                );
+                let w = _mm256_permutevar8x32_epi32(wxp, sel[j]);
+                let top = _mm256_madd_epi16(_mm256_shuffle_epi8(r0, shuf), w);
+                let bot = _mm256_madd_epi16(_mm256_shuffle_epi8(r1, shuf), w);
+                let v = _mm256_add_epi32(
+                    _mm256_add_epi32(
+                        _mm256_mullo_epi32(top, _mm256_permutevar8x32_epi32(iy, sel[j])),
+                        _mm256_mullo_epi32(bot, _mm256_permutevar8x32_epi32(wy, sel[j])),
+                    ),
+                    round,
+                );
+                *r = _mm256_srli_epi32::<16>(v);
+            }
+            let p = _mm256_packus_epi16(
+                _mm256_packus_epi32(res[0], res[1]),
+                _mm256_packus_epi32(res[2], res[3]),
+            );
+            let mut p = _mm256_permutevar8x32_epi32(p, unzip);
+            if C == 3 {
+                p = _mm256_or_si256(p, alpha);
+            } else {
+                // Pixels whose alpha is 0 are all zero.
+                let transparent =
+                    _mm256_cmpeq_epi32(_mm256_and_si256(p, alpha), _mm256_setzero_si256());
+                p = _mm256_andnot_si256(transparent, p);
+            }
+            // SAFETY: i + 8 ≤ n ≤ out.len() / 4, so 32 bytes fit at 4·i.
+            _mm256_storeu_si256(out.as_mut_ptr().add(4 * i).cast(), p);
+            i += 8;
+        }
+        bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
     }
 }
 
@@ -254,29 +671,40 @@ fn run<T: Px, const C: usize, const CO: usize, const S: u8>(
     ys: &[f64],
     out: &mut [T],
 ) {
-    let (wl, hl) = (src.w as f64 - 0.5, src.h as f64 - 0.5);
     for ((o, &sx), &sy) in out.chunks_exact_mut(CO).zip(xs).zip(ys) {
-        // Written so that NaN fails the test and counts as outside.
-        if !(sx >= -0.5 && sx <= wl && sy >= -0.5 && sy <= hl) {
-            o.fill(T::default());
-            continue;
-        }
-        let cov = ramp(sx, src.w) * ramp(sy, src.h);
-        let v = match S {
-            0 => src.nearest(sx, sy),
-            1 => src.bilinear(sx, sy),
-            _ => src.bicubic(sx, sy),
-        };
-        let a = if C == CO { v[C - 1].to_f32() } else { T::MAX };
-        let alpha = T::from_f32(cov * a);
-        if alpha.to_f32() == 0.0 {
-            // Uncovered pixels are all zero, whatever the sample.
-            o.fill(T::default());
-            continue;
-        }
-        o[..CO - 1].copy_from_slice(&v[..CO - 1]);
-        o[CO - 1] = alpha;
+        pixel::<T, C, CO, S>(src, sx, sy, o);
     }
+}
+
+/// One output pixel for sampler `S`: colour, then coverage × source alpha.
+#[inline(always)]
+fn pixel<T: Px, const C: usize, const CO: usize, const S: u8>(
+    src: &Src<'_, T, C>,
+    sx: f64,
+    sy: f64,
+    o: &mut [T],
+) {
+    let (wl, hl) = (src.w as f64 - 0.5, src.h as f64 - 0.5);
+    // Written so that NaN fails the test and counts as outside.
+    if !(sx >= -0.5 && sx <= wl && sy >= -0.5 && sy <= hl) {
+        o.fill(T::default());
+        return;
+    }
+    let cov = ramp(sx, src.w) * ramp(sy, src.h);
+    let v = match S {
+        0 => src.nearest(sx, sy),
+        1 => src.bilinear(sx, sy),
+        _ => src.bicubic(sx, sy),
+    };
+    let a = if C == CO { v[C - 1].to_f32() } else { T::MAX };
+    let alpha = T::from_f32(cov * a);
+    if alpha.to_f32() == 0.0 {
+        // Uncovered pixels are all zero, whatever the sample.
+        o.fill(T::default());
+        return;
+    }
+    o[..CO - 1].copy_from_slice(&v[..CO - 1]);
+    o[CO - 1] = alpha;
 }
 
 #[cfg(test)]
@@ -298,6 +726,68 @@ mod tests {
         let w = u16::bilinear_weights(0.25, 0.5);
         // (0·0.75 + 1000·0.25)·0.5 + (2000·0.75 + 3000·0.25)·0.5 = 1250
         assert_eq!(u16::bilerp(0, 1000, 2000, 3000, w), 1250);
+    }
+
+    #[test]
+    fn fast_bilinear_paths_equal_the_generic_sampler() {
+        // Positions inside, on the border ramp, outside and NaN, for 3 and
+        // 4 channels (with transparent pixels), through the vector kernel
+        // (where the CPU has it), the scalar fixed-point loop and the
+        // generic sampler: every output byte must agree.
+        let (w, h) = (37usize, 23usize);
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut xs: Vec<f64> = (0..997).map(|_| rnd() * (w as f64 + 3.0) - 1.5).collect();
+        let mut ys: Vec<f64> = (0..997).map(|_| rnd() * (h as f64 + 3.0) - 1.5).collect();
+        // Exact pixel centres, last row/column, and half-way weights.
+        xs[..6].copy_from_slice(&[0.0, 36.0, 35.999, 17.5, f64::NAN, 1e300]);
+        ys[..6].copy_from_slice(&[0.0, 22.0, 21.9999, 3.5, 1.0, 2.0]);
+        let data3: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let data4: Vec<u8> = (0..w * h * 4)
+            .map(|i| {
+                if i % 4 == 3 && i % 13 < 4 {
+                    0
+                } else {
+                    (i * 11 % 253) as u8
+                }
+            })
+            .collect();
+        let pts = Points { xs: &xs, ys: &ys };
+        let s3 = Src::<u8, 3>::new(&data3, w, h);
+        let mut a = vec![0u8; xs.len() * 4];
+        let mut b = a.clone();
+        let mut c = a.clone();
+        bilinear_u8::<3, 4, _>(&s3, &pts, &mut a);
+        bilinear_u8_scalar::<3, 4, _>(&s3, &pts, 0, xs.len(), &mut b);
+        bilinear_generic::<u8, 3, 4, _>(&s3, &pts, &mut c);
+        assert_eq!(a, c);
+        assert_eq!(b, c);
+        let s4 = Src::<u8, 4>::new(&data4, w, h);
+        bilinear_u8::<4, 4, _>(&s4, &pts, &mut a);
+        bilinear_u8_scalar::<4, 4, _>(&s4, &pts, 0, xs.len(), &mut b);
+        bilinear_generic::<u8, 4, 4, _>(&s4, &pts, &mut c);
+        assert_eq!(a, c);
+        assert_eq!(b, c);
+        // An affine line through the interior, fused and from coordinates.
+        let line = Line {
+            u0: 0.3,
+            v0: 1.7,
+            du: 0.37,
+            dv: 0.21,
+            n: 90,
+        };
+        let (lx, ly): (Vec<f64>, Vec<f64>) = (0..90).map(|i| line.at(i)).unzip();
+        let mut d = vec![0u8; 90 * 4];
+        let mut e = d.clone();
+        bilinear_u8::<3, 4, _>(&s3, &line, &mut d);
+        bilinear_generic::<u8, 3, 4, _>(&s3, &Points { xs: &lx, ys: &ly }, &mut e);
+        assert_eq!(d, e);
+        assert!(d.chunks(4).filter(|p| p[3] == 255).count() > 60);
     }
 
     #[test]

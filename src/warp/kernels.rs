@@ -1,0 +1,584 @@
+//! Batched evaluation of radial sums `Σ_i w_i · g(|p − c_i|²)` at many
+//! points, four points per step across the anchors, in branch-free lane
+//! code that the compiler vectorises (AVX2 + FMA where the CPU has them,
+//! chosen at run time; the same code runs everywhere else).
+//!
+//! `ln` and `exp` are evaluated by the polynomial approximations of fdlibm
+//! (the classic `__ieee754_log` reduction with its `Lg1..Lg7` minimax
+//! polynomial; `exp` as `2^k · e^r` with `|r| ≤ ½ ln 2` and a degree-13
+//! Taylor polynomial), both within a few ulp of the correctly rounded
+//! value for the arguments that occur (`r² > 0` normal, Gaussian exponents
+//! in `[−708, 0]`); smaller ones give 0, as the kernels' limits do. The
+//! per-pixel reference [`super::fastmap::map_error`] compares against uses
+//! the standard library's `ln` / `exp`, not these.
+
+use crate::transform::Kernel;
+
+/// Points per step.
+pub(crate) const L: usize = 4;
+
+/// Anchors of one radial map, structure of arrays.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Anchors {
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub wu: Vec<f64>,
+    pub wv: Vec<f64>,
+    /// `1/σ²` (Gaussian), else 0.
+    pub is2: Vec<f64>,
+}
+
+impl Anchors {
+    pub(crate) fn len(&self) -> usize {
+        self.x.len()
+    }
+}
+
+/// How the kernel is evaluated in the batch loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Batch {
+    /// `½ r² ln r²`, 0 at `r = 0`.
+    ThinPlate,
+    /// `exp(−r²/σ²)`.
+    Gaussian,
+    /// `½ ln(r² + c²)`, with `c²`.
+    ShiftedLog(f64),
+    /// Any other kernel: scalar, through [`Kernel::eval_r2`].
+    Scalar(Kernel),
+}
+
+impl Batch {
+    pub(crate) fn of(k: Kernel) -> Batch {
+        match k {
+            Kernel::ThinPlate => Batch::ThinPlate,
+            Kernel::Gaussian => Batch::Gaussian,
+            Kernel::ShiftedLog { c } => Batch::ShiftedLog(c * c),
+            k => Batch::Scalar(k),
+        }
+    }
+}
+
+const LG1: f64 = 6.666_666_666_666_735e-1;
+const LG2: f64 = 3.999_999_999_940_942e-1;
+const LG3: f64 = 2.857_142_874_366_239e-1;
+const LG4: f64 = 2.222_219_843_214_978_4e-1;
+const LG5: f64 = 1.818_357_216_161_805e-1;
+const LG6: f64 = 1.531_383_769_920_937_3e-1;
+const LG7: f64 = 1.479_819_860_511_658_6e-1;
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// Mantissa bits of √2: mantissas at or above it are halved (exponent + 1)
+/// so that the reduced argument lies in `[√½, √2)`.
+const SQRT2_MANT: u64 = 0x6_a09e_667f_3bcd;
+const MANT: u64 = (1 << 52) - 1;
+/// `2^52` as a float, and its bit pattern, for exact small-integer conversions.
+const TWO52: f64 = 4_503_599_627_370_496.0;
+const TWO52_BITS: u64 = 0x4330_0000_0000_0000;
+
+/// `ln x` for normal positive `x` (fdlibm's reduction and polynomial);
+/// 0 for `x` below the smallest normal (including 0 and NaN: callers mask).
+#[inline(always)]
+pub(crate) fn ln(x: [f64; L]) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        let b = x[l].to_bits();
+        let mant = b & MANT;
+        let big = mant >= SQRT2_MANT;
+        // Biased exponent as an exact float, via 2^52 + E (selects and bit
+        // operations only, so that the lanes vectorise).
+        let e = f64::from_bits(TWO52_BITS | (b >> 52)) - TWO52;
+        let dk = e - if big { 1022.0 } else { 1023.0 };
+        let m = f64::from_bits(mant | if big { 1022 << 52 } else { 1023 << 52 });
+        let f = m - 1.0;
+        let s = f / (2.0 + f);
+        let z = s * s;
+        let w = z * z;
+        let t1 = w * (LG2 + w * (LG4 + w * LG6));
+        let t2 = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7)));
+        let r = t2 + t1;
+        let hfsq = 0.5 * f * f;
+        let v = dk * LN2_HI - ((hfsq - (s * (hfsq + r) + dk * LN2_LO)) - f);
+        out[l] = if x[l] >= f64::MIN_POSITIVE { v } else { 0.0 };
+    }
+    out
+}
+
+/// `e^x` for `x ≤ 0`; 0 below −708 (where `e^x < 3·10⁻³⁰⁸`) and for NaN.
+#[inline(always)]
+pub(crate) fn exp_neg(x: [f64; L]) -> [f64; L] {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    // 1.5·2^52: adding it rounds to an integer held in the low mantissa bits.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    let mut out = [0.0; L];
+    for l in 0..L {
+        let xl = x[l].max(-708.0);
+        let t = xl * LOG2E + SHIFT;
+        let kf = t - SHIFT;
+        // t = 1.5·2^52 + k: the mantissa field holds 2^51 + k.
+        let k = (t.to_bits() & MANT) as i64 - (1 << 51);
+        let r = (xl - kf * LN2_HI) - kf * LN2_LO;
+        // e^r, |r| ≤ 0.347: Taylor to r¹³ (remainder < 4·10⁻¹⁸).
+        let mut p = 1.0 / 6_227_020_800.0;
+        p = p * r + 1.0 / 479_001_600.0;
+        p = p * r + 1.0 / 39_916_800.0;
+        p = p * r + 1.0 / 3_628_800.0;
+        p = p * r + 1.0 / 362_880.0;
+        p = p * r + 1.0 / 40_320.0;
+        p = p * r + 1.0 / 5_040.0;
+        p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0;
+        p = p * r + 1.0 / 24.0;
+        p = p * r + 1.0 / 6.0;
+        p = p * r + 0.5;
+        p = p * r + 1.0;
+        p = p * r + 1.0;
+        let scale = f64::from_bits(((k + 1023) as u64) << 52);
+        out[l] = if x[l] >= -708.0 { p * scale } else { 0.0 };
+    }
+    out
+}
+
+/// `g(r²)` for four squared distances, with `1/σ²` for the Gaussian.
+#[inline(always)]
+fn kernel4(b: Batch, r2: [f64; L], is2: f64) -> [f64; L] {
+    match b {
+        Batch::ThinPlate => {
+            let l = ln(r2);
+            let mut g = [0.0; L];
+            for k in 0..L {
+                g[k] = 0.5 * r2[k] * l[k];
+            }
+            g
+        }
+        Batch::Gaussian => {
+            let mut a = [0.0; L];
+            for k in 0..L {
+                a[k] = -r2[k] * is2;
+            }
+            exp_neg(a)
+        }
+        Batch::ShiftedLog(c2) => {
+            let mut a = [0.0; L];
+            for k in 0..L {
+                a[k] = r2[k] + c2;
+            }
+            let l = ln(a);
+            let mut g = [0.0; L];
+            for k in 0..L {
+                g[k] = 0.5 * l[k];
+            }
+            g
+        }
+        Batch::Scalar(kern) => {
+            let mut g = [0.0; L];
+            for k in 0..L {
+                g[k] = kern.eval_r2(r2[k], 0.0);
+            }
+            g
+        }
+    }
+}
+
+/// Adds anchor `i`'s term at four points into `su`, `sv`.
+#[inline(always)]
+fn term(
+    b: Batch,
+    a: &Anchors,
+    i: usize,
+    x4: &[f64; L],
+    y4: &[f64; L],
+    su: &mut [f64; L],
+    sv: &mut [f64; L],
+) {
+    let (ax, ay, wu, wv, is2) = (a.x[i], a.y[i], a.wu[i], a.wv[i], a.is2[i]);
+    let mut r2 = [0.0; L];
+    for k in 0..L {
+        let (dx, dy) = (x4[k] - ax, y4[k] - ay);
+        r2[k] = dx * dx + dy * dy;
+    }
+    let g = kernel4(b, r2, is2);
+    for k in 0..L {
+        su[k] += wu * g[k];
+        sv[k] += wv * g[k];
+    }
+}
+
+/// The loop of [`accumulate`]: for every point `(px[j], py[j])` adds the
+/// radial terms of the anchors `which` (all when `None`) into `u[j], v[j]`.
+#[inline(always)]
+fn accumulate_body(
+    b: Batch,
+    a: &Anchors,
+    which: Option<&[u32]>,
+    px: &[f64],
+    py: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+) {
+    let n = px.len().min(py.len()).min(u.len()).min(v.len());
+    let mut j = 0;
+    while j < n {
+        let m = (n - j).min(L);
+        let (mut x4, mut y4) = ([0.0; L], [0.0; L]);
+        for k in 0..L {
+            // The tail repeats its last point; the extra lanes are dropped.
+            let q = j + k.min(m - 1);
+            x4[k] = px[q];
+            y4[k] = py[q];
+        }
+        let (mut su, mut sv) = ([0.0; L], [0.0; L]);
+        match which {
+            None => {
+                for i in 0..a.len() {
+                    term(b, a, i, &x4, &y4, &mut su, &mut sv);
+                }
+            }
+            Some(idx) => {
+                for &i in idx {
+                    if (i as usize) < a.len() {
+                        term(b, a, i as usize, &x4, &y4, &mut su, &mut sv);
+                    }
+                }
+            }
+        }
+        for k in 0..m {
+            u[j + k] += su[k];
+            v[j + k] += sv[k];
+        }
+        j += m;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The kernels with explicit AVX2 + FMA intrinsics: the same reductions
+    //! and polynomials as the lane code, eight points per anchor step.
+    use super::*;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn c(v: f64) -> __m256d {
+        _mm256_set1_pd(v)
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn ci(v: u64) -> __m256i {
+        _mm256_set1_epi64x(v as i64)
+    }
+
+    /// `ln x` as [`super::ln`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn ln4(x: __m256d) -> __m256d {
+        let b = _mm256_castpd_si256(x);
+        let mant = _mm256_and_si256(b, ci(MANT));
+        // Both sides are below 2^52, so the signed compare is exact.
+        let big = _mm256_cmpgt_epi64(mant, ci(SQRT2_MANT - 1));
+        let e = _mm256_sub_pd(
+            _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<52>(b), ci(TWO52_BITS))),
+            c(TWO52),
+        );
+        let bigd = _mm256_castsi256_pd(big);
+        let dk = _mm256_sub_pd(e, _mm256_blendv_pd(c(1023.0), c(1022.0), bigd));
+        let m = _mm256_castsi256_pd(_mm256_or_si256(
+            mant,
+            _mm256_blendv_epi8(ci(1023 << 52), ci(1022 << 52), big),
+        ));
+        let f = _mm256_sub_pd(m, c(1.0));
+        let s = _mm256_div_pd(f, _mm256_add_pd(c(2.0), f));
+        let z = _mm256_mul_pd(s, s);
+        let w = _mm256_mul_pd(z, z);
+        let t1 = _mm256_mul_pd(
+            w,
+            _mm256_fmadd_pd(w, _mm256_fmadd_pd(w, c(LG6), c(LG4)), c(LG2)),
+        );
+        let t2 = _mm256_mul_pd(
+            z,
+            _mm256_fmadd_pd(
+                w,
+                _mm256_fmadd_pd(w, _mm256_fmadd_pd(w, c(LG7), c(LG5)), c(LG3)),
+                c(LG1),
+            ),
+        );
+        let r = _mm256_add_pd(t2, t1);
+        let hfsq = _mm256_mul_pd(c(0.5), _mm256_mul_pd(f, f));
+        let inner = _mm256_fmadd_pd(s, _mm256_add_pd(hfsq, r), _mm256_mul_pd(dk, c(LN2_LO)));
+        let v = _mm256_fmsub_pd(dk, c(LN2_HI), _mm256_sub_pd(_mm256_sub_pd(hfsq, inner), f));
+        _mm256_and_pd(v, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)))
+    }
+
+    /// `e^x` as [`super::exp_neg`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn exp4(x: __m256d) -> __m256d {
+        const SHIFT: f64 = 6_755_399_441_055_744.0;
+        // max_pd returns its second operand for NaN; the mask below drops it.
+        let xl = _mm256_max_pd(x, c(-708.0));
+        let t = _mm256_fmadd_pd(xl, c(std::f64::consts::LOG2_E), c(SHIFT));
+        let kf = _mm256_sub_pd(t, c(SHIFT));
+        let k = _mm256_sub_epi64(
+            _mm256_and_si256(_mm256_castpd_si256(t), ci(MANT)),
+            ci(1 << 51),
+        );
+        let r = _mm256_fnmadd_pd(kf, c(LN2_LO), _mm256_fnmadd_pd(kf, c(LN2_HI), xl));
+        let mut p = c(1.0 / 6_227_020_800.0);
+        for q in [
+            1.0 / 479_001_600.0,
+            1.0 / 39_916_800.0,
+            1.0 / 3_628_800.0,
+            1.0 / 362_880.0,
+            1.0 / 40_320.0,
+            1.0 / 5_040.0,
+            1.0 / 720.0,
+            1.0 / 120.0,
+            1.0 / 24.0,
+            1.0 / 6.0,
+            0.5,
+            1.0,
+            1.0,
+        ] {
+            p = _mm256_fmadd_pd(p, r, c(q));
+        }
+        let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, ci(1023))));
+        _mm256_and_pd(
+            _mm256_mul_pd(p, scale),
+            _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(-708.0)),
+        )
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn g4(b: Batch, r2: __m256d, is2: f64) -> __m256d {
+        match b {
+            Batch::ThinPlate => _mm256_mul_pd(_mm256_mul_pd(c(0.5), r2), ln4(r2)),
+            Batch::Gaussian => exp4(_mm256_mul_pd(r2, c(-is2))),
+            Batch::ShiftedLog(c2) => _mm256_mul_pd(c(0.5), ln4(_mm256_add_pd(r2, c(c2)))),
+            // Not reached: the caller takes the lane code for these.
+            Batch::Scalar(_) => _mm256_setzero_pd(),
+        }
+    }
+
+    /// [`super::accumulate`] for the vectorised kernels, eight points per
+    /// anchor step (two independent chains hide the division's latency).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn accumulate(
+        b: Batch,
+        a: &Anchors,
+        which: Option<&[u32]>,
+        px: &[f64],
+        py: &[f64],
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = px.len().min(py.len()).min(u.len()).min(v.len());
+        let mut j = 0;
+        while j < n {
+            let m = (n - j).min(2 * L);
+            let (mut x8, mut y8) = ([0.0; 2 * L], [0.0; 2 * L]);
+            for k in 0..2 * L {
+                // The tail repeats its last point; the extra lanes are dropped.
+                let q = j + k.min(m - 1);
+                x8[k] = px[q];
+                y8[k] = py[q];
+            }
+            let xa = _mm256_setr_pd(x8[0], x8[1], x8[2], x8[3]);
+            let xb = _mm256_setr_pd(x8[4], x8[5], x8[6], x8[7]);
+            let ya = _mm256_setr_pd(y8[0], y8[1], y8[2], y8[3]);
+            let yb = _mm256_setr_pd(y8[4], y8[5], y8[6], y8[7]);
+            let (mut ua, mut ub) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let (mut va, mut vb) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let mut step = |i: usize| {
+                let (ax, ay) = (c(a.x[i]), c(a.y[i]));
+                let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+                let (dxa, dya) = (_mm256_sub_pd(xa, ax), _mm256_sub_pd(ya, ay));
+                let (dxb, dyb) = (_mm256_sub_pd(xb, ax), _mm256_sub_pd(yb, ay));
+                let r2a = _mm256_fmadd_pd(dxa, dxa, _mm256_mul_pd(dya, dya));
+                let r2b = _mm256_fmadd_pd(dxb, dxb, _mm256_mul_pd(dyb, dyb));
+                let ga = g4(b, r2a, a.is2[i]);
+                let gb = g4(b, r2b, a.is2[i]);
+                ua = _mm256_fmadd_pd(wu, ga, ua);
+                va = _mm256_fmadd_pd(wv, ga, va);
+                ub = _mm256_fmadd_pd(wu, gb, ub);
+                vb = _mm256_fmadd_pd(wv, gb, vb);
+            };
+            match which {
+                None => (0..a.len()).for_each(&mut step),
+                Some(idx) => idx
+                    .iter()
+                    .map(|&i| i as usize)
+                    .filter(|&i| i < a.len())
+                    .for_each(&mut step),
+            }
+            let (mut su, mut sv) = ([0.0; 2 * L], [0.0; 2 * L]);
+            // SAFETY: each store writes four f64 inside an eight-element array.
+            unsafe {
+                _mm256_storeu_pd(su.as_mut_ptr(), ua);
+                _mm256_storeu_pd(su.as_mut_ptr().add(L), ub);
+                _mm256_storeu_pd(sv.as_mut_ptr(), va);
+                _mm256_storeu_pd(sv.as_mut_ptr().add(L), vb);
+            }
+            for k in 0..m {
+                u[j + k] += su[k];
+                v[j + k] += sv[k];
+            }
+            j += m;
+        }
+    }
+}
+
+/// Adds `Σ_i w_i · g(|p − c_i|²)` over the anchors `which` (all when
+/// `None`) into `(u[j], v[j])` for every point `p = (px[j], py[j])`.
+pub(crate) fn accumulate(
+    b: Batch,
+    a: &Anchors,
+    which: Option<&[u32]>,
+    px: &[f64],
+    py: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if !matches!(b, Batch::Scalar(_))
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
+        return;
+    }
+    accumulate_body(b, a, which, px, py, u, v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rel(a: f64, b: f64) -> f64 {
+        ((a - b) / b.abs().max(1e-300)).abs()
+    }
+
+    #[test]
+    fn ln_matches_std_to_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        let mut x = 1e-300;
+        while x < 1e300 {
+            for t in [1.0, 1.0 + 1e-9, 1.2, 1.414, 1.4143, 1.7, 1.999_999] {
+                let v = x * t;
+                let got = ln([v, v * 0.5, v * 3.0, 1.0])[..3].to_vec();
+                for (g, w) in got.iter().zip([v.ln(), (v * 0.5).ln(), (v * 3.0).ln()]) {
+                    worst = worst.max(rel(*g, w));
+                }
+            }
+            x *= 7.3;
+        }
+        assert!(worst < 4.0 * f64::EPSILON, "worst relative error {worst:e}");
+        assert_eq!(ln([1.0, 0.0, f64::NAN, 1e-320]), [0.0; 4]);
+    }
+
+    #[test]
+    fn exp_matches_std_to_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        let mut x = 0.0;
+        while x > -708.0 {
+            let got = exp_neg([x, x - 0.1234, x * 0.5, -1e-12]);
+            for (g, w) in got.iter().zip([
+                x.exp(),
+                (x - 0.1234).exp(),
+                (x * 0.5).exp(),
+                (-1e-12f64).exp(),
+            ]) {
+                worst = worst.max(rel(*g, w));
+            }
+            x -= 0.37;
+        }
+        assert!(worst < 4.0 * f64::EPSILON, "worst relative error {worst:e}");
+        assert_eq!(exp_neg([-709.0, -1e9, f64::NAN, 0.0]), [0.0, 0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn accumulate_matches_scalar_for_every_kernel_and_subsets() {
+        let a = Anchors {
+            x: vec![0.0, 10.0, 3.5, 7.25, -4.0],
+            y: vec![0.0, 2.0, 8.0, -1.0, 5.5],
+            wu: vec![0.3, -0.2, 0.05, 1.5, -0.7],
+            wv: vec![-0.1, 0.4, 0.9, -1.1, 0.2],
+            is2: vec![1.0 / 25.0, 1.0 / 9.0, 1.0 / 100.0, 1.0 / 4.0, 1.0 / 49.0],
+        };
+        let px: Vec<f64> = (0..11).map(|i| i as f64 * 1.3 - 2.0).collect();
+        let py: Vec<f64> = (0..11).map(|i| 3.0 - i as f64 * 0.7).collect();
+        let kernels = [
+            Kernel::ThinPlate,
+            Kernel::Gaussian,
+            Kernel::ShiftedLog { c: 2.0 },
+            Kernel::Multiquadric { alpha: 0.5, c: 3.0 },
+            Kernel::Power { alpha: 1.5 },
+        ];
+        for k in kernels {
+            for which in [None, Some(&[1u32, 3][..])] {
+                let (mut u, mut v) = (vec![1.0; 11], vec![2.0; 11]);
+                accumulate(Batch::of(k), &a, which, &px, &py, &mut u, &mut v);
+                for j in 0..11 {
+                    let (mut eu, mut ev) = (1.0, 2.0);
+                    for i in 0..a.len() {
+                        if which.is_some_and(|w| !w.contains(&(i as u32))) {
+                            continue;
+                        }
+                        let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
+                        let s = (1.0 / a.is2[i]).sqrt();
+                        let g = k.eval_r2(dx * dx + dy * dy, s);
+                        eu += a.wu[i] * g;
+                        ev += a.wv[i] * g;
+                    }
+                    assert!(
+                        (u[j] - eu).abs() < 1e-12 && (v[j] - ev).abs() < 1e-12,
+                        "{k:?} point {j}"
+                    );
+                }
+            }
+        }
+        // The point at an anchor's centre gets g(0) = 0 from that anchor.
+        let (mut u, mut v) = ([0.0], [0.0]);
+        let one = Anchors {
+            x: vec![1.0],
+            y: vec![1.0],
+            wu: vec![1.0],
+            wv: vec![1.0],
+            is2: vec![0.0],
+        };
+        accumulate(Batch::ThinPlate, &one, None, &[1.0], &[1.0], &mut u, &mut v);
+        assert_eq!((u[0], v[0]), (0.0, 0.0));
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// `cargo test --release --lib kernels::timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn timing_accumulate() {
+        let n = 189;
+        let a = Anchors {
+            x: (0..n).map(|i| (i * 37 % 1024) as f64).collect(),
+            y: (0..n).map(|i| (i * 91 % 1024) as f64).collect(),
+            wu: (0..n).map(|i| 1e-4 * (i as f64 - 90.0)).collect(),
+            wv: (0..n).map(|i| 1e-4 * (50.0 - i as f64)).collect(),
+            is2: vec![1e-4; n],
+        };
+        let px: Vec<f64> = (0..64).map(|i| i as f64 * 3.0).collect();
+        let py = vec![500.0; 64];
+        for b in [Batch::ThinPlate, Batch::Gaussian] {
+            let (mut u, mut v) = (vec![0.0; 64], vec![0.0; 64]);
+            let t = std::time::Instant::now();
+            let reps = 200;
+            for _ in 0..reps {
+                accumulate(b, &a, None, &px, &py, &mut u, &mut v);
+            }
+            let ns = t.elapsed().as_secs_f64() * 1e9 / (reps * 64 * n) as f64;
+            println!("{b:?}: {ns:.2} ns per term ({})", u[3]);
+        }
+    }
+}
