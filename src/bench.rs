@@ -18,7 +18,6 @@ use crate::landmarks::{self, Face, ReadOptions};
 use crate::pipeline::{self, image_io, AlignConfig, AlignedFormat, Job, TemplateSpec};
 use crate::transform::{Kernel, Model, PerAnchor, RbfParams, Transform, Units};
 use crate::warp::{self, map_error, Direction, WarpOptions};
-use image::DynamicImage;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -144,6 +143,30 @@ pub fn time_ms(runs: usize, per: usize, mut f: impl FnMut() -> Result<()>) -> Re
         t.push(s.elapsed().as_secs_f64() * 1e3 / per.max(1) as f64);
     }
     Ok(median_min_max(&mut t))
+}
+
+/// A timed task: one run of what a row measures.
+type Task<'a> = Box<dyn FnMut() -> Result<()> + 'a>;
+
+/// Runs the tasks round-robin, one warm-up round and then `runs` timed
+/// rounds, so that every row sees the same machine load (this machine is
+/// shared); sets each row's median, min and max, per `per[i]` items.
+fn round_robin(runs: usize, tasks: &mut [(Row, Task<'_>, usize)]) -> Result<()> {
+    let mut t: Vec<Vec<f64>> = vec![Vec::with_capacity(runs); tasks.len()];
+    for round in 0..=runs.max(1) {
+        for (k, (_, f, per)) in tasks.iter_mut().enumerate() {
+            let s = Instant::now();
+            f()?;
+            if round > 0 {
+                t[k].push(s.elapsed().as_secs_f64() * 1e3 / (*per).max(1) as f64);
+            }
+        }
+    }
+    for ((r, _, _), mut v) in tasks.iter_mut().zip(t) {
+        [r.median_ms, r.min_ms, r.max_ms] = median_min_max(&mut v);
+        r.runs = v.len();
+    }
+    Ok(())
 }
 
 /// Median (mean of the middle two for an even count), min and max of `t`;
@@ -320,6 +343,8 @@ pub fn run(opts: &Options) -> Result<Report> {
     }
     let (img, _) = image_io::load(&path0, &load)?;
 
+    // Maps first, then all warp rows timed round-robin.
+    let mut maps = Vec::new();
     for m in &modes {
         let key = format!("warp.{}", m.key);
         if !(opts.wants(&key) || m.key == "similarity" && opts.wants("imageproc")) {
@@ -330,64 +355,91 @@ pub fn run(opts: &Options) -> Result<Report> {
         } else {
             dlib.clone()
         };
-        let face = faces
+        // The first face (001_03); where the pipeline cannot align it on
+        // this canvas (its Newton inversion of the landmarks fails), the
+        // next face that it can.
+        let start = faces
             .iter()
-            .find(|f| f.name.contains(face0.name.trim_end_matches(".jpg")))
-            .unwrap_or(&faces[0]);
-        let map = pipeline_map(face, &faces, m.template, &m.model, size)?;
-        let t = time_ms(runs, 1, || {
-            warp::warp_backward(&img, &map, size, size, &wopts).map(|_| ())
+            .position(|f| f.name.contains(face0.name.trim_end_matches(".jpg")))
+            .unwrap_or(0);
+        let mut fitted = None;
+        for f in faces[start..].iter().chain(&faces[..start]) {
+            match pipeline_map(f, &faces, m.template, &m.model, size) {
+                Ok(map) => {
+                    fitted = Some(map);
+                    break;
+                }
+                Err(e) => eprintln!("note: {key}: {}: {e}; trying the next face", f.name),
+            }
+        }
+        let map = fitted.ok_or_else(|| {
+            Error::Invalid(format!("{key}: the pipeline aligns none of the faces"))
         })?;
-        let mut r = row(
-            &key,
-            format!("warp {}, {}²→{size}², bilinear", m.what, img.width()),
-            t,
-            runs,
-        );
-        r.anchors = anchors(&map);
         if std::env::var_os("FACENORM_BENCH_STATS").is_some() {
             let f = warp::MapField::new(&map, size, size, &wopts)?;
             eprintln!("{key}: {:?}", f.stats());
         }
-        r.map_error = match &map {
-            Transform::Affine(_) => Some(0.0),
-            _ if opts.map_error => Some(map_error(&map, size, size, &wopts)),
-            _ => None,
-        };
-        if opts.wants(&key) {
-            rows.push(r);
+        maps.push((m, key, map));
+    }
+    let src_rgb = img.to_rgb8();
+    let mut tasks: Vec<(Row, Task<'_>, usize)> = Vec::new();
+    for (m, key, map) in &maps {
+        if opts.wants(key) {
+            let mut r = row(
+                key,
+                format!("warp {}, {}²→{size}², bilinear", m.what, img.width()),
+                [0.0; 3],
+                runs,
+            );
+            r.anchors = anchors(map);
+            r.map_error = match map {
+                Transform::Affine(_) => Some(0.0),
+                _ if opts.map_error => Some(map_error(map, size, size, &wopts)),
+                _ => None,
+            };
+            let img = &img;
+            let task: Task<'_> = Box::new(move || {
+                warp::warp_backward(img, map, size, size, &wopts).map(|_| ())
+            });
+            tasks.push((r, task, 1));
         }
         if m.key == "similarity" && opts.wants("imageproc") {
-            if let Some(r) = imageproc_row(&img, &map, size, runs)? {
-                rows.push(r);
+            if let Some((r, task)) = imageproc_task(&src_rgb, map, size)? {
+                tasks.push((r, task, 1));
             }
         }
     }
+    round_robin(runs, &mut tasks)?;
+    rows.extend(tasks.into_iter().map(|(r, _, _)| r));
 
     let mut images = 0;
     if opts.pipeline && opts.wants("pipeline") {
         let n = opts.images.unwrap_or(usize::MAX).min(dlib.len());
         images = n;
         let paths: Vec<PathBuf> = dlib[..n].iter().filter_map(|f| f.image.clone()).collect();
-        let t = time_ms(runs, paths.len(), || {
-            paths
-                .par_iter()
-                .try_for_each(|p| image_io::load(p, &load).map(|_| ()))
-        })?;
-        rows.push(row(
-            "pipeline.decode",
-            format!("decode only, {n} JPEGs in parallel"),
-            t,
-            runs,
-        ));
         let tmp = std::env::temp_dir().join(format!("facenorm-bench-{}", std::process::id()));
         std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        let result = (|| -> Result<()> {
+        let result = (|| -> Result<Vec<Row>> {
+            let paths = &paths;
+            let mut tasks: Vec<(Row, Task<'_>, usize)> = vec![(
+                row(
+                    "pipeline.decode",
+                    format!("decode only, {n} JPEGs in parallel"),
+                    [0.0; 3],
+                    runs,
+                ),
+                Box::new(move || {
+                    paths
+                        .par_iter()
+                        .try_for_each(|p| image_io::load(p, &load).map(|_| ()))
+                }),
+                paths.len(),
+            )];
             for m in modes
                 .iter()
                 .filter(|m| opts.wants(&format!("pipeline.{}", m.key)))
             {
-                let lm = tmp.join(format!("{}.csv", m.key));
+                let lm = tmp.join(format!("input-{}.csv", m.key));
                 // The first n faces of the mode's input, as a wide CSV with
                 // absolute image paths.
                 let faces = read_faces(&opts.faces, m)?;
@@ -416,32 +468,46 @@ pub fn run(opts: &Options) -> Result<Report> {
                     write_aligned: false,
                     aligned_format: AlignedFormat::Png,
                     jpeg_quality: 92,
-                    composite: Some(tmp.join(format!("{}.png", m.key))),
+                    composite: Some(tmp.join(m.key).join("composite.png")),
                     background: crate::composite::Background::MeanBorder,
                     load,
                     progress: false,
                 };
-                let t = time_ms(runs, n, || {
-                    let s = pipeline::run(&job)?;
-                    if s.failed > 0 {
-                        return Err(Error::Invalid(format!(
-                            "pipeline {}: {} faces failed",
-                            m.key, s.failed
-                        )));
-                    }
-                    Ok(())
-                })?;
-                rows.push(row(
-                    &format!("pipeline.{}", m.key),
-                    format!("pipeline {}: decode + fit + warp + accumulate", m.what),
-                    t,
-                    runs,
+                let key = m.key;
+                tasks.push((
+                    row(
+                        &format!("pipeline.{key}"),
+                        format!("pipeline {}: decode + fit + warp + accumulate", m.what),
+                        [0.0; 3],
+                        runs,
+                    ),
+                    {
+                        let mut warned = false;
+                        Box::new(move || {
+                            let s = pipeline::run(&job)?;
+                            if s.ok == 0 {
+                                let why = s.rows.first().map(|r| r.message.clone()).unwrap_or_default();
+                                return Err(Error::Invalid(format!(
+                                    "pipeline {key}: every face failed ({why})"
+                                )));
+                            }
+                            if s.failed > 0 && !warned {
+                                // Failed faces stay in the per-image time
+                                // (they were read and fitted).
+                                eprintln!("note: pipeline {key}: {} of {n} faces failed", s.failed);
+                                warned = true;
+                            }
+                            Ok(())
+                        })
+                    },
+                    n,
                 ));
             }
-            Ok(())
+            round_robin(runs, &mut tasks)?;
+            Ok(tasks.into_iter().map(|(r, _, _)| r).collect())
         })();
         let _ = std::fs::remove_dir_all(&tmp);
-        result?;
+        rows.extend(result?);
     }
     let reference = match &opts.reference {
         Some(p) => read_reference(p)?,
@@ -458,13 +524,12 @@ pub fn run(opts: &Options) -> Result<Report> {
 
 /// imageproc's `warp_into` with the same map (bilinear, 3 channels), for
 /// comparison; `None` for a map that is not affine.
-fn imageproc_row(
-    img: &DynamicImage,
+fn imageproc_task<'a>(
+    src: &'a image::RgbImage,
     map: &Transform,
     size: u32,
-    runs: usize,
-) -> Result<Option<Row>> {
-    use imageproc::geometric_transformations::{warp_into, Interpolation, Projection};
+) -> Result<Option<(Row, Task<'a>)>> {
+    use imageproc::geometric_transformations::{warp_into, Border, Interpolation, Projection};
     let Transform::Affine(a) = map else {
         return Ok(None);
     };
@@ -481,26 +546,26 @@ fn imageproc_row(
         ia as f32, ib as f32, tx as f32, ic as f32, id as f32, ty as f32, 0.0, 0.0, 1.0,
     ])
     .ok_or_else(|| Error::Invalid("imageproc refused the projection".into()))?;
-    let src = img.to_rgb8();
-    let mut out = image::RgbImage::new(size, size);
-    let t = time_ms(runs, 1, || {
-        warp_into(
-            &src,
-            p,
-            Interpolation::Bilinear,
-            imageproc::geometric_transformations::Border::Constant(image::Rgb([0, 0, 0])),
-            &mut out,
-        );
-        Ok(())
-    })?;
     let mut r = row(
         "imageproc.similarity",
         "imageproc warp_into, same similarity map (RGB8 → RGB8)".into(),
-        t,
-        runs,
+        [0.0; 3],
+        0,
     );
     r.map_error = Some(0.0);
-    Ok(Some(r))
+    let task: Task<'a> = Box::new(move || {
+        // A fresh output per run, as our warp allocates its own.
+        let mut out = image::RgbImage::new(size, size);
+        warp_into(
+            src,
+            p,
+            Interpolation::Bilinear,
+            Border::Constant(image::Rgb([0, 0, 0])),
+            &mut out,
+        );
+        Ok(())
+    });
+    Ok(Some((r, task)))
 }
 
 /// Reads the `{"key": ms, ...}` JSON of `bench/compare.py` (keys such as
