@@ -15,7 +15,7 @@
 
 use crate::error::{Error, Result};
 use crate::landmarks::{self, Face, ReadOptions};
-use crate::pipeline::{self, image_io, AlignConfig, AlignedFormat, Job, TemplateSpec};
+use crate::pipeline::{self, image_io, AlignConfig, Job, TemplateSpec};
 use crate::transform::{Kernel, Model, PerAnchor, RbfParams, Transform, Units};
 use crate::warp::{self, map_error, Direction, WarpOptions};
 use rayon::prelude::*;
@@ -454,24 +454,17 @@ pub fn run(opts: &Options) -> Result<Report> {
                     })
                     .collect();
                 landmarks::write_faces(&lm, &sub, landmarks::Format::CsvWide)?;
+                let out = tmp.join(m.key);
                 let job = Job {
-                    landmarks: lm,
-                    images: None,
-                    template: TemplateSpec::Builtin(m.template.to_string()),
                     size: Some((size, size)),
-                    points: "all".into(),
-                    model: m.model.clone(),
-                    direction: Direction::Backward,
                     warp: wopts,
-                    merge_distance: 0.5,
-                    out: tmp.join(m.key),
-                    write_aligned: false,
-                    aligned_format: AlignedFormat::Png,
-                    jpeg_quality: 92,
-                    composite: Some(tmp.join(m.key).join("composite.png")),
-                    background: crate::composite::Background::MeanBorder,
                     load,
-                    progress: false,
+                    ..Job::new(
+                        lm,
+                        TemplateSpec::Builtin(m.template.to_string()),
+                        m.model.clone(),
+                        out,
+                    )
                 };
                 let key = m.key;
                 tasks.push((

@@ -340,6 +340,11 @@ impl Exact {
                     ty[..n].copy_from_slice(v);
                     r.eval_batch(&tx[..n], &ty[..n], u, v);
                 }
+                Step::Piecewise(m) => {
+                    for (x, y) in u.iter_mut().zip(v.iter_mut()) {
+                        [*x, *y] = m.eval(*x, *y);
+                    }
+                }
             }
         }
     }
