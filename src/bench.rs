@@ -277,15 +277,11 @@ fn read_faces(faces: &Path, m: &Mode) -> Result<Vec<Face>> {
 pub fn pipeline_map(
     face: &Face,
     all: &[Face],
-    template: &str,
+    template: &TemplateSpec,
     model: &Model,
     size: u32,
 ) -> Result<Transform> {
-    let t = pipeline::resolve_template(
-        &TemplateSpec::Builtin(template.to_string()),
-        Some((size, size)),
-        all,
-    )?;
+    let t = pipeline::resolve_template(template, Some((size, size)), all)?;
     let cfg = AlignConfig {
         model: pipeline::on_canvas(model, t.width as f64, t.height as f64),
         selection: t.selection("all")?,
@@ -364,7 +360,8 @@ pub fn run(opts: &Options) -> Result<Report> {
             .unwrap_or(0);
         let mut fitted = None;
         for f in faces[start..].iter().chain(&faces[..start]) {
-            match pipeline_map(f, &faces, m.template, &m.model, size) {
+            let spec = TemplateSpec::Builtin(m.template.to_string());
+            match pipeline_map(f, &faces, &spec, &m.model, size) {
                 Ok(map) => {
                     fitted = Some(map);
                     break;
@@ -398,9 +395,8 @@ pub fn run(opts: &Options) -> Result<Report> {
                 _ => None,
             };
             let img = &img;
-            let task: Task<'_> = Box::new(move || {
-                warp::warp_backward(img, map, size, size, &wopts).map(|_| ())
-            });
+            let task: Task<'_> =
+                Box::new(move || warp::warp_backward(img, map, size, size, &wopts).map(|_| ()));
             tasks.push((r, task, 1));
         }
         if m.key == "similarity" && opts.wants("imageproc") {
@@ -479,7 +475,11 @@ pub fn run(opts: &Options) -> Result<Report> {
                         Box::new(move || {
                             let s = pipeline::run(&job)?;
                             if s.ok == 0 {
-                                let why = s.rows.first().map(|r| r.message.clone()).unwrap_or_default();
+                                let why = s
+                                    .rows
+                                    .first()
+                                    .map(|r| r.message.clone())
+                                    .unwrap_or_default();
                                 return Err(Error::Invalid(format!(
                                     "pipeline {key}: every face failed ({why})"
                                 )));

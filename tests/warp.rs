@@ -13,7 +13,6 @@ use facenorm::Point;
 use image::{DynamicImage, ImageBuffer, Luma, LumaA, Rgb, Rgb32FImage, Rgba};
 use nalgebra::{DMatrix, DVector};
 use std::path::Path;
-use std::time::Instant;
 
 // ---------------------------------------------------------------- helpers
 
@@ -853,85 +852,4 @@ fn real_face_tps_warp_meets_the_map_bound() {
             );
         }
     }
-}
-
-// --------------------------------------------------------------- timing
-
-fn median_ms(mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..5)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[2]
-}
-
-/// `cargo test --release --test warp -- --ignored --nocapture timing`
-#[test]
-#[ignore]
-fn timing_affine_vs_thin_plate_1350_to_1024() {
-    let dir = common::faces("frl_london_neutral");
-    let src = match &dir {
-        Some(d) if d.join("001_03.jpg").is_file() => image::open(d.join("001_03.jpg")).unwrap(),
-        _ => rgb8(1350, 1350),
-    };
-    assert_eq!((src.width(), src.height()), (1350, 1350));
-    let opts = WarpOptions::default();
-    let aff = affine(similarity(1350.0 / 1024.0 * 0.9, 0.05, 108.0, 40.0));
-    let ms_aff = median_ms(|| {
-        warp_backward(&src, &aff, 1024, 1024, &opts).unwrap();
-    });
-    println!("threads: {}", rayon::current_num_threads());
-    println!("affine warp 1350²→1024² RGB8 bilinear: {ms_aff:.1} ms");
-    let ms_bicubic = median_ms(|| {
-        warp_backward(&src, &aff, 1024, 1024, &with(Sampling::Bicubic)).unwrap();
-    });
-    println!("affine warp bicubic: {ms_bicubic:.1} ms");
-    let mut maps = vec![
-        ("synthetic 68", face_like_tps(68, 1024.0, 1350.0, 7)),
-        ("synthetic 189", face_like_tps(189, 1024.0, 1350.0, 11)),
-    ];
-    if let Some(d) = &dir {
-        maps.push(("FRL 001←002, 189", real_tps(d, "001_03", "002_03", 189)));
-    }
-    for (name, r) in maps {
-        let n = r.centres.len();
-        let t = Transform::Rbf(r);
-        let ms_field = median_ms(|| {
-            MapField::new(&t, 1024, 1024, &opts).unwrap();
-        });
-        let ms = median_ms(|| {
-            warp_backward(&src, &t, 1024, 1024, &opts).unwrap();
-        });
-        let stats = MapField::new(&t, 1024, 1024, &opts).unwrap().stats();
-        let err = map_error(&t, 1024, 1024, &opts);
-        println!(
-            "TPS {name} ({n} centres): {ms:.1} ms ({:.2}× affine; field {ms_field:.1} ms), max map error {err:.4} px, {stats:?}",
-            ms / ms_aff
-        );
-        let s = Instant::now();
-        warp_backward(&src, &t, 1024, 1024, &exact()).unwrap();
-        println!(
-            "  exact per-pixel map: {:.0} ms",
-            s.elapsed().as_secs_f64() * 1e3
-        );
-    }
-    let fwd_ms = median_ms(|| {
-        warp_forward(
-            &src,
-            &affine(invert(similarity(1350.0 / 1024.0 * 0.9, 0.05, 108.0, 40.0))),
-            1024,
-            1024,
-            &opts,
-        )
-        .unwrap();
-    });
-    println!("forward affine warp 1350²→1024²: {fwd_ms:.1} ms");
-    let mut acc = Accumulator::new(1024, 1024, 3).unwrap();
-    let img = warp_backward(&src, &aff, 1024, 1024, &opts).unwrap();
-    let add_ms = median_ms(|| acc.add(&img).unwrap());
-    println!("composite add 1024² RGBA8: {add_ms:.1} ms");
 }

@@ -8,9 +8,12 @@
 //!
 //! The error is controlled, not assumed. The canvas is cut into root tiles of
 //! [`ROOT_TILE`] px, each with a grid of 4 × 4 cells. The exact map is also
-//! evaluated at the four quarter points of every cell (where Catmull-Rom's
-//! error peaks); a tile whose largest error there exceeds half the bound (a
-//! safety factor for the points in between) is split into four tiles of half
+//! evaluated at the quarter points of every cell edge (where Catmull-Rom's
+//! error peaks, one interpolation pass at a time); a tile whose estimate
+//! there (the x pass's largest error plus the y pass's) exceeds half the
+//! bound (a safety factor for the points in between), or that has a
+//! thin-plate or power anchor within a cell of it and no local correction,
+//! is split into four tiles of half
 //! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
 //! a tile is evaluated exactly per pixel. Exact values are memoised per root
 //! tile, so a refined tile reuses its parent's nodes.
@@ -351,6 +354,26 @@ impl Exact {
 
     /// The map's only step when it is one radial map (the maps the pipeline
     /// fits), for local correction.
+    /// The largest cell side, in px, that the error test can be trusted
+    /// with: half the smallest Gaussian σ of the map's radial steps. The
+    /// quarter-point test assumes the error has the shape of the cubic
+    /// term, which holds for cells well below the kernel's length scale;
+    /// with cells near σ (London, σ = 0.05 on 1024²: 64 px cells, σ = 51 px)
+    /// the true maximum sat at a cell's far edge, 2.5× the estimate.
+    /// Unbounded for maps without Gaussian terms.
+    fn max_cell(&self) -> f64 {
+        self.steps
+            .iter()
+            .filter_map(|s| match s {
+                Step::Rbf(r) if r.kernel == Kernel::Gaussian => {
+                    r.anchors.iter().map(|a| a.inv_s2).reduce(f64::max)
+                }
+                _ => None,
+            })
+            .reduce(f64::max)
+            .map_or(f64::INFINITY, |is2| 0.5 / is2.sqrt())
+    }
+
     fn single_rbf(&self) -> Option<&RbfEval> {
         match self.steps.as_slice() {
             [Step::Rbf(r)] => Some(r),
@@ -481,6 +504,7 @@ impl MapField {
             let roots_x = w.div_ceil(ROOT_TILE);
             let roots_y = h.div_ceil(ROOT_TILE);
             let target = bound * SAFETY;
+            let max_cell = exact.max_cell();
             let built: Vec<(Tile, FieldStats)> = (0..roots_x * roots_y)
                 .into_par_iter()
                 .map(|r| {
@@ -490,6 +514,7 @@ impl MapField {
                         w,
                         h,
                         target,
+                        max_cell,
                         memo: Memo::default(),
                         stats: FieldStats::default(),
                     };
@@ -765,6 +790,8 @@ struct Builder<'a> {
     w: usize,
     h: usize,
     target: f64,
+    /// Cells larger than this (px) are split without testing (see [`Exact::max_cell`]).
+    max_cell: f64,
     memo: Memo,
     stats: FieldStats,
 }
@@ -808,23 +835,26 @@ impl Builder<'_> {
             .collect()
     }
 
-    /// The largest distance between the exact values `want` at `pts` and
-    /// `leaf`'s interpolation plus its near terms (∞ for NaN).
-    fn leaf_error(&self, leaf: &Leaf, pts: &[(i64, i64)], want: &[[f64; 2]]) -> f64 {
+    /// The error estimate of `leaf` from the exact values `want` at the
+    /// test points `pts`: the largest distance between them and `leaf`'s
+    /// interpolation plus its near terms over `pts[..split]` (the x pass),
+    /// plus the same over `pts[split..]` (the y pass); ∞ for NaN.
+    fn leaf_error(&self, leaf: &Leaf, pts: &[(i64, i64)], want: &[[f64; 2]], split: usize) -> f64 {
         let near = near_terms(self.rbf, &leaf.near, pts);
-        let mut err: f64 = 0.0;
+        let mut err = [0.0f64; 2];
         for (k, (&(x, y), e)) in pts.iter().zip(want).enumerate() {
             let f = leaf_point(leaf, x as usize, y as usize);
             let (du, dv) = (e[0] - f[0] - near[k][0], e[1] - f[1] - near[k][1]);
             let d2 = du * du + dv * dv;
+            let pass = &mut err[usize::from(k >= split)];
             // NaN (a map that overflows) counts as too large.
-            err = if d2.is_nan() {
+            *pass = if d2.is_nan() {
                 f64::INFINITY
             } else {
-                err.max(d2)
+                pass.max(d2)
             };
         }
-        err.sqrt()
+        err[0].sqrt() + err[1].sqrt()
     }
 
     fn build(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
@@ -835,6 +865,9 @@ impl Builder<'_> {
         if h < MIN_CELL {
             self.stats.exact_tiles += 1;
             return Tile::Exact;
+        }
+        if h as f64 > self.max_cell {
+            return self.split(x0, y0, side);
         }
         let ncx = (self.w - x0).min(side).div_ceil(h);
         let ncy = (self.h - y0).min(side).div_ceil(h);
@@ -848,20 +881,32 @@ impl Builder<'_> {
             }
         }
         let nodes = self.eval_points(&node_pts);
-        // Test points: the four quarter points of every cell, clipped to
-        // this tile's pixels inside the canvas (the only ones it serves).
-        // Catmull-Rom's error on a cubic, t(2t − 1)(t − 1), vanishes at the
-        // nodes and at the cell midpoint and peaks at t ≈ 0.21 and 0.79, so
-        // the quarter points (97% of that peak) see it and midpoints would not.
-        // A quarter point beyond the tile's last pixel is pulled back onto
-        // it, so that a sliver of a tile at the canvas edge is tested too.
+        // Test points: the quarter points of every cell on the node lines,
+        // clipped to this tile's pixels inside the canvas (the only ones it
+        // serves). Catmull-Rom's error on a cubic, t(2t − 1)(t − 1),
+        // vanishes at the nodes and at the cell midpoint and peaks at
+        // t ≈ 0.21 and 0.79, so the quarter points (97% of that peak) see it
+        // and midpoints would not. On a node row the interpolation in y is
+        // exact, so the points there measure the error of the x pass alone,
+        // and those on node columns the y pass alone; inside a cell the two
+        // add up, and may cancel at the cell's own quarter points (on London
+        // maps the interior quarter points saw half the true maximum). The
+        // estimate is the sum of the two passes' maxima. A quarter point
+        // beyond the tile's last pixel is pulled back onto it, so that a
+        // sliver of a tile at the canvas edge is tested too.
         let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
-        let ty = quarter_points(y0, h, ncy, yend);
-        let tx = quarter_points(x0, h, ncx, xend);
-        let test_pts: Vec<(i64, i64)> = ty
-            .iter()
-            .flat_map(|&y| tx.iter().map(move |&x| (x as i64, y as i64)))
-            .collect();
+        let qy = quarter_points(y0, h, ncy, yend);
+        let qx = quarter_points(x0, h, ncx, xend);
+        let ny: Vec<usize> = (0..ncy).map(|j| y0 + j * h).collect();
+        let nx: Vec<usize> = (0..ncx).map(|i| x0 + i * h).collect();
+        let grid = |ys: &[usize], xs: &[usize]| -> Vec<(i64, i64)> {
+            ys.iter()
+                .flat_map(|&y| xs.iter().map(move |&x| (x as i64, y as i64)))
+                .collect()
+        };
+        let pass_x = grid(&ny, &qx);
+        let test_pts: Vec<(i64, i64)> = pass_x.iter().copied().chain(grid(&qy, &nx)).collect();
+        let split = pass_x.len();
         let want = self.eval_points(&test_pts);
         let leaf = Leaf {
             x0,
@@ -870,8 +915,18 @@ impl Builder<'_> {
             nodes,
             near: Vec::new(),
         };
-        let err = self.leaf_error(&leaf, &test_pts, &want);
-        if err <= self.target {
+        // An anchor within a cell of the tile puts a kernel singularity
+        // (thin-plate r² log r, power r^α) among the nodes, where the error peaks
+        // within a pixel or two of the anchor, off the test points (on
+        // London maps: 2× their largest error, on a node line). Such tiles
+        // are accepted only with local correction, which takes the
+        // singular terms out of the grid.
+        let singular = self.rbf.is_some_and(|r| {
+            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
+                && !near_anchors_within(r, x0, y0, side, h as f64).is_empty()
+        });
+        let err = self.leaf_error(&leaf, &test_pts, &want, split);
+        if err <= self.target && !singular {
             return self.accept(leaf, err, side);
         }
         // Local correction: leave the anchors near the tile out of the grid
@@ -892,12 +947,17 @@ impl Builder<'_> {
                     near,
                     ..leaf
                 };
-                let err = self.leaf_error(&corrected, &test_pts, &want);
+                let err = self.leaf_error(&corrected, &test_pts, &want, split);
                 if err <= self.target {
                     return self.accept(corrected, err, side);
                 }
             }
         }
+        self.split(x0, y0, side)
+    }
+
+    /// The tile as four quadrants of half the side.
+    fn split(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
         let s = side / 2;
         Tile::Split(Box::new([
             self.build(x0, y0, s),
@@ -928,7 +988,11 @@ impl Builder<'_> {
 /// scale. (Measured on the London maps: 0.5 and 1 side left more tiles
 /// exact, 2 sides gave the fastest thin-plate fields.)
 fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize) -> Vec<u32> {
-    let d = NEAR_DISTANCE * side as f64;
+    near_anchors_within(r, x0, y0, side, NEAR_DISTANCE * side as f64)
+}
+
+/// The anchors of `r` within `d` px of the tile at `(x0, y0)` (side `side`).
+fn near_anchors_within(r: &RbfEval, x0: usize, y0: usize, side: usize, d: f64) -> Vec<u32> {
     let (lx, ly) = (x0 as f64, y0 as f64);
     let (hx, hy) = (lx + side as f64 - 1.0, ly + side as f64 - 1.0);
     r.anchors

@@ -1,0 +1,166 @@
+//! The fast evaluation of radial maps ([`MapField`]: an adaptive grid with
+//! local correction and batched kernels) held to the exact map: for every
+//! kernel, on every face of the London set and of the synthetic set, the
+//! largest distance between the fast and the exact per-pixel map
+//! ([`map_error`], computed at every pixel centre with the standard
+//! library's `ln`/`exp`) stays under the default bound of 0.01 px.
+//!
+//! The maps are the ones `facenorm run` fits (same template placement,
+//! anchor merging and canvas units). London faces are checked on a 512²
+//! canvas (every face, every kernel) and a few at the 1024² of the speed
+//! benchmark; the synthetic set on its own 256² canvas.
+
+mod common;
+
+use facenorm::bench::pipeline_map;
+use facenorm::landmarks::{self, Face, ReadOptions};
+use facenorm::pipeline::TemplateSpec;
+use facenorm::transform::{Kernel, Model, PerAnchor, RbfParams, Transform, Units};
+use facenorm::warp::{map_error, MapField, WarpOptions};
+use std::path::{Path, PathBuf};
+
+fn rbf(kernel: Kernel, sigma: f64, lambda: f64) -> Model {
+    Model::Rbf(RbfParams {
+        kernel,
+        sigma: PerAnchor::Global(sigma),
+        lambda: PerAnchor::Global(lambda),
+        units: Units::Normalized { w: 1.0, h: 1.0 },
+    })
+}
+
+/// One model per kernel (and a regularised thin-plate), in canvas-normalised units.
+fn kernels() -> Vec<(&'static str, Model)> {
+    vec![
+        ("thin-plate", rbf(Kernel::ThinPlate, 0.1, 0.0)),
+        ("thin-plate λ=0.01", rbf(Kernel::ThinPlate, 0.1, 0.01)),
+        ("gaussian σ=0.05", rbf(Kernel::Gaussian, 0.05, 0.0)),
+        ("gaussian σ=0.2", rbf(Kernel::Gaussian, 0.2, 0.0)),
+        (
+            "multiquadric α=0.5 c=0.05",
+            rbf(
+                Kernel::Multiquadric {
+                    alpha: 0.5,
+                    c: 0.05,
+                },
+                0.1,
+                0.0,
+            ),
+        ),
+        (
+            "shifted-log c=1",
+            rbf(Kernel::ShiftedLog { c: 1.0 }, 0.1, 0.0),
+        ),
+        ("power α=1.5", rbf(Kernel::Power { alpha: 1.5 }, 0.1, 0.0)),
+    ]
+}
+
+fn read(path: &Path) -> Vec<Face> {
+    let set = landmarks::read_path(
+        path,
+        &ReadOptions {
+            images_dir: None,
+            check_images: false,
+        },
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(set.skipped.is_empty(), "{:?}", set.skipped);
+    let mut f = set.faces;
+    f.sort_by(|a, b| a.name.cmp(&b.name));
+    f
+}
+
+/// Checks every face of `faces` (every `step`-th) under every kernel on a
+/// `size²` canvas; returns the largest error seen. Faces the pipeline
+/// cannot align (a fit error) are counted, and must stay rare.
+fn check_set(label: &str, faces: &[Face], template: &TemplateSpec, size: u32, step: usize) -> f64 {
+    let opts = WarpOptions::default();
+    let bound = opts.max_map_error;
+    let mut worst = 0.0f64;
+    let mut checked = 0;
+    let mut failed = Vec::new();
+    for (name, model) in kernels() {
+        for f in faces.iter().step_by(step) {
+            let map = match pipeline_map(f, faces, template, &model, size) {
+                Ok(m) => m,
+                Err(e) => {
+                    failed.push(format!("{name} {}: {e}", f.name));
+                    continue;
+                }
+            };
+            assert!(matches!(map, Transform::Rbf(_)), "{name}: not a radial map");
+            // The field must take the fast (interpolated) path, or there is
+            // nothing to check.
+            let field = MapField::new(&map, size, size, &opts).unwrap();
+            assert!(!field.is_exact(), "{name} {}: field is exact", f.name);
+            let err = map_error(&map, size, size, &opts);
+            assert!(
+                err <= bound,
+                "{label}, {name}, {} on {size}²: max map error {err:.5} px > {bound} px ({:?})",
+                f.name,
+                field.stats()
+            );
+            worst = worst.max(err);
+            checked += 1;
+        }
+    }
+    println!("{label} on {size}²: {checked} maps, max map error {worst:.5} px");
+    assert!(
+        failed.len() * 50 <= checked,
+        "{label}: {} fits failed: {failed:?}",
+        failed.len()
+    );
+    assert!(checked > 0);
+    worst
+}
+
+fn london() -> Option<PathBuf> {
+    common::faces("frl_london_neutral")
+}
+
+#[test]
+fn london_dlib68_every_face_every_kernel_512() {
+    let dir = require!(london());
+    let faces = read(&dir.join("dlib68_wide.csv"));
+    assert_eq!(faces.len(), 102);
+    let t = TemplateSpec::Builtin("ibug68".into());
+    check_set("London dlib68 / ibug68", &faces, &t, 512, 1);
+}
+
+#[test]
+fn london_tem189_every_face_every_kernel_512() {
+    let dir = require!(london());
+    let faces = read(&dir);
+    assert_eq!(faces.len(), 102);
+    let t = TemplateSpec::Builtin("frl189".into());
+    check_set("London .tem / frl189", &faces, &t, 512, 1);
+}
+
+#[test]
+fn london_at_the_benchmark_canvas_1024() {
+    let dir = require!(london());
+    let dlib = read(&dir.join("dlib68_wide.csv"));
+    check_set(
+        "London dlib68 / ibug68",
+        &dlib,
+        &TemplateSpec::Builtin("ibug68".into()),
+        1024,
+        17,
+    );
+    let tem = read(&dir);
+    check_set(
+        "London .tem / frl189",
+        &tem,
+        &TemplateSpec::Builtin("frl189".into()),
+        1024,
+        17,
+    );
+}
+
+#[test]
+fn synthetic_set_every_face_every_kernel() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let faces = read(&dir.join("landmarks.csv"));
+    assert_eq!(faces.len(), 8);
+    let t = TemplateSpec::File(dir.join("template.csv"));
+    check_set("synthetic", &faces, &t, 256, 1);
+}
