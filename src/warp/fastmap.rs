@@ -16,6 +16,11 @@
 //! tile, so a refined tile reuses its parent's nodes.
 //! [`map_error`] measures the true maximum error over every pixel.
 //!
+//! Gaussian radial maps (a single radial step) are not interpolated: their
+//! kernel is separable, so [`gauss_rows`] evaluates the exact map at every
+//! pixel from per-column and per-row factor tables with local support,
+//! within a rigorous bound far below `max_map_error`.
+//!
 //! Affine maps (and compositions of affine maps) are evaluated exactly and
 //! incrementally along each row; `max_map_error = 0` evaluates every pixel
 //! with the exact map.
@@ -24,10 +29,14 @@
 //! [`RbfMap`](crate::transform::RbfMap): `T(x) = Σ_i weights[i] ·
 //! g(|x − centres[i]|², sigma[i]) + affine · [1, x, y]`.
 
+#[path = "gauss_rows.rs"]
+mod gauss_rows;
+
 use super::kernels::{accumulate, Anchors, Batch};
 use super::WarpOptions;
 use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
+use gauss_rows::GaussRows;
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -429,6 +438,8 @@ pub struct FieldStats {
 enum Kind {
     Affine(Aff),
     Exact,
+    /// A Gaussian map, exact per pixel through separability.
+    Gauss(GaussRows),
     Grid {
         /// Root tiles, row-major, `roots_x` per row.
         roots: Vec<Tile>,
@@ -477,6 +488,18 @@ impl MapField {
         } else if bound == 0.0 || exact.steps.iter().any(|s| matches!(s, Step::Piecewise(_))) {
             // Piecewise-affine maps have kinks a smooth grid cannot follow.
             Kind::Exact
+        } else if let Some(g) = exact.single_rbf().filter(|_| exact.fast).and_then(|r| {
+            let a: Vec<_> = r
+                .anchors
+                .iter()
+                .map(|a| (a.x, a.y, a.wu, a.wv, a.inv_s2))
+                .collect();
+            matches!(r.kernel, Kernel::Gaussian)
+                .then(|| GaussRows::new(&a, r.affine, w, h, bound))
+                .flatten()
+        }) {
+            stats.estimated_error = g.bound();
+            Kind::Gauss(g)
         } else {
             let roots_x = w.div_ceil(ROOT_TILE);
             let roots_y = h.div_ceil(ROOT_TILE);
@@ -545,9 +568,10 @@ impl MapField {
     }
 
     /// True when every pixel is evaluated with the exact map (affine maps
-    /// and `max_map_error = 0`).
+    /// and `max_map_error = 0`). Gaussian maps evaluated by rows are exact
+    /// only to within their bound (terms below it dropped), so not these.
     pub fn is_exact(&self) -> bool {
-        !matches!(self.kind, Kind::Grid { .. })
+        matches!(self.kind, Kind::Affine(_) | Kind::Exact)
     }
 
     /// For an affine field, row `y` as `[u0, v0, du, dv]`: pixel `x` maps
@@ -600,6 +624,7 @@ impl MapField {
                 }
             }
             Kind::Exact => self.exact_run(0, y, xs, ys),
+            Kind::Gauss(g) => g.row(y, xs, ys),
             Kind::Grid {
                 roots,
                 roots_x,
@@ -1137,6 +1162,40 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(map_error(&t, 301, 97, &ex), 0.0);
+    }
+
+    #[test]
+    fn gaussian_maps_are_evaluated_exactly_by_rows() {
+        // Large cancelling weights, as the Gaussian face maps have.
+        let centres: Vec<(f64, f64)> = (0..12)
+            .map(|i| (20.0 + 23.0 * i as f64, 30.0 + 11.0 * ((i * 7) % 12) as f64))
+            .collect();
+        let weights: Vec<[f64; 2]> = (0..12)
+            .map(|i| {
+                let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                [s * 3e5 * (1.0 + i as f64 / 7.0), -s * 2e5]
+            })
+            .collect();
+        let r = RbfMap {
+            kernel: Kernel::Gaussian,
+            sigma: vec![25.0; 12],
+            ..tps(&centres, &weights)
+        };
+        let t = Transform::Rbf(r);
+        let opts = WarpOptions::default();
+        let f = MapField::new(&t, 311, 190, &opts).unwrap();
+        assert!(matches!(f.kind, Kind::Gauss(_)) && !f.is_exact());
+        assert_eq!(f.stats().exact_evaluations, 0);
+        let e = map_error(&t, 311, 190, &opts);
+        assert!(e <= f.stats().estimated_error && e < 1e-4, "max error {e}");
+        // A composition goes through the grid, still within the bound.
+        let c = Transform::Affine(Affine2 {
+            m: [[1.0, 0.0, 3.0], [0.0, 1.0, -2.0]],
+        })
+        .then(t);
+        let g = MapField::new(&c, 311, 190, &opts).unwrap();
+        assert!(matches!(g.kind, Kind::Grid { .. }));
+        assert!(map_error(&c, 311, 190, &opts) <= 0.01);
     }
 
     #[test]

@@ -1,0 +1,316 @@
+//! Gaussian radial maps evaluated at every pixel, row by row, through the
+//! kernel's separability and local support.
+//!
+//! `exp(−|p − c|²/σ²) = exp(−(x − cx)²/σ²) · exp(−(y − cy)²/σ²)`, so each
+//! anchor's x factor is tabulated once per canvas column and its y factor
+//! once per canvas row; a pixel then costs one multiply-add per anchor and
+//! coordinate and no `exp`. This is the exact map, not an interpolation,
+//! which matters for Gaussian maps: their weights are large and cancel
+//! (up to 10⁶–10⁷ px on face maps), so the map wiggles on the scale of σ
+//! and an interpolation grid needs cells of a few px there.
+//!
+//! Local support: at a pixel where anchor `i`'s term has magnitude
+//! `|w_i|·g ≤ eps` it is dropped. With `N` anchors the dropped terms sum to
+//! at most `N·eps` px, which [`GaussRows::new`] sets to a small fraction of
+//! the error bound; it also bounds the rounding difference from the
+//! per-pixel reference (`std` `exp` of the summed exponent) and refuses maps
+//! for which the two together would not stay well inside the bound.
+
+use crate::warp::kernels::{accumulate, Anchors, Batch};
+
+/// Share of the error bound that the dropped terms may use.
+const DROP_SHARE: f64 = 1e-3;
+/// Share of the error bound that dropped terms and rounding together may
+/// use; maps beyond it are left to the interpolation grid.
+const MAX_SHARE: f64 = 0.25;
+/// Relative rounding error per term, in units of `f64::EPSILON`, against
+/// the reference `exp(−(dx² + dy²)/σ²)`: both round the exponent `a` (at
+/// most about `ln(|w|/eps) ≤ 60` where a term is kept) to a few ulp, which
+/// moves `g` by `a` times that, plus a few ulp from the two `exp`s, the
+/// product and the sum.
+const ROUNDING_ULPS: f64 = 400.0;
+/// Largest table, in entries, before the map is left to the grid (σ far
+/// larger than the canvas with many anchors).
+const MAX_TABLE: usize = 1 << 22;
+
+/// One anchor's factors over its support.
+#[derive(Debug, Clone)]
+struct Factor {
+    cx: f64,
+    cy: f64,
+    wu: f64,
+    wv: f64,
+    is2: f64,
+    /// `ln(|w|/eps)`: the term is kept where `(dx² + dy²)/σ² < log_ratio`.
+    log_ratio: f64,
+    /// Columns `x0..x1` with x factors at `table[xoff..]`.
+    x0: usize,
+    x1: usize,
+    xoff: usize,
+    /// Rows `y0..y1` with y factors at `table[yoff..]`.
+    y0: usize,
+    y1: usize,
+    yoff: usize,
+}
+
+/// A Gaussian radial map prepared for exact evaluation row by row.
+#[derive(Debug, Clone)]
+pub(super) struct GaussRows {
+    /// `[[c, cx, cy]; 2]`: the affine part, `u = c + cx·x + cy·y`.
+    affine: [[f64; 3]; 2],
+    factors: Vec<Factor>,
+    table: Vec<f64>,
+    /// Bound on the distance from the reference map, px.
+    bound: f64,
+}
+
+/// The support `[lo, hi)` within `0..n` of a factor centred at `c` with
+/// half-width `hw` (widened to whole pixels, so it errs on keeping terms).
+fn support(c: f64, hw: f64, n: usize) -> (usize, usize) {
+    let lo = (c - hw).floor();
+    let hi = (c + hw).ceil() + 1.0;
+    if !(hi > 0.0 && lo < n as f64) {
+        return (0, 0);
+    }
+    (lo.max(0.0) as usize, (hi.min(n as f64)) as usize)
+}
+
+/// `out[k] = exp(−(start + k − c)²·is2)`, with the batched kernels.
+fn profile(c: f64, is2: f64, start: usize, out: &mut [f64]) {
+    let one = Anchors {
+        x: vec![c],
+        y: vec![0.0],
+        wu: vec![1.0],
+        wv: vec![0.0],
+        is2: vec![is2],
+    };
+    let px: Vec<f64> = (0..out.len()).map(|k| (start + k) as f64).collect();
+    let py = vec![0.0; out.len()];
+    let mut unused = vec![0.0; out.len()];
+    out.fill(0.0);
+    accumulate(Batch::Gaussian, &one, None, &px, &py, out, &mut unused);
+}
+
+impl GaussRows {
+    /// Prepares the map `u = affine · [1, x, y] + Σ w_i exp(−|p − c_i|²·is2_i)`
+    /// (anchors as `(cx, cy, wu, wv, is2)`) on a `width × height` canvas
+    /// within `max_error` px of the reference evaluation; `None` where the
+    /// weights are so large that rounding could use a sizeable share of
+    /// `max_error`, or the tables would be too large.
+    pub(super) fn new(
+        anchors: &[(f64, f64, f64, f64, f64)],
+        affine: [[f64; 3]; 2],
+        width: usize,
+        height: usize,
+        max_error: f64,
+    ) -> Option<GaussRows> {
+        let n = anchors.len().max(1) as f64;
+        let eps = DROP_SHARE * max_error / n;
+        let wsum: f64 = anchors.iter().map(|a| a.2.hypot(a.3)).sum();
+        let bound = n * eps + ROUNDING_ULPS * (1.0 + n / 64.0) * f64::EPSILON * wsum;
+        if !(eps > 0.0 && bound <= MAX_SHARE * max_error) {
+            return None;
+        }
+        let mut factors = Vec::with_capacity(anchors.len());
+        let mut size = 0;
+        for &(cx, cy, wu, wv, is2) in anchors {
+            let wn = wu.hypot(wv);
+            let log_ratio = if wn > eps { (wn / eps).ln() } else { 0.0 };
+            let hw = (log_ratio / is2).sqrt();
+            let (x0, x1) = if log_ratio > 0.0 {
+                support(cx, hw, width)
+            } else {
+                (0, 0)
+            };
+            let (y0, y1) = if x1 > x0 {
+                support(cy, hw, height)
+            } else {
+                (0, 0)
+            };
+            if x1 <= x0 || y1 <= y0 {
+                // Below eps everywhere on the canvas.
+                continue;
+            }
+            let xoff = size;
+            let yoff = xoff + (x1 - x0);
+            size = yoff + (y1 - y0);
+            if size > MAX_TABLE {
+                return None;
+            }
+            factors.push(Factor {
+                cx,
+                cy,
+                wu,
+                wv,
+                is2,
+                log_ratio,
+                x0,
+                x1,
+                xoff,
+                y0,
+                y1,
+                yoff,
+            });
+        }
+        let mut table = vec![0.0; size];
+        for f in &factors {
+            profile(
+                f.cx,
+                f.is2,
+                f.x0,
+                &mut table[f.xoff..f.xoff + (f.x1 - f.x0)],
+            );
+            profile(
+                f.cy,
+                f.is2,
+                f.y0,
+                &mut table[f.yoff..f.yoff + (f.y1 - f.y0)],
+            );
+        }
+        Some(GaussRows {
+            affine,
+            factors,
+            table,
+            bound,
+        })
+    }
+
+    /// Bound on the distance from the reference per-pixel map, px.
+    pub(super) fn bound(&self) -> f64 {
+        self.bound
+    }
+
+    /// Row `y` into `xs`, `ys` (one entry per canvas column).
+    pub(super) fn row(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        let a = &self.affine;
+        let yf = y as f64;
+        let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
+        let (du, dv) = (a[0][1], a[1][1]);
+        for (i, (ox, oy)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
+            let fi = i as f64;
+            *ox = u0 + du * fi;
+            *oy = v0 + dv * fi;
+        }
+        let n = xs.len().min(ys.len());
+        for f in &self.factors {
+            if y < f.y0 || y >= f.y1 {
+                continue;
+            }
+            let dy = yf - f.cy;
+            // Columns where (dx² + dy²)/σ² < log_ratio; elsewhere in this
+            // row the term is at most eps.
+            let rem = f.log_ratio - dy * dy * f.is2;
+            if rem <= 0.0 {
+                continue;
+            }
+            let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
+            let (lo, hi) = (lo.max(f.x0), hi.min(f.x1));
+            if hi <= lo {
+                continue;
+            }
+            let ey = self.table[f.yoff + (y - f.y0)];
+            let (au, av) = (f.wu * ey, f.wv * ey);
+            let tx = &self.table[f.xoff + (lo - f.x0)..f.xoff + (hi - f.x0)];
+            for ((ox, oy), &t) in xs[lo..hi].iter_mut().zip(ys[lo..hi].iter_mut()).zip(tx) {
+                *ox += au * t;
+                *oy += av * t;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(
+        anchors: &[(f64, f64, f64, f64, f64)],
+        aff: &[[f64; 3]; 2],
+        x: f64,
+        y: f64,
+    ) -> [f64; 2] {
+        let mut u = aff[0][0] + aff[0][1] * x + aff[0][2] * y;
+        let mut v = aff[1][0] + aff[1][1] * x + aff[1][2] * y;
+        for &(cx, cy, wu, wv, is2) in anchors {
+            let g = (-((x - cx).powi(2) + (y - cy).powi(2)) * is2).exp();
+            u += wu * g;
+            v += wv * g;
+        }
+        [u, v]
+    }
+
+    #[test]
+    fn rows_match_reference_within_bound_with_large_cancelling_weights() {
+        // Weights of ±10⁶ as on real Gaussian face maps, anchors inside and
+        // outside the canvas, σ from 5 to 80 px.
+        let mut anchors = Vec::new();
+        let mut s = 12345u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..40 {
+            let sigma = 5.0 + 75.0 * rnd();
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            anchors.push((
+                -50.0 + 400.0 * rnd(),
+                -50.0 + 300.0 * rnd(),
+                sign * 1e6 * rnd(),
+                -sign * 1e6 * rnd(),
+                1.0 / (sigma * sigma),
+            ));
+        }
+        let aff = [[3.0, 1.1, 0.05], [-2.0, -0.03, 0.9]];
+        let (w, h) = (301, 203);
+        let g = GaussRows::new(&anchors, aff, w, h, 0.01).unwrap();
+        assert!(g.bound() <= 0.0025, "bound {}", g.bound());
+        let (mut xs, mut ys) = (vec![0.0; w], vec![0.0; w]);
+        let mut worst: f64 = 0.0;
+        for y in 0..h {
+            g.row(y, &mut xs, &mut ys);
+            for x in 0..w {
+                let e = reference(&anchors, &aff, x as f64, y as f64);
+                worst = worst.max((e[0] - xs[x]).hypot(e[1] - ys[x]));
+            }
+        }
+        assert!(
+            worst <= g.bound(),
+            "worst {worst:e} > bound {:e}",
+            g.bound()
+        );
+        // Local support did drop terms: the tables are smaller than full.
+        assert!(g.table.len() < anchors.len() * (w + h));
+    }
+
+    #[test]
+    fn dropped_terms_are_bounded_by_eps_per_anchor() {
+        // One anchor of weight 1: every column outside its support has
+        // g ≤ eps, and inside the support nothing is dropped.
+        let anchors = [(50.0, 40.0, 1.0, 0.0, 1.0 / 100.0)];
+        let aff = [[0.0; 3]; 2];
+        let g = GaussRows::new(&anchors, aff, 200, 100, 0.01).unwrap();
+        let eps = DROP_SHARE * 0.01;
+        let (mut xs, mut ys) = (vec![0.0; 200], vec![0.0; 200]);
+        for y in 0..100 {
+            g.row(y, &mut xs, &mut ys);
+            for x in 0..200 {
+                let e = reference(&anchors, &aff, x as f64, y as f64)[0];
+                let d = (e - xs[x]).abs();
+                if xs[x] == 0.0 {
+                    assert!(e <= eps, "dropped {e} at ({x}, {y})");
+                } else {
+                    assert!(d < 1e-15, "({x}, {y}): {d:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn refuses_weights_whose_rounding_would_matter() {
+        let anchors = [(0.0, 0.0, 1e14, 0.0, 1e-4), (5.0, 0.0, -1e14, 0.0, 1e-4)];
+        assert!(GaussRows::new(&anchors, [[0.0; 3]; 2], 64, 64, 0.01).is_none());
+        assert!(GaussRows::new(&anchors[..1], [[0.0; 3]; 2], 64, 64, 0.0).is_none());
+    }
+}
