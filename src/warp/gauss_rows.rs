@@ -295,10 +295,10 @@ mod tests {
         let (mut xs, mut ys) = (vec![0.0; 200], vec![0.0; 200]);
         for y in 0..100 {
             g.row(y, &mut xs, &mut ys);
-            for x in 0..200 {
+            for (x, &got) in xs.iter().enumerate() {
                 let e = reference(&anchors, &aff, x as f64, y as f64)[0];
-                let d = (e - xs[x]).abs();
-                if xs[x] == 0.0 {
+                let d = (e - got).abs();
+                if got == 0.0 {
                     assert!(e <= eps, "dropped {e} at ({x}, {y})");
                 } else {
                     assert!(d < 1e-15, "({x}, {y}): {d:e}");
