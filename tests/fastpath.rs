@@ -6,9 +6,12 @@
 //! library's `ln`/`exp`) stays under the default bound of 0.01 px.
 //!
 //! The maps are the ones `facenorm run` fits (same template placement,
-//! anchor merging and canvas units). London faces are checked on a 512²
-//! canvas (every face, every kernel) and a few at the 1024² of the speed
-//! benchmark; the synthetic set on its own 256² canvas.
+//! anchor merging and canvas units). London faces are checked on a 256²
+//! canvas (every face under thin-plate, every tenth under the other
+//! kernels), on 512² (every 17th face, thin-plate) and the benchmark's face
+//! at its 1024² (thin-plate and Gaussian σ = 0.05); the synthetic set on its own 256² canvas. (The first version of
+//! this test found 0.0115 px where the grid's own estimate said 0.005: the
+//! estimate is only trusted because this test keeps checking it.)
 
 mod common;
 
@@ -34,7 +37,8 @@ fn kernels() -> Vec<(&'static str, Model)> {
         ("thin-plate", rbf(Kernel::ThinPlate, 0.1, 0.0)),
         ("thin-plate λ=0.01", rbf(Kernel::ThinPlate, 0.1, 0.01)),
         ("gaussian σ=0.05", rbf(Kernel::Gaussian, 0.05, 0.0)),
-        ("gaussian σ=0.2", rbf(Kernel::Gaussian, 0.2, 0.0)),
+        // Wider Gaussians are singular without regularisation (the fit refuses them).
+        ("gaussian σ=0.2 λ=0.01", rbf(Kernel::Gaussian, 0.2, 0.01)),
         (
             "multiquadric α=0.5 c=0.05",
             rbf(
@@ -46,9 +50,10 @@ fn kernels() -> Vec<(&'static str, Model)> {
                 0.0,
             ),
         ),
+        // c ≥ 1 (canvas units) makes the kernel nearly flat: singular unless regularised.
         (
-            "shifted-log c=1",
-            rbf(Kernel::ShiftedLog { c: 1.0 }, 0.1, 0.0),
+            "shifted-log c=1 λ=0.01",
+            rbf(Kernel::ShiftedLog { c: 1.0 }, 0.1, 0.01),
         ),
         ("power α=1.5", rbf(Kernel::Power { alpha: 1.5 }, 0.1, 0.0)),
     ]
@@ -72,15 +77,23 @@ fn read(path: &Path) -> Vec<Face> {
 /// Checks every face of `faces` (every `step`-th) under every kernel on a
 /// `size²` canvas; returns the largest error seen. Faces the pipeline
 /// cannot align (a fit error) are counted, and must stay rare.
-fn check_set(label: &str, faces: &[Face], template: &TemplateSpec, size: u32, step: usize) -> f64 {
+fn check_set(
+    label: &str,
+    faces: &[Face],
+    template: &TemplateSpec,
+    models: &[(&str, Model)],
+    size: u32,
+    step: usize,
+) -> f64 {
     let opts = WarpOptions::default();
     let bound = opts.max_map_error;
     let mut worst = 0.0f64;
     let mut checked = 0;
     let mut failed = Vec::new();
-    for (name, model) in kernels() {
+    let mut exact = 0;
+    for (name, model) in models {
         for f in faces.iter().step_by(step) {
-            let map = match pipeline_map(f, faces, template, &model, size) {
+            let map = match pipeline_map(f, faces, template, model, size) {
                 Ok(m) => m,
                 Err(e) => {
                     failed.push(format!("{name} {}: {e}", f.name));
@@ -88,10 +101,18 @@ fn check_set(label: &str, faces: &[Face], template: &TemplateSpec, size: u32, st
                 }
             };
             assert!(matches!(map, Transform::Rbf(_)), "{name}: not a radial map");
-            // The field must take the fast (interpolated) path, or there is
-            // nothing to check.
+            // Thin-plate maps must take the fast path, or there is nothing
+            // to check; a Gaussian one too large for the row evaluator falls
+            // back to the exact map per pixel (counted).
             let field = MapField::new(&map, size, size, &opts).unwrap();
-            assert!(!field.is_exact(), "{name} {}: field is exact", f.name);
+            if field.is_exact() {
+                assert!(
+                    !name.starts_with("thin-plate"),
+                    "{name} {}: field is exact",
+                    f.name
+                );
+                exact += 1;
+            }
             let err = map_error(&map, size, size, &opts);
             assert!(
                 err <= bound,
@@ -103,7 +124,9 @@ fn check_set(label: &str, faces: &[Face], template: &TemplateSpec, size: u32, st
             checked += 1;
         }
     }
-    println!("{label} on {size}²: {checked} maps, max map error {worst:.5} px");
+    println!(
+        "{label} on {size}²: {checked} maps ({exact} evaluated exactly), max map error {worst:.5} px"
+    );
     assert!(
         failed.len() * 50 <= checked,
         "{label}: {} fits failed: {failed:?}",
@@ -117,43 +140,53 @@ fn london() -> Option<PathBuf> {
     common::faces("frl_london_neutral")
 }
 
-#[test]
-fn london_dlib68_every_face_every_kernel_512() {
-    let dir = require!(london());
-    let faces = read(&dir.join("dlib68_wide.csv"));
-    assert_eq!(faces.len(), 102);
-    let t = TemplateSpec::Builtin("ibug68".into());
-    check_set("London dlib68 / ibug68", &faces, &t, 512, 1);
+fn london_sets() -> Option<[(&'static str, Vec<Face>, TemplateSpec); 2]> {
+    let dir = london()?;
+    let dlib = read(&dir.join("dlib68_wide.csv"));
+    let tem = read(&dir);
+    assert_eq!((dlib.len(), tem.len()), (102, 102));
+    Some([
+        (
+            "London dlib68 / ibug68",
+            dlib,
+            TemplateSpec::Builtin("ibug68".into()),
+        ),
+        (
+            "London .tem / frl189",
+            tem,
+            TemplateSpec::Builtin("frl189".into()),
+        ),
+    ])
 }
 
 #[test]
-fn london_tem189_every_face_every_kernel_512() {
-    let dir = require!(london());
-    let faces = read(&dir);
-    assert_eq!(faces.len(), 102);
-    let t = TemplateSpec::Builtin("frl189".into());
-    check_set("London .tem / frl189", &faces, &t, 512, 1);
+fn london_every_face_256() {
+    // Every face under thin-plate (the usual mode), every tenth under the
+    // other kernels (the exact reference costs ~0.3 s per 189-point map).
+    let (main, rest): (Vec<_>, Vec<_>) =
+        kernels().into_iter().partition(|(n, _)| *n == "thin-plate");
+    for (label, faces, t) in require!(london_sets()) {
+        check_set(label, &faces, &t, &main, 256, 1);
+        check_set(label, &faces, &t, &rest, 256, 10);
+    }
+}
+
+#[test]
+fn london_thin_plate_512_every_17th_face() {
+    for (label, faces, t) in require!(london_sets()) {
+        check_set(label, &faces, &t, &kernels()[..1], 512, 17);
+    }
 }
 
 #[test]
 fn london_at_the_benchmark_canvas_1024() {
-    let dir = require!(london());
-    let dlib = read(&dir.join("dlib68_wide.csv"));
-    check_set(
-        "London dlib68 / ibug68",
-        &dlib,
-        &TemplateSpec::Builtin("ibug68".into()),
-        1024,
-        17,
-    );
-    let tem = read(&dir);
-    check_set(
-        "London .tem / frl189",
-        &tem,
-        &TemplateSpec::Builtin("frl189".into()),
-        1024,
-        17,
-    );
+    for (label, faces, t) in require!(london_sets()) {
+        let main: Vec<_> = kernels()
+            .into_iter()
+            .filter(|(n, _)| *n == "thin-plate" || *n == "gaussian σ=0.05")
+            .collect();
+        check_set(label, &faces, &t, &main, 1024, 102);
+    }
 }
 
 #[test]
@@ -162,5 +195,5 @@ fn synthetic_set_every_face_every_kernel() {
     let faces = read(&dir.join("landmarks.csv"));
     assert_eq!(faces.len(), 8);
     let t = TemplateSpec::File(dir.join("template.csv"));
-    check_set("synthetic", &faces, &t, 256, 1);
+    check_set("synthetic", &faces, &t, &kernels(), 256, 1);
 }

@@ -506,21 +506,32 @@ impl MapField {
         let mut exact = Exact::new(map)?;
         exact.fast = bound >= FAST_KERNEL_MIN_BOUND;
         let mut stats = FieldStats::default();
-        let kind = if let Some(m) = exact.as_affine() {
-            Kind::Affine(m)
-        } else if bound == 0.0 || exact.steps.iter().any(|s| matches!(s, Step::Piecewise(_))) {
-            // Piecewise-affine maps have kinks a smooth grid cannot follow.
-            Kind::Exact
-        } else if let Some(g) = exact.single_rbf().filter(|_| exact.fast).and_then(|r| {
+        // A single Gaussian map (as the pipeline fits) goes to the row
+        // evaluator when its bound allows.
+        let single_gauss = exact
+            .single_rbf()
+            .filter(|r| exact.fast && bound > 0.0 && r.kernel == Kernel::Gaussian);
+        let gauss = single_gauss.and_then(|r| {
             let a: Vec<_> = r
                 .anchors
                 .iter()
                 .map(|a| (a.x, a.y, a.wu, a.wv, a.inv_s2))
                 .collect();
-            matches!(r.kernel, Kernel::Gaussian)
-                .then(|| GaussRows::new(&a, r.affine, w, h, bound))
-                .flatten()
-        }) {
+            GaussRows::new(&a, r.affine, w, h, bound)
+        });
+        let kind = if let Some(m) = exact.as_affine() {
+            Kind::Affine(m)
+        } else if bound == 0.0
+            || exact.steps.iter().any(|s| matches!(s, Step::Piecewise(_)))
+            || single_gauss.is_some() && gauss.is_none()
+        {
+            // Piecewise-affine maps have kinks a smooth grid cannot follow.
+            // A single Gaussian map that the row evaluator refuses has
+            // weights so large and cancelling (σ = 0.05 on the 189 London
+            // points: 10⁶ px) that the grid's error test is not to be
+            // trusted either (it saw half the true error there).
+            Kind::Exact
+        } else if let Some(g) = gauss {
             stats.estimated_error = g.bound();
             Kind::Gauss(g)
         } else {
