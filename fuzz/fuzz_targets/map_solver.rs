@@ -38,9 +38,10 @@ impl Input<'_> {
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let mut inp = Input(data);
     let n = (inp.byte() % 24) as usize;
-    let model = match inp.byte() % 7 {
+    let model = match inp.byte() % 8 {
         0 => Model::Similarity,
         1 => Model::Affine,
+        7 => Model::PiecewiseAffine,
         k => {
             let kernel = match k {
                 2 => Kernel::ThinPlate,
@@ -85,7 +86,10 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     for p in &src {
         let q = map.apply(*p);
         let j = map.jacobian(*p);
-        assert!(q.x.is_finite() && q.y.is_finite(), "{model:?}: T({p}) = {q}");
+        assert!(
+            q.x.is_finite() && q.y.is_finite(),
+            "{model:?}: T({p}) = {q}"
+        );
         assert!(j.iter().all(|v| v.is_finite()), "{model:?}: J({p}) = {j}");
         // Inversion may fail (folds), but must not panic.
         let _ = map.invert_point(q);

@@ -109,7 +109,8 @@ impl PiecewiseAffine {
     /// Fits the map sending `src[i]` to `dst[i]`, merging domain points
     /// closer than [`MERGE_PX`]. Fails with [`Error::Invalid`] on mismatched
     /// lengths or non-finite points and [`Error::Degenerate`] with fewer
-    /// than 3 distinct points or all of them on one line.
+    /// than 3 distinct points, all of them on one line, or coordinates so
+    /// large that the map overflows at one of them.
     pub fn fit(src: &[Point], dst: &[Point]) -> Result<Self> {
         Self::fit_with(src, dst, MERGE_PX)
     }
@@ -251,6 +252,21 @@ impl PiecewiseAffine {
         };
         pw.build_outside();
         pw.build_grid();
+        // Finite points can still overflow in the triangle maps: targets
+        // near f64::MAX (found by fuzzing) gave T(point) = NaN.
+        for (i, p) in src.iter().enumerate() {
+            let (q, j) = (pw.apply(*p), pw.jacobian(*p));
+            if !(q.x.is_finite() && q.y.is_finite() && j.iter().all(|v| v.is_finite())) {
+                let big = dst
+                    .iter()
+                    .map(|d| d.x.abs().max(d.y.abs()))
+                    .fold(0.0, f64::max);
+                return Err(Error::Degenerate(format!(
+                    "the piecewise-affine map overflows at point {i} ({:.2}, {:.2}): coordinates too large (largest target coordinate {big:e})",
+                    p.x, p.y
+                )));
+            }
+        }
         Ok(pw)
     }
 

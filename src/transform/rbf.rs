@@ -122,7 +122,8 @@ impl RbfMap {
     /// - [`Error::Degenerate`]: mismatched lengths, fewer than 3 anchors,
     ///   non-finite coordinates, two coincident anchors (closer than 1e-9
     ///   of the anchors' extent; merge them first with [`merge_coincident`]),
-    ///   all anchors collinear;
+    ///   all anchors collinear, a fitted map that overflows (is not finite,
+    ///   or has a non-finite Jacobian) at an anchor;
     /// - [`Error::Invalid`]: σ ≤ 0 (Gaussian), λ < 0, per-anchor lists of the
     ///   wrong length, kernel parameters out of range ([`Kernel::validate`],
     ///   in raw units), a non-positive canvas, anything non-finite;
@@ -277,6 +278,26 @@ impl RbfMap {
             weights,
             affine,
         };
+        // Finite coefficients can still overflow when summed: targets near
+        // f64::MAX (found by fuzzing) gave T(anchor) = -inf. O(N²), the
+        // same as building the system.
+        for (i, p) in src.iter().enumerate() {
+            let ((q, j), r) = (map.apply_with_jacobian(*p), map.apply(*p));
+            let finite = [q.x, q.y, r.x, r.y]
+                .iter()
+                .chain(j.iter())
+                .all(|v| v.is_finite());
+            if !finite {
+                let big = dst
+                    .iter()
+                    .map(|d| d.x.abs().max(d.y.abs()))
+                    .fold(0.0, f64::max);
+                return Err(Error::Degenerate(format!(
+                    "the radial-basis map overflows at anchor {i} ({:.2}, {:.2}): coordinates too large (largest target coordinate {big:e})",
+                    p.x, p.y
+                )));
+            }
+        }
         Ok((
             map,
             FitReport {
