@@ -144,8 +144,9 @@ impl Affine2 {
     /// Umeyama's solution with its reflection correction.
     ///
     /// Errors ([`Error::Degenerate`]): fewer than 2 points, mismatched
-    /// lengths, non-finite coordinates, all source points coincident, or a
-    /// fit of zero scale (all targets coincident).
+    /// lengths, non-finite coordinates, all source points coincident, a
+    /// fit of zero scale (all targets coincident), or coordinates so large
+    /// that the fit overflows.
     pub fn fit_similarity(src: &[Point], dst: &[Point]) -> Result<Self> {
         check_pairs(src, dst, 2, "a similarity")?;
         let (ms, md) = (mean(src), mean(dst));
@@ -157,6 +158,11 @@ impl Affine2 {
             dyy += u * u + v * v;
             sa += x * u + y * v;
             sb += x * v - y * u;
+        }
+        if ![sxx, dyy, sa, sb].iter().all(|v| v.is_finite()) {
+            return Err(Error::Degenerate(format!(
+                "least-squares similarity overflows: coordinates too large (sums of squares {sxx:e} and {dyy:e})"
+            )));
         }
         if sxx <= coincident_threshold(src, ms) {
             return Err(Error::Degenerate(format!(
@@ -184,9 +190,11 @@ impl Affine2 {
         }
         let tx = md.x - (a * ms.x - b * ms.y);
         let ty = md.y - (b * ms.x + a * ms.y);
-        Ok(Affine2 {
+        let fit = Affine2 {
             m: [[a, -b, tx], [b, a, ty]],
-        })
+        };
+        fit.check_finite_on(src, "least-squares similarity")?;
+        Ok(fit)
     }
 
     /// Least-squares affine (ordinary least squares on the targets); exact
@@ -197,12 +205,19 @@ impl Affine2 {
     /// Errors ([`Error::Degenerate`]): fewer than 3 points, mismatched
     /// lengths, non-finite coordinates, all source points coincident, or all
     /// source points on one line (collinear: smallest singular value of the
-    /// centred coordinates below 1e-10 of the largest).
+    /// centred coordinates below 1e-10 of the largest), or coordinates so
+    /// large that the fit overflows.
     pub fn fit_affine(src: &[Point], dst: &[Point]) -> Result<Self> {
         check_pairs(src, dst, 3, "an affine map")?;
         let n = src.len();
         let qr = CentredQr::new(src);
         let ms = qr.mean;
+        if !qr.r11.is_finite() {
+            return Err(Error::Degenerate(format!(
+                "affine least squares overflows: source coordinates too large (spread {:e})",
+                qr.r11
+            )));
+        }
         match qr.spread(src) {
             Spread::General => {}
             Spread::Coincident(_) => {
@@ -225,12 +240,30 @@ impl Affine2 {
             [a, b, md.x - (a * ms.x + b * ms.y)],
             [c, d, md.y - (c * ms.x + d * ms.y)],
         ];
-        if m.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(Error::Degenerate(
-                "affine least squares gave a non-finite matrix".into(),
-            ));
+        let fit = Affine2 { m };
+        fit.check_finite_on(src, "affine least squares")?;
+        Ok(fit)
+    }
+
+    /// A fit from finite points can still overflow (sums of squares of
+    /// coordinates near f64::MAX): the matrix, and the map at every source
+    /// point, must be finite.
+    fn check_finite_on(&self, src: &[Point], what: &str) -> Result<()> {
+        if self.m.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(Error::Degenerate(format!(
+                "{what} gave a non-finite matrix (coordinates too large?)"
+            )));
         }
-        Ok(Affine2 { m })
+        if let Some((i, p)) = src.iter().enumerate().find(|(_, p)| {
+            let q = self.apply(**p);
+            !(q.x.is_finite() && q.y.is_finite())
+        }) {
+            return Err(Error::Degenerate(format!(
+                "{what} overflows at source point {i} ({:e}, {:e}): coordinates too large",
+                p.x, p.y
+            )));
+        }
+        Ok(())
     }
 }
 
