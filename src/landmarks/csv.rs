@@ -118,14 +118,17 @@ fn indexed_columns(
 /// Recognises the layout from the (trimmed) header fields.
 fn sniff(header: &[String], path: &Path) -> Result<Layout> {
     let at = Location::line(path, 1);
+    // A map, not a pairwise scan: a header of 10^6 columns must not take
+    // 10^12 comparisons.
+    let mut seen: HashMap<&str, usize> = HashMap::with_capacity(header.len());
     for (i, a) in header.iter().enumerate() {
-        if let Some(j) = header[i + 1..].iter().position(|b| b == a) {
+        if let Some(first) = seen.insert(a, i) {
             return Err(Error::parse(
                 at,
                 format!(
                     "column {a:?} appears twice (columns {} and {})",
-                    i + 1,
-                    i + j + 2
+                    first + 1,
+                    i + 1
                 ),
             ));
         }

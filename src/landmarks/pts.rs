@@ -49,11 +49,10 @@ fn shift_decimal(text: &str, delta: i32) -> Option<String> {
         scale = 0;
     }
     let scale = scale as usize;
-    // Pad so there is at least one integer digit, plus one for a carry.
-    while digits.len() < scale + 2 {
-        digits.insert(0, 0);
-    }
-    digits.insert(0, 0);
+    // Pad so there is at least one integer digit, plus one for a carry (in
+    // one splice: inserting a digit at a time was quadratic in the length).
+    let pad = (scale + 2).saturating_sub(digits.len()) + 1;
+    digits.splice(0..0, std::iter::repeat_n(0, pad));
     let unit = digits.len() - 1 - scale; // position of the ones digit
                                          // sign(value) * |value| + delta: add |delta| when the signs agree, else subtract.
     let same_sign = neg == (delta < 0);
