@@ -99,6 +99,8 @@ pub const DEFAULT_MODES: &str =
 /// that names no `eyes` set (a template read from a plain CSV, say). The
 /// second value says so when it happens.
 pub fn default_modes(has_eyes: bool) -> (Vec<Mode>, Option<String>) {
+    // Cannot fail: DEFAULT_MODES is a constant, parsed by the unit test
+    // `parses_the_default_list` (no user data reaches here).
     let mut modes = parse_modes(DEFAULT_MODES).expect("the default modes parse");
     let mut note = None;
     if !has_eyes {
