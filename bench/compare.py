@@ -184,19 +184,27 @@ def main():
         from skimage.transform import ThinPlateSplineTransform, warp
 
         rgb = img[:, :, :3].astype(np.float64) / 255.0
-        t = ThinPlateSplineTransform()
-        t.estimate(tmpl, pts0)  # maps canvas → source: warp's inverse map
+        # Maps canvas → source: warp's inverse map.
+        if hasattr(ThinPlateSplineTransform, "from_estimate"):
+            t = ThinPlateSplineTransform.from_estimate(tmpl, pts0)
+        else:
+            t = ThinPlateSplineTransform()
+            t.estimate(tmpl, pts0)
         out["skimage.tps"] = median_ms(lambda: warp(rgb, t, output_shape=(size, size), order=1), 1)
     except (ImportError, AttributeError) as e:
         print(f"note: scikit-image TPS unavailable ({e}); skipped", file=sys.stderr)
 
+    gx8, gy8 = (gx / 8).astype(np.float32), (gy / 8).astype(np.float32)
+
     def grid8():
+        # The map at every 8th pixel centre, bilinearly interpolated (node
+        # i at pixel 8i) by cv2.remap of the node grid, then the image remap.
         step = 8
-        ny, nx = size // step + 1, size // step + 1
-        yy, xx = np.mgrid[0:ny, 0:nx].astype(np.float64) * step
+        n = size // step + 2
+        yy, xx = np.mgrid[0:n, 0:n].astype(np.float64) * step
         u, v = f(xx, yy)
-        uu = cv2.resize(u.astype(np.float32), (nx * step, ny * step), interpolation=cv2.INTER_LINEAR)[:size, :size]
-        vv = cv2.resize(v.astype(np.float32), (nx * step, ny * step), interpolation=cv2.INTER_LINEAR)[:size, :size]
+        uu = cv2.remap(u.astype(np.float32), gx8, gy8, cv2.INTER_LINEAR)
+        vv = cv2.remap(v.astype(np.float32), gx8, gy8, cv2.INTER_LINEAR)
         return cv2.remap(img, uu, vv, cv2.INTER_LINEAR), uu, vv
 
     out["opencv.tps_grid8"] = median_ms(lambda: grid8(), a.runs)
