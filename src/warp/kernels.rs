@@ -551,34 +551,3 @@ mod tests {
         assert_eq!((u[0], v[0]), (0.0, 0.0));
     }
 }
-
-#[cfg(test)]
-mod timing {
-    use super::*;
-
-    /// `cargo test --release --lib kernels::timing -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn timing_accumulate() {
-        let n = 189;
-        let a = Anchors {
-            x: (0..n).map(|i| (i * 37 % 1024) as f64).collect(),
-            y: (0..n).map(|i| (i * 91 % 1024) as f64).collect(),
-            wu: (0..n).map(|i| 1e-4 * (i as f64 - 90.0)).collect(),
-            wv: (0..n).map(|i| 1e-4 * (50.0 - i as f64)).collect(),
-            is2: vec![1e-4; n],
-        };
-        let px: Vec<f64> = (0..64).map(|i| i as f64 * 3.0).collect();
-        let py = vec![500.0; 64];
-        for b in [Batch::ThinPlate, Batch::Gaussian] {
-            let (mut u, mut v) = (vec![0.0; 64], vec![0.0; 64]);
-            let t = std::time::Instant::now();
-            let reps = 200;
-            for _ in 0..reps {
-                accumulate(b, &a, None, &px, &py, &mut u, &mut v);
-            }
-            let ns = t.elapsed().as_secs_f64() * 1e9 / (reps * 64 * n) as f64;
-            println!("{b:?}: {ns:.2} ns per term ({})", u[3]);
-        }
-    }
-}
