@@ -959,7 +959,9 @@ impl Builder<'_> {
         // singular terms out of the grid.
         let singular = self.rbf.is_some_and(|r| {
             matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
-                && !near_anchors_within(r, x0, y0, side, h as f64).is_empty()
+                && r.anchors
+                    .iter()
+                    .any(|a| tile_distance2(a, x0, y0, side) <= (h * h) as f64)
         });
         let err = self.leaf_error(&leaf, &test_pts, &want, split);
         if err <= self.target && !singular {
@@ -1029,18 +1031,22 @@ fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize) -> Vec<u32> {
 
 /// The anchors of `r` within `d` px of the tile at `(x0, y0)` (side `side`).
 fn near_anchors_within(r: &RbfEval, x0: usize, y0: usize, side: usize, d: f64) -> Vec<u32> {
-    let (lx, ly) = (x0 as f64, y0 as f64);
-    let (hx, hy) = (lx + side as f64 - 1.0, ly + side as f64 - 1.0);
     r.anchors
         .iter()
         .enumerate()
-        .filter(|(_, a)| {
-            let dx = (lx - a.x).max(a.x - hx).max(0.0);
-            let dy = (ly - a.y).max(a.y - hy).max(0.0);
-            dx * dx + dy * dy <= d * d
-        })
+        .filter(|(_, a)| tile_distance2(a, x0, y0, side) <= d * d)
         .map(|(i, _)| i as u32)
         .collect()
+}
+
+/// Squared distance from anchor `a` to the nearest pixel centre of the
+/// tile at `(x0, y0)` (side `side`).
+fn tile_distance2(a: &Anchor, x0: usize, y0: usize, side: usize) -> f64 {
+    let (lx, ly) = (x0 as f64, y0 as f64);
+    let (hx, hy) = (lx + side as f64 - 1.0, ly + side as f64 - 1.0);
+    let dx = (lx - a.x).max(a.x - hx).max(0.0);
+    let dy = (ly - a.y).max(a.y - hy).max(0.0);
+    dx * dx + dy * dy
 }
 
 /// The radial terms of the anchors `near` at the points `pts` (zeros when
