@@ -9,6 +9,13 @@
 //! images, the way they are split over [`Accumulator::merge`]d workers, and
 //! the number of threads. A `u64` holds the sums of more than 4·10⁹ images.
 //!
+//! 8-bit images (what the warp writes) are first summed on the 8-bit scale
+//! in `u32`, four lanes per pixel (`Σ a·r, Σ a·g, Σ a·b, Σ a`), which halves
+//! the memory traffic of each addition and vectorises. Each lane times
+//! 257² (or 257 for coverage) is the 16-bit-scale sum exactly, so these
+//! narrow sums are folded into the `u64` ones, with no rounding, before
+//! 65 536 images could overflow them and whenever the sums are read.
+//!
 //! [`Accumulator::finish`] gives a 16-bit image (RGB or grey); to save 8 bits
 //! use [`Accumulator::finish_8bit`] (rounded, `v8 = round(v16 / 257)`). The
 //! `image` crate's `save` writes either as PNG; JPEG needs the 8-bit one.
@@ -16,6 +23,8 @@
 use crate::error::{Error, Result};
 use image::{DynamicImage, ImageBuffer, Luma, Rgb};
 use rayon::prelude::*;
+use std::borrow::Cow;
+use std::sync::Mutex;
 
 /// What uncovered pixels (coverage sum 0) of a composite become.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,7 +40,7 @@ pub enum Background {
 }
 
 /// A running coverage-weighted sum of aligned images on one canvas.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 pub struct Accumulator {
     width: u32,
     height: u32,
@@ -40,7 +49,94 @@ pub struct Accumulator {
     sums: Vec<u64>,
     /// `Σ alpha` per pixel, 65535 per fully covering image.
     cov: Vec<u64>,
+    /// 8-bit images not yet folded into `sums` and `cov`: per pixel
+    /// `channels + 1` lanes, `Σ a·v` per channel then `Σ a`, on the 8-bit
+    /// scale. Empty until the first 8-bit image.
+    narrow: Vec<u32>,
+    /// Images summed in `narrow`.
+    narrow_count: u32,
     count: usize,
+}
+
+/// Equal when the folded sums are: where an image was summed (narrow or
+/// wide) does not matter.
+impl PartialEq for Accumulator {
+    fn eq(&self, other: &Self) -> bool {
+        let (a, b) = (self.folded(), other.folded());
+        (a.width, a.height, a.channels, a.count) == (b.width, b.height, b.channels, b.count)
+            && a.sums == b.sums
+            && a.cov == b.cov
+    }
+}
+
+impl Eq for Accumulator {}
+
+/// Accumulators shared by parallel workers. Each [`add`](Pool::add) takes
+/// one out (or makes one), adds with no lock held (the add runs in
+/// parallel itself and may steal work that needs this pool), and puts it
+/// back; [`drain_into`](Pool::drain_into) merges them into one total.
+/// Integer sums make the total independent of which worker added what.
+#[derive(Debug)]
+pub struct Pool {
+    width: u32,
+    height: u32,
+    channels: usize,
+    accs: Mutex<Vec<Accumulator>>,
+}
+
+impl Pool {
+    /// An empty pool of `width × height` accumulators with `channels`
+    /// channels (see [`Accumulator::new`]).
+    pub fn new(width: u32, height: u32, channels: usize) -> Self {
+        Pool {
+            width,
+            height,
+            channels,
+            accs: Mutex::new(Vec::new()),
+        }
+    }
+
+    fn poisoned() -> Error {
+        Error::Invalid("a worker panicked".into())
+    }
+
+    /// Adds one image (see [`Accumulator::add`]) into one of the pool's
+    /// accumulators.
+    pub fn add(&self, img: &DynamicImage) -> Result<()> {
+        let taken = self.accs.lock().map_err(|_| Self::poisoned())?.pop();
+        let mut acc = match taken {
+            Some(a) => a,
+            None => Accumulator::new(self.width, self.height, self.channels)?,
+        };
+        let r = acc.add(img);
+        self.accs.lock().map_err(|_| Self::poisoned())?.push(acc);
+        r
+    }
+
+    /// Merges every accumulator of the pool into `total` (which becomes the
+    /// first one when it is `None`), leaving the pool empty.
+    pub fn drain_into(&self, total: &mut Option<Accumulator>) -> Result<()> {
+        let drained: Vec<Accumulator> = self
+            .accs
+            .lock()
+            .map_err(|_| Self::poisoned())?
+            .drain(..)
+            .collect();
+        for a in drained {
+            match total {
+                None => *total = Some(a),
+                Some(t) => t.merge(a)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// The merged total of everything added; `None` when nothing was.
+    pub fn total(&self) -> Result<Option<Accumulator>> {
+        let mut t = None;
+        self.drain_into(&mut t)?;
+        Ok(t)
+    }
 }
 
 /// Tag at the start of a checkpointed accumulator.
@@ -48,6 +144,9 @@ const ACC_MAGIC: &[u8; 8] = b"FNACC001";
 
 /// Full scale of the 16-bit values and coverage.
 const FULL: u64 = 65535;
+
+/// 8-bit images summed in `u32` before they are folded: 65 536 · 255² < 2³².
+const NARROW_MAX: u32 = 65536;
 
 impl Accumulator {
     /// An empty accumulator for `width × height` images with 1 (grey) or
@@ -71,6 +170,8 @@ impl Accumulator {
             channels,
             sums: vec![0; n * channels],
             cov: vec![0; n],
+            narrow: Vec::new(),
+            narrow_count: 0,
             count: 0,
         })
     }
@@ -97,8 +198,8 @@ impl Accumulator {
 
     /// `Σ coverage` per pixel, row-major, with 65535 for one image that
     /// covers the pixel fully.
-    pub fn coverage_sum(&self) -> &[u64] {
-        &self.cov
+    pub fn coverage_sum(&self) -> Vec<u64> {
+        self.folded().cov.clone()
     }
 
     /// Adds one aligned image whose alpha channel is its coverage (as the
@@ -120,12 +221,12 @@ impl Accumulator {
         }
         use DynamicImage as D;
         match (self.channels, img) {
-            (_, D::ImageLuma8(b)) => self.add_raw::<u8, 1>(b.as_raw(), 257),
-            (_, D::ImageLumaA8(b)) => self.add_raw::<u8, 2>(b.as_raw(), 257),
+            (_, D::ImageLuma8(b)) => self.add_narrow::<1>(b.as_raw()),
+            (_, D::ImageLumaA8(b)) => self.add_narrow::<2>(b.as_raw()),
             (_, D::ImageLuma16(b)) => self.add_raw::<u16, 1>(b.as_raw(), 1),
             (_, D::ImageLumaA16(b)) => self.add_raw::<u16, 2>(b.as_raw(), 1),
-            (3, D::ImageRgb8(b)) => self.add_raw::<u8, 3>(b.as_raw(), 257),
-            (3, D::ImageRgba8(b)) => self.add_raw::<u8, 4>(b.as_raw(), 257),
+            (3, D::ImageRgb8(b)) => self.add_narrow::<3>(b.as_raw()),
+            (3, D::ImageRgba8(b)) => self.add_narrow::<4>(b.as_raw()),
             (3, D::ImageRgb16(b)) => self.add_raw::<u16, 3>(b.as_raw(), 1),
             (3, D::ImageRgba16(b)) => self.add_raw::<u16, 4>(b.as_raw(), 1),
             (3, other) => self.add_raw::<u16, 4>(other.to_rgba16().as_raw(), 1),
@@ -145,16 +246,74 @@ impl Accumulator {
         }
     }
 
+    /// Adds an 8-bit image of `C` channels (alpha last when `C` is 2 or 4)
+    /// into the narrow sums, folding them first when they are full.
+    fn add_narrow<const C: usize>(&mut self, data: &[u8]) {
+        if self.narrow_count == NARROW_MAX {
+            self.fold();
+        }
+        let w = self.width as usize;
+        if self.narrow.is_empty() {
+            self.narrow = vec![0; w * self.height as usize * (self.channels + 1)];
+        }
+        match self.channels {
+            1 => add_rows_narrow::<C, 1, 2>(&mut self.narrow, data, w),
+            _ => add_rows_narrow::<C, 3, 4>(&mut self.narrow, data, w),
+        }
+        self.narrow_count += 1;
+    }
+
+    /// Moves the narrow sums into the wide ones (exactly: each narrow lane
+    /// times 257², or 257 for coverage, is its 16-bit-scale sum).
+    fn fold(&mut self) {
+        if self.narrow_count == 0 {
+            return;
+        }
+        let (nc, w) = (self.channels, self.width as usize);
+        self.sums
+            .par_chunks_mut(w * nc)
+            .zip(self.cov.par_chunks_mut(w))
+            .zip(self.narrow.par_chunks_mut(w * (nc + 1)))
+            .for_each(|((s, c), n)| {
+                for ((sp, cp), np) in s
+                    .chunks_exact_mut(nc)
+                    .zip(c)
+                    .zip(n.chunks_exact_mut(nc + 1))
+                {
+                    for (sv, nv) in sp.iter_mut().zip(np.iter()) {
+                        *sv += 257 * 257 * *nv as u64;
+                    }
+                    *cp += 257 * np[nc] as u64;
+                    np.fill(0);
+                }
+            });
+        self.narrow_count = 0;
+    }
+
+    /// `self` with every narrow sum folded in (a copy only when some are
+    /// pending).
+    fn folded(&self) -> Cow<'_, Accumulator> {
+        if self.narrow_count == 0 {
+            Cow::Borrowed(self)
+        } else {
+            let mut a = self.clone();
+            a.fold();
+            Cow::Owned(a)
+        }
+    }
+
     /// Adds the sums of `other` (same canvas and channels) into `self`, so
     /// that workers can each fill one accumulator. Fails with
     /// [`Error::Invalid`] when the canvases or channels differ.
-    pub fn merge(&mut self, other: Accumulator) -> Result<()> {
+    pub fn merge(&mut self, mut other: Accumulator) -> Result<()> {
         if (other.width, other.height, other.channels) != (self.width, self.height, self.channels) {
             return Err(Error::Invalid(format!(
                 "cannot merge a {}×{}×{} composite into a {}×{}×{} one",
                 other.width, other.height, other.channels, self.width, self.height, self.channels
             )));
         }
+        self.fold();
+        other.fold();
         self.sums
             .par_iter_mut()
             .zip(other.sums.par_iter())
@@ -170,17 +329,19 @@ impl Accumulator {
     /// Writes the exact sums (for checkpoints that `--resume` reads back):
     /// a magic tag, the canvas, the count, then every sum as little-endian u64.
     pub fn write_to(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        let this = self.folded();
+        let this = this.as_ref();
         w.write_all(ACC_MAGIC)?;
         for v in [
-            self.width as u64,
-            self.height as u64,
-            self.channels as u64,
-            self.count as u64,
+            this.width as u64,
+            this.height as u64,
+            this.channels as u64,
+            this.count as u64,
         ] {
             w.write_all(&v.to_le_bytes())?;
         }
         let mut buf = Vec::with_capacity(8 * 4096);
-        for chunk in self.sums.chunks(4096).chain(self.cov.chunks(4096)) {
+        for chunk in this.sums.chunks(4096).chain(this.cov.chunks(4096)) {
             buf.clear();
             for v in chunk {
                 buf.extend_from_slice(&v.to_le_bytes());
@@ -228,6 +389,11 @@ impl Accumulator {
     /// `round(Σ alpha·value / Σ alpha)`, each uncovered one the background.
     /// RGB16 for a 3-channel accumulator, L16 for a grey one.
     pub fn finish(&self, background: Background) -> DynamicImage {
+        self.folded().finish_folded(background)
+    }
+
+    /// [`finish`](Self::finish) of an accumulator with no narrow sums.
+    fn finish_folded(&self, background: Background) -> DynamicImage {
         let nc = self.channels;
         let w = self.width as usize;
         let mut out = vec![0u16; self.sums.len()];
@@ -286,6 +452,7 @@ impl Accumulator {
     pub fn coverage_image(&self) -> DynamicImage {
         let n = self.count.max(1) as u64;
         let v = self
+            .folded()
             .cov
             .iter()
             .map(|&c| ((c + n / 2) / n).min(FULL) as u16)
@@ -350,6 +517,82 @@ impl Accumulator {
 #[inline]
 fn to_8bit(v: u16) -> u8 {
     ((v as u32 + 128) / 257) as u8
+}
+
+/// Adds rows of an 8-bit `C`-channel image into narrow sums of `L = NC + 1`
+/// lanes per pixel, in parallel. No branch on alpha: adding a zero product
+/// is cheaper than testing for it, and the fixed lane count lets the loop
+/// vectorise.
+fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
+    narrow: &mut [u32],
+    data: &[u8],
+    w: usize,
+) {
+    let has_alpha = C == 2 || C == 4;
+    let colour = C >= 3;
+    narrow
+        .par_chunks_mut(w * L)
+        .zip(data.par_chunks(w * C))
+        .for_each(|(s, d)| {
+            #[cfg(target_arch = "x86_64")]
+            if C == 4 && L == 4 && std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { avx2::add_rgba_row(s, d) };
+                return;
+            }
+            for (sp, px) in s.chunks_exact_mut(L).zip(d.chunks_exact(C)) {
+                let a = if has_alpha { px[C - 1] as u32 } else { 255 };
+                for k in 0..NC {
+                    sp[k] += px[if colour { k } else { 0 }] as u32 * a;
+                }
+                sp[NC] += a;
+            }
+        });
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The narrow addition of an RGBA8 row with AVX2, four pixels per step.
+    use std::arch::x86_64::*;
+
+    /// `sums[4p..4p + 4] += [r·a, g·a, b·a, a]` for every pixel `p` of the
+    /// RGBA8 row `px` (the products fit 16 bits: 255² < 2¹⁶).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn add_rgba_row(sums: &mut [u32], px: &[u8]) {
+        let n = (sums.len() / 4).min(px.len() / 4);
+        // Per pixel of 16-bit lanes [r g b a]: the multiplier [a a a 1].
+        let spread = _mm256_setr_epi8(
+            6, 7, 6, 7, 6, 7, -128, -128, 14, 15, 14, 15, 14, 15, -128, -128, 6, 7, 6, 7, 6, 7,
+            -128, -128, 14, 15, 14, 15, 14, 15, -128, -128,
+        );
+        let one = _mm256_setr_epi16(0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1);
+        let (sp, pp) = (sums.as_mut_ptr(), px.as_ptr());
+        let mut i = 0;
+        while i + 4 <= n {
+            // SAFETY: i + 4 ≤ n, so 16 bytes of `px` at 4i and 16 lanes of
+            // `sums` at 4i are in bounds.
+            let v = _mm256_cvtepu8_epi16(_mm_loadu_si128(pp.add(4 * i).cast()));
+            let m = _mm256_or_si256(_mm256_shuffle_epi8(v, spread), one);
+            let prod = _mm256_mullo_epi16(v, m);
+            let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(prod));
+            let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(prod));
+            let s0 = sp.add(4 * i).cast::<__m256i>();
+            let s1 = sp.add(4 * i + 8).cast::<__m256i>();
+            _mm256_storeu_si256(s0, _mm256_add_epi32(_mm256_loadu_si256(s0), lo));
+            _mm256_storeu_si256(s1, _mm256_add_epi32(_mm256_loadu_si256(s1), hi));
+            i += 4;
+        }
+        for p in i..n {
+            let a = px[4 * p + 3] as u32;
+            for k in 0..3 {
+                sums[4 * p + k] += px[4 * p + k] as u32 * a;
+            }
+            sums[4 * p + 3] += a;
+        }
+    }
 }
 
 /// Adds rows of a `C`-channel image into `NC`-channel sums, in parallel.
@@ -556,5 +799,42 @@ mod tests {
         );
         assert!(Accumulator::read_from(&mut &bytes[..bytes.len() - 1]).is_err());
         assert!(Accumulator::read_from(&mut &b"garbage!"[..]).is_err());
+    }
+
+    #[test]
+    fn narrow_sums_equal_the_16_bit_path_and_survive_overflow() {
+        // The same image as 8-bit (narrow sums) and as 16-bit (× 257, wide
+        // sums) gives identical accumulators.
+        // 11 px wide: the vector loop (4 px a step) and its tail.
+        let img8 = rgba8(11, 3, |x, y| {
+            [(x * 23) as u8, (y * 120) as u8, 255, (x * 37 + y * 5) as u8]
+        });
+        let img16 = DynamicImage::ImageRgba16(img8.to_rgba16());
+        let (mut a, mut b) = (
+            Accumulator::new(11, 3, 3).unwrap(),
+            Accumulator::new(11, 3, 3).unwrap(),
+        );
+        for _ in 0..2 {
+            a.add(&img8).unwrap();
+            b.add(&img16).unwrap();
+        }
+        assert_eq!(a, b);
+        assert_ne!(a.folded().sums, vec![0; 11 * 3 * 3]);
+        // Past NARROW_MAX images the narrow sums are folded, not wrapped.
+        let white = rgba8(1, 1, |_, _| [255; 4]);
+        let mut c = Accumulator::new(1, 1, 3).unwrap();
+        let n = NARROW_MAX as u64 + 3;
+        for _ in 0..n {
+            c.add(&white).unwrap();
+        }
+        assert_eq!(c.coverage_sum(), vec![n * FULL]);
+        assert_eq!(c.folded().sums, vec![n * FULL * FULL; 3]);
+        assert_eq!(
+            c.finish(Background::MeanBorder)
+                .into_rgb16()
+                .get_pixel(0, 0)
+                .0,
+            [65535; 3]
+        );
     }
 }

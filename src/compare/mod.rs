@@ -26,7 +26,7 @@ pub mod thumbs;
 
 pub use modes::{default_modes, parse_mode, parse_modes, Mode, DEFAULT_MODES};
 
-use crate::composite::{Accumulator, Background};
+use crate::composite::{Background, Pool};
 use crate::error::{Error, Result};
 use crate::landmarks::{self, Face, ReadOptions, Shape};
 use crate::pipeline::{self, image_io, on_canvas, LoadOptions, TemplateSpec};
@@ -37,7 +37,6 @@ use crate::warp::{self, WarpOptions};
 use rayon::prelude::*;
 use std::collections::BTreeSet;
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// How the held-out points are chosen.
@@ -410,7 +409,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     }
 
     // Pass 2: images.
-    let pools: Vec<Mutex<Vec<Accumulator>>> = (0..nm).map(|_| Mutex::new(Vec::new())).collect();
+    let pools: Vec<Pool> = (0..nm).map(|_| Pool::new(w, h, 3)).collect();
     let thumbs_dir = job.out.join("thumbs");
     let pb = pipeline::progress::bar(faces.len() as u64, job.progress, "comparing");
     type PassOut = (
@@ -460,7 +459,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         default_sel: &Selection,
         held: &[Held],
         want: &[usize],
-        pools: &[Mutex<Vec<Accumulator>>],
+        pools: &[Pool],
         thumbs_dir: &std::path::Path,
     ) -> PassOut {
         let job_modes = job.modes.as_deref().unwrap_or_default();
@@ -496,7 +495,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                 let carried = Shape::new(pts);
                 let out = warp::warp_backward(&img, &f.map, w, h, &job.warp)?;
                 let time_ms = t0.elapsed().as_secs_f64() * 1e3;
-                add_to(&pools[m], &out, w, h)?;
+                pools[m].add(&out)?;
                 let sm = measures::smoothness(&f.map, w, h, job.smooth_step, scale);
                 let tsel = sel.apply(&template.shape)?;
                 let csel = sel.apply(&carried)?;
@@ -643,16 +642,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     let mut summaries = Vec::with_capacity(nm);
     let mut composites = Vec::with_capacity(nm);
     for (m, pool) in pools.into_iter().enumerate() {
-        let mut total: Option<Accumulator> = None;
-        for a in pool
-            .into_inner()
-            .map_err(|_| Error::Invalid("a worker panicked".into()))?
-        {
-            match &mut total {
-                None => total = Some(a),
-                Some(t) => t.merge(a)?,
-            }
-        }
+        let total = pool.total()?;
         let img = match total {
             Some(acc) => acc.finish_8bit(job.background),
             None => image::DynamicImage::new_rgb8(w, h),
@@ -726,20 +716,6 @@ fn face_box(t: &Template) -> (u32, u32, u32, u32) {
         c(hi.0 + m, t.width),
         c(hi.1 + m, t.height),
     )
-}
-
-fn add_to(accs: &Mutex<Vec<Accumulator>>, img: &image::DynamicImage, w: u32, h: u32) -> Result<()> {
-    // Take an accumulator out of the pool and add with no lock held: the add
-    // runs in parallel itself and may steal work that needs this pool.
-    let poisoned = || Error::Invalid("a worker panicked".into());
-    let taken = accs.lock().map_err(|_| poisoned())?.pop();
-    let mut acc = match taken {
-        Some(a) => a,
-        None => Accumulator::new(w, h, 3)?,
-    };
-    let r = acc.add(img);
-    accs.lock().map_err(|_| poisoned())?.push(acc);
-    r
 }
 
 #[cfg(test)]

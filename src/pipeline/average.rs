@@ -1,11 +1,10 @@
 //! Averaging a folder of already aligned images (`facenorm composite`).
 
-use crate::composite::{Accumulator, Background};
+use crate::composite::{Background, Pool};
 use crate::error::{Error, Result};
 use crate::pipeline::{image_io, progress};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 /// The aligned images under `dir` (PNG, TIFF, WebP, which can carry
 /// alpha = coverage; JPEG counts as fully covered), sorted by path.
@@ -51,9 +50,8 @@ pub fn average(
         .first()
         .ok_or_else(|| Error::Invalid("no aligned images to average".into()))?;
     let (w, h) = image::image_dimensions(first).map_err(|e| Error::image(first, e.to_string()))?;
-    let pool: Mutex<Vec<Accumulator>> = Mutex::new(Vec::new());
+    let pool = Pool::new(w, h, 3);
     let pb = progress::bar(images.len() as u64, show_progress, "averaging");
-    let poisoned = || Error::Invalid("a worker panicked".into());
     let failures: Vec<(PathBuf, Error)> = images
         .par_iter()
         .filter_map(|p| {
@@ -67,27 +65,14 @@ pub fn average(
                         format!("is {}x{}, the others are {w}x{h}: aligned images must share one canvas", img.width(), img.height()),
                     ));
                 }
-                let taken = pool.lock().map_err(|_| poisoned())?.pop();
-                let mut acc = match taken {
-        Some(a) => a,
-        None => Accumulator::new(w, h, 3)?,
-    };
-                let r = acc.add(&img).map_err(|e| Error::image(p, e.to_string()));
-                pool.lock().map_err(|_| poisoned())?.push(acc);
-                r
+                pool.add(&img).map_err(|e| Error::image(p, e.to_string()))
             })();
             pb.inc(1);
             r.err().map(|e| (p.clone(), e))
         })
         .collect();
     pb.finish_and_clear();
-    let mut total: Option<Accumulator> = None;
-    for a in pool.into_inner().map_err(|_| poisoned())? {
-        match &mut total {
-            None => total = Some(a),
-            Some(t) => t.merge(a)?,
-        }
-    }
+    let total = pool.total()?;
     let acc = total.ok_or_else(|| Error::Invalid("no image could be averaged".into()))?;
     image_io::save(out, &acc.finish(background), 92)?;
     Ok((images.len() - failures.len(), failures))

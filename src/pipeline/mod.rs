@@ -17,15 +17,13 @@ pub use align::{align_face, on_canvas, AlignConfig, Alignment};
 pub use image_io::{Exif, LoadOptions};
 pub use report::{Row, Status};
 
-use crate::composite::{Accumulator, Background};
+use crate::composite::{Accumulator, Background, Pool};
 use crate::error::{Error, Result};
 use crate::landmarks::{self, Face, Format, LandmarkSet, ReadOptions, Shape};
 use crate::template::{self, MeanPlacement, Template};
 use crate::warp::{self, Direction, WarpOptions};
-use image::DynamicImage;
 use std::collections::HashSet;
 use std::path::{Component, Path, PathBuf};
-use std::sync::Mutex;
 
 /// Where the template comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -514,7 +512,7 @@ pub fn run(job: &Job) -> Result<Summary> {
     let (mut done, mut master) = resumed.unwrap_or_default();
     let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
 
-    let pool: Mutex<Vec<Accumulator>> = Mutex::new(Vec::new());
+    let pool = Pool::new(w, h, 3);
     let process = |face: &Face, outlier_note: Option<String>| -> Result<Done> {
         let image_path = face
             .image
@@ -626,7 +624,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         .map(|d| (d, out))
         .and_then(|(d, out)| {
             if job.composite.is_some() && (outlier_note.is_none() || job.keep_outliers) {
-                add_to(&pool, &out, w, h)?;
+                pool.add(&out)?;
             }
             Ok(d)
         })
@@ -671,21 +669,16 @@ pub fn run(job: &Job) -> Result<Summary> {
             })
             .collect();
         done.extend(results);
-        for a in pool
-            .lock()
-            .map_err(|_| Error::Invalid("a worker panicked".into()))?
-            .drain(..)
-        {
-            match &mut master {
-                None => master = Some(a),
-                Some(m) => m.merge(a)?,
-            }
-        }
+        // Workers keep their accumulators between chunks (a merge reads and
+        // writes a whole canvas of sums); they are merged only when a
+        // checkpoint must hold every face done, and at the end.
         if last_checkpoint.elapsed().as_secs_f64() >= job.checkpoint_secs {
+            pool.drain_into(&mut master)?;
             save_checkpoint(&state_dir, &fp, &done, master.as_ref())?;
             last_checkpoint = std::time::Instant::now();
         }
     }
+    pool.drain_into(&mut master)?;
     pb.finish_and_clear();
 
     // Report: reading failures first, then every face in name order.
@@ -850,18 +843,6 @@ pub(crate) fn check_jpeg(path: &Path) -> Result<()> {
         Some(m) => Err(Error::image(path, m)),
         None => Ok(()),
     }
-}
-
-fn add_to(accs: &Mutex<Vec<Accumulator>>, img: &DynamicImage, w: u32, h: u32) -> Result<()> {
-    let poisoned = || Error::Invalid("a worker panicked".into());
-    let taken = accs.lock().map_err(|_| poisoned())?.pop();
-    let mut acc = match taken {
-        Some(a) => a,
-        None => Accumulator::new(w, h, 3)?,
-    };
-    let r = acc.add(img);
-    accs.lock().map_err(|_| poisoned())?.push(acc);
-    r
 }
 
 /// Writes the mean of the aligned landmarks beside the composite, in the
