@@ -55,7 +55,7 @@ pub fn pattern(w: u32, h: u32, pattern: Pattern, margin: u32) -> Result<RgbImage
         for x in margin..w - margin {
             let xx = x - margin;
             let dark = match pattern {
-                Pattern::Checkerboard { cell } => (xx / cell + yy / cell) % 2 == 0,
+                Pattern::Checkerboard { cell } => (xx / cell + yy / cell).is_multiple_of(2),
                 Pattern::Lines { spacing, width } => xx % spacing < width || yy % spacing < width,
             };
             img.put_pixel(x, y, Rgb([if dark { 20 } else { 245 }; 3]));

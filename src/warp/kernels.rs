@@ -3,6 +3,9 @@
 //! code that the compiler vectorises (AVX2 + FMA where the CPU has them,
 //! chosen at run time; the same code runs everywhere else).
 //!
+//! With AVX-512F the same loop runs sixteen points per step, and `ln`'s
+//! division becomes a reciprocal estimate refined by Newton's method.
+//!
 //! `ln` and `exp` are evaluated by the polynomial approximations of fdlibm
 //! (the classic `__ieee754_log` reduction with its `Lg1..Lg7` minimax
 //! polynomial; `exp` as `2^k · e^r` with `|r| ≤ ½ ln 2` and a degree-13
@@ -360,6 +363,61 @@ mod avx2 {
         }
     }
 
+    /// `[Σ w_u·g, Σ w_u·g, Σ w_v·g, Σ w_v·g]` over the anchors `idx` at the
+    /// two vectors of points `[xa, xb, ya, yb]`, for the kernel `b`
+    /// resolved once, outside the anchor loop.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn terms4<I: Iterator<Item = usize>>(
+        b: Batch,
+        a: &Anchors,
+        idx: I,
+        p: [__m256d; 4],
+    ) -> [__m256d; 4] {
+        match b {
+            Batch::ThinPlate => terms_k4::<0, I>(0.0, a, idx, p),
+            Batch::Gaussian => terms_k4::<1, I>(0.0, a, idx, p),
+            Batch::ShiftedLog(c2) => terms_k4::<2, I>(c2, a, idx, p),
+            // Not reached: the caller takes the lane code for these.
+            Batch::Scalar(_) => [_mm256_setzero_pd(); 4],
+        }
+    }
+
+    /// [`terms4`] for kernel `K` (0 thin-plate, 1 Gaussian, 2 shifted
+    /// log with `c2`). The sums are locals, not captured by a closure, so
+    /// they stay in registers across the anchors.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn terms_k4<const K: u8, I: Iterator<Item = usize>>(
+        c2: f64,
+        a: &Anchors,
+        idx: I,
+        [xa, xb, ya, yb]: [__m256d; 4],
+    ) -> [__m256d; 4] {
+        let b = match K {
+            0 => Batch::ThinPlate,
+            1 => Batch::Gaussian,
+            _ => Batch::ShiftedLog(c2),
+        };
+        let (mut ua, mut ub) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+        let (mut va, mut vb) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+        for i in idx {
+            let (ax, ay) = (c(a.x[i]), c(a.y[i]));
+            let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+            let (dxa, dya) = (_mm256_sub_pd(xa, ax), _mm256_sub_pd(ya, ay));
+            let (dxb, dyb) = (_mm256_sub_pd(xb, ax), _mm256_sub_pd(yb, ay));
+            let r2a = _mm256_fmadd_pd(dxa, dxa, _mm256_mul_pd(dya, dya));
+            let r2b = _mm256_fmadd_pd(dxb, dxb, _mm256_mul_pd(dyb, dyb));
+            let ga = g4(b, r2a, a.is2[i]);
+            let gb = g4(b, r2b, a.is2[i]);
+            ua = _mm256_fmadd_pd(wu, ga, ua);
+            va = _mm256_fmadd_pd(wv, ga, va);
+            ub = _mm256_fmadd_pd(wu, gb, ub);
+            vb = _mm256_fmadd_pd(wv, gb, vb);
+        }
+        [ua, ub, va, vb]
+    }
+
     /// [`super::accumulate`] for the vectorised kernels, eight points per
     /// anchor step (two independent chains hide the division's latency).
     #[target_feature(enable = "avx2,fma")]
@@ -387,30 +445,15 @@ mod avx2 {
             let xb = _mm256_setr_pd(x8[4], x8[5], x8[6], x8[7]);
             let ya = _mm256_setr_pd(y8[0], y8[1], y8[2], y8[3]);
             let yb = _mm256_setr_pd(y8[4], y8[5], y8[6], y8[7]);
-            let (mut ua, mut ub) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            let (mut va, mut vb) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            let mut step = |i: usize| {
-                let (ax, ay) = (c(a.x[i]), c(a.y[i]));
-                let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
-                let (dxa, dya) = (_mm256_sub_pd(xa, ax), _mm256_sub_pd(ya, ay));
-                let (dxb, dyb) = (_mm256_sub_pd(xb, ax), _mm256_sub_pd(yb, ay));
-                let r2a = _mm256_fmadd_pd(dxa, dxa, _mm256_mul_pd(dya, dya));
-                let r2b = _mm256_fmadd_pd(dxb, dxb, _mm256_mul_pd(dyb, dyb));
-                let ga = g4(b, r2a, a.is2[i]);
-                let gb = g4(b, r2b, a.is2[i]);
-                ua = _mm256_fmadd_pd(wu, ga, ua);
-                va = _mm256_fmadd_pd(wv, ga, va);
-                ub = _mm256_fmadd_pd(wu, gb, ub);
-                vb = _mm256_fmadd_pd(wv, gb, vb);
+            let [ua, ub, va, vb] = match which {
+                None => terms4(b, a, 0..a.len(), [xa, xb, ya, yb]),
+                Some(idx) => terms4(
+                    b,
+                    a,
+                    idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
+                    [xa, xb, ya, yb],
+                ),
             };
-            match which {
-                None => (0..a.len()).for_each(&mut step),
-                Some(idx) => idx
-                    .iter()
-                    .map(|&i| i as usize)
-                    .filter(|&i| i < a.len())
-                    .for_each(&mut step),
-            }
             let (mut su, mut sv) = ([0.0; 2 * L], [0.0; 2 * L]);
             // SAFETY: each store writes four f64 inside an eight-element array.
             unsafe {
@@ -428,6 +471,259 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    //! The kernels with AVX-512F: the lane code's reductions and polynomials,
+    //! eight points per vector and sixteen per anchor step. `ln`'s one
+    //! division, which bounds the AVX2 loop's throughput, becomes a 14-bit
+    //! reciprocal estimate, a Newton step and a residual correction (within
+    //! an ulp of the quotient).
+    use super::*;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn c(v: f64) -> __m512d {
+        _mm512_set1_pd(v)
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn ci(v: u64) -> __m512i {
+        _mm512_set1_epi64(v as i64)
+    }
+
+    /// `ln x` as [`super::ln`].
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn ln8(x: __m512d) -> __m512d {
+        let b = _mm512_castpd_si512(x);
+        let mant = _mm512_and_si512(b, ci(MANT));
+        // Both sides are below 2^52, so the signed compare is exact.
+        let big = _mm512_cmpgt_epi64_mask(mant, ci(SQRT2_MANT - 1));
+        let e = _mm512_sub_pd(
+            _mm512_castsi512_pd(_mm512_or_si512(_mm512_srli_epi64::<52>(b), ci(TWO52_BITS))),
+            c(TWO52),
+        );
+        let dk = _mm512_sub_pd(e, _mm512_mask_blend_pd(big, c(1023.0), c(1022.0)));
+        let m = _mm512_castsi512_pd(_mm512_or_si512(
+            mant,
+            _mm512_mask_blend_epi64(big, ci(1023 << 52), ci(1022 << 52)),
+        ));
+        let f = _mm512_sub_pd(m, c(1.0));
+        // s = f / (2 + f): d lies in [1.7, 2.5], so the estimate is safe.
+        let d = _mm512_add_pd(c(2.0), f);
+        let r0 = _mm512_rcp14_pd(d);
+        let r1 = _mm512_mul_pd(r0, _mm512_fnmadd_pd(d, r0, c(2.0)));
+        let s0 = _mm512_mul_pd(f, r1);
+        let s = _mm512_fmadd_pd(r1, _mm512_fnmadd_pd(d, s0, f), s0);
+        let z = _mm512_mul_pd(s, s);
+        let w = _mm512_mul_pd(z, z);
+        let t1 = _mm512_mul_pd(
+            w,
+            _mm512_fmadd_pd(w, _mm512_fmadd_pd(w, c(LG6), c(LG4)), c(LG2)),
+        );
+        let t2 = _mm512_mul_pd(
+            z,
+            _mm512_fmadd_pd(
+                w,
+                _mm512_fmadd_pd(w, _mm512_fmadd_pd(w, c(LG7), c(LG5)), c(LG3)),
+                c(LG1),
+            ),
+        );
+        let r = _mm512_add_pd(t2, t1);
+        let hfsq = _mm512_mul_pd(c(0.5), _mm512_mul_pd(f, f));
+        let inner = _mm512_fmadd_pd(s, _mm512_add_pd(hfsq, r), _mm512_mul_pd(dk, c(LN2_LO)));
+        let v = _mm512_fmsub_pd(dk, c(LN2_HI), _mm512_sub_pd(_mm512_sub_pd(hfsq, inner), f));
+        _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)), v)
+    }
+
+    /// `e^x` as [`super::exp_neg`].
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn exp8(x: __m512d) -> __m512d {
+        const SHIFT: f64 = 6_755_399_441_055_744.0;
+        let xl = _mm512_max_pd(x, c(-708.0));
+        let t = _mm512_fmadd_pd(xl, c(std::f64::consts::LOG2_E), c(SHIFT));
+        let kf = _mm512_sub_pd(t, c(SHIFT));
+        let k = _mm512_sub_epi64(
+            _mm512_and_si512(_mm512_castpd_si512(t), ci(MANT)),
+            ci(1 << 51),
+        );
+        let r = _mm512_fnmadd_pd(kf, c(LN2_LO), _mm512_fnmadd_pd(kf, c(LN2_HI), xl));
+        let mut p = c(1.0 / 6_227_020_800.0);
+        for q in [
+            1.0 / 479_001_600.0,
+            1.0 / 39_916_800.0,
+            1.0 / 3_628_800.0,
+            1.0 / 362_880.0,
+            1.0 / 40_320.0,
+            1.0 / 5_040.0,
+            1.0 / 720.0,
+            1.0 / 120.0,
+            1.0 / 24.0,
+            1.0 / 6.0,
+            0.5,
+            1.0,
+            1.0,
+        ] {
+            p = _mm512_fmadd_pd(p, r, c(q));
+        }
+        let scale = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_add_epi64(k, ci(1023))));
+        // NaN and x < −708 fail the compare and give 0.
+        _mm512_maskz_mov_pd(
+            _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(-708.0)),
+            _mm512_mul_pd(p, scale),
+        )
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn g8(b: Batch, r2: __m512d, is2: f64) -> __m512d {
+        match b {
+            Batch::ThinPlate => _mm512_mul_pd(_mm512_mul_pd(c(0.5), r2), ln8(r2)),
+            Batch::Gaussian => exp8(_mm512_mul_pd(r2, c(-is2))),
+            Batch::ShiftedLog(c2) => _mm512_mul_pd(c(0.5), ln8(_mm512_add_pd(r2, c(c2)))),
+            // Not reached: the caller takes the lane code for these.
+            Batch::Scalar(_) => _mm512_setzero_pd(),
+        }
+    }
+
+    /// Points per anchor step: two vectors, two independent chains.
+    const STEP: usize = 16;
+
+    /// `[Σ w_u·g, Σ w_u·g, Σ w_v·g, Σ w_v·g]` over the anchors `idx` at the
+    /// two vectors of points `[xa, xb, ya, yb]`, for the kernel `b`
+    /// resolved once, outside the anchor loop.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn terms8<I: Iterator<Item = usize>>(
+        b: Batch,
+        a: &Anchors,
+        idx: I,
+        p: [__m512d; 4],
+    ) -> [__m512d; 4] {
+        match b {
+            Batch::ThinPlate => terms_k8::<0, I>(0.0, a, idx, p),
+            Batch::Gaussian => terms_k8::<1, I>(0.0, a, idx, p),
+            Batch::ShiftedLog(c2) => terms_k8::<2, I>(c2, a, idx, p),
+            // Not reached: the caller takes the lane code for these.
+            Batch::Scalar(_) => [_mm512_setzero_pd(); 4],
+        }
+    }
+
+    /// [`terms8`] for kernel `K` (0 thin-plate, 1 Gaussian, 2 shifted
+    /// log with `c2`). The sums are locals, not captured by a closure, so
+    /// they stay in registers across the anchors.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn terms_k8<const K: u8, I: Iterator<Item = usize>>(
+        c2: f64,
+        a: &Anchors,
+        idx: I,
+        [xa, xb, ya, yb]: [__m512d; 4],
+    ) -> [__m512d; 4] {
+        let b = match K {
+            0 => Batch::ThinPlate,
+            1 => Batch::Gaussian,
+            _ => Batch::ShiftedLog(c2),
+        };
+        let (mut ua, mut ub) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+        let (mut va, mut vb) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+        for i in idx {
+            let (ax, ay) = (c(a.x[i]), c(a.y[i]));
+            let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+            let (dxa, dya) = (_mm512_sub_pd(xa, ax), _mm512_sub_pd(ya, ay));
+            let (dxb, dyb) = (_mm512_sub_pd(xb, ax), _mm512_sub_pd(yb, ay));
+            let r2a = _mm512_fmadd_pd(dxa, dxa, _mm512_mul_pd(dya, dya));
+            let r2b = _mm512_fmadd_pd(dxb, dxb, _mm512_mul_pd(dyb, dyb));
+            let ga = g8(b, r2a, a.is2[i]);
+            let gb = g8(b, r2b, a.is2[i]);
+            ua = _mm512_fmadd_pd(wu, ga, ua);
+            va = _mm512_fmadd_pd(wv, ga, va);
+            ub = _mm512_fmadd_pd(wu, gb, ub);
+            vb = _mm512_fmadd_pd(wv, gb, vb);
+        }
+        [ua, ub, va, vb]
+    }
+
+    /// [`super::accumulate`] for the vectorised kernels.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn accumulate(
+        b: Batch,
+        a: &Anchors,
+        which: Option<&[u32]>,
+        px: &[f64],
+        py: &[f64],
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = px.len().min(py.len()).min(u.len()).min(v.len());
+        let mut j = 0;
+        while j < n {
+            let m = (n - j).min(STEP);
+            let (mut xs, mut ys) = ([0.0; STEP], [0.0; STEP]);
+            for k in 0..STEP {
+                // The tail repeats its last point; the extra lanes are dropped.
+                let q = j + k.min(m - 1);
+                xs[k] = px[q];
+                ys[k] = py[q];
+            }
+            // SAFETY: each load reads eight f64 inside a sixteen-element array.
+            let (xa, xb, ya, yb) = unsafe {
+                (
+                    _mm512_loadu_pd(xs.as_ptr()),
+                    _mm512_loadu_pd(xs.as_ptr().add(8)),
+                    _mm512_loadu_pd(ys.as_ptr()),
+                    _mm512_loadu_pd(ys.as_ptr().add(8)),
+                )
+            };
+            let [ua, ub, va, vb] = match which {
+                None => terms8(b, a, 0..a.len(), [xa, xb, ya, yb]),
+                Some(idx) => terms8(
+                    b,
+                    a,
+                    idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
+                    [xa, xb, ya, yb],
+                ),
+            };
+            let (mut su, mut sv) = ([0.0; STEP], [0.0; STEP]);
+            // SAFETY: each store writes eight f64 inside a sixteen-element array.
+            unsafe {
+                _mm512_storeu_pd(su.as_mut_ptr(), ua);
+                _mm512_storeu_pd(su.as_mut_ptr().add(8), ub);
+                _mm512_storeu_pd(sv.as_mut_ptr(), va);
+                _mm512_storeu_pd(sv.as_mut_ptr().add(8), vb);
+            }
+            for k in 0..m {
+                u[j + k] += su[k];
+                v[j + k] += sv[k];
+            }
+            j += m;
+        }
+    }
+
+    /// `ln` of eight values, for the tests.
+    #[cfg(test)]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn ln_array(x: [f64; 8]) -> [f64; 8] {
+        let mut out = [0.0; 8];
+        // SAFETY: eight f64 in and out.
+        unsafe { _mm512_storeu_pd(out.as_mut_ptr(), ln8(_mm512_loadu_pd(x.as_ptr()))) };
+        out
+    }
+
+    /// `e^x` of eight values, for the tests.
+    #[cfg(test)]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn exp_array(x: [f64; 8]) -> [f64; 8] {
+        let mut out = [0.0; 8];
+        // SAFETY: eight f64 in and out.
+        unsafe { _mm512_storeu_pd(out.as_mut_ptr(), exp8(_mm512_loadu_pd(x.as_ptr()))) };
+        out
+    }
+}
+
 /// Adds `Σ_i w_i · g(|p − c_i|²)` over the anchors `which` (all when
 /// `None`) into `(u[j], v[j])` for every point `p = (px[j], py[j])`.
 pub(crate) fn accumulate(
@@ -439,6 +735,12 @@ pub(crate) fn accumulate(
     u: &mut [f64],
     v: &mut [f64],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if !matches!(b, Batch::Scalar(_)) && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked just above).
+        unsafe { avx512::accumulate(b, a, which, px, py, u, v) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if !matches!(b, Batch::Scalar(_))
         && std::arch::is_x86_feature_detected!("avx2")
@@ -498,6 +800,65 @@ mod tests {
     }
 
     #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_ln_and_exp_match_std_to_a_few_ulp() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            println!("skipped: this CPU has no AVX-512F");
+            return;
+        }
+        let mut worst: f64 = 0.0;
+        let mut x = 1e-300;
+        while x < 1e300 {
+            let v: [f64; 8] =
+                [1.0, 1.0 + 1e-9, 1.2, 1.414, 1.4143, 1.7, 1.999_999, 3.0].map(|t| x * t);
+            // SAFETY: the CPU has AVX-512F (checked above).
+            let got = unsafe { avx512::ln_array(v) };
+            for (g, w) in got.iter().zip(v) {
+                worst = worst.max(rel(*g, w.ln()));
+            }
+            x *= 7.3;
+        }
+        assert!(
+            worst < 4.0 * f64::EPSILON,
+            "ln: worst relative error {worst:e}"
+        );
+        // SAFETY: as above.
+        let special = unsafe { avx512::ln_array([1.0, 0.0, f64::NAN, 1e-320, 1.0, 1.0, 1.0, 1.0]) };
+        assert_eq!(special, [0.0; 8]);
+        let mut worst: f64 = 0.0;
+        let mut x = 0.0;
+        while x > -708.0 {
+            let v = [
+                x,
+                x - 0.1234,
+                x * 0.5,
+                -1e-12,
+                x - 0.3,
+                x * 0.9,
+                x - 0.01,
+                x * 0.1,
+            ];
+            // SAFETY: as above.
+            let got = unsafe { avx512::exp_array(v) };
+            for (g, w) in got.iter().zip(v) {
+                // Below −708 the result is 0 by design (tested below).
+                if w >= -708.0 {
+                    worst = worst.max(rel(*g, w.exp()));
+                }
+            }
+            x -= 0.37;
+        }
+        assert!(
+            worst < 4.0 * f64::EPSILON,
+            "exp: worst relative error {worst:e}"
+        );
+        // SAFETY: as above.
+        let special =
+            unsafe { avx512::exp_array([-709.0, -1e9, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]) };
+        assert_eq!(special, [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+    }
+
+    #[test]
     fn accumulate_matches_scalar_for_every_kernel_and_subsets() {
         let a = Anchors {
             x: vec![0.0, 10.0, 3.5, 7.25, -4.0],
@@ -506,8 +867,6 @@ mod tests {
             wv: vec![-0.1, 0.4, 0.9, -1.1, 0.2],
             is2: vec![1.0 / 25.0, 1.0 / 9.0, 1.0 / 100.0, 1.0 / 4.0, 1.0 / 49.0],
         };
-        let px: Vec<f64> = (0..11).map(|i| i as f64 * 1.3 - 2.0).collect();
-        let py: Vec<f64> = (0..11).map(|i| 3.0 - i as f64 * 0.7).collect();
         let kernels = [
             Kernel::ThinPlate,
             Kernel::Gaussian,
@@ -515,26 +874,62 @@ mod tests {
             Kernel::Multiquadric { alpha: 0.5, c: 3.0 },
             Kernel::Power { alpha: 1.5 },
         ];
-        for k in kernels {
-            for which in [None, Some(&[1u32, 3][..])] {
-                let (mut u, mut v) = (vec![1.0; 11], vec![2.0; 11]);
-                accumulate(Batch::of(k), &a, which, &px, &py, &mut u, &mut v);
-                for j in 0..11 {
-                    let (mut eu, mut ev) = (1.0, 2.0);
-                    for i in 0..a.len() {
-                        if which.is_some_and(|w| !w.contains(&(i as u32))) {
-                            continue;
-                        }
-                        let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
-                        let s = (1.0 / a.is2[i]).sqrt();
-                        let g = k.eval_r2(dx * dx + dy * dy, s);
-                        eu += a.wu[i] * g;
-                        ev += a.wv[i] * g;
+        // Every implementation this CPU can run, not only the one chosen.
+        type Imp = fn(Batch, &Anchors, Option<&[u32]>, &[f64], &[f64], &mut [f64], &mut [f64]);
+        let mut imps: Vec<(&str, Imp)> = vec![("dispatch", accumulate), ("lanes", accumulate_body)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                imps.push(("avx2", |b, a, w, px, py, u, v| unsafe {
+                    avx2::accumulate(b, a, w, px, py, u, v)
+                }));
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F (checked just above).
+                imps.push(("avx512", |b, a, w, px, py, u, v| unsafe {
+                    avx512::accumulate(b, a, w, px, py, u, v)
+                }));
+            }
+        }
+        // 11 points: one full step of each vector width and a tail; 37
+        // points: several steps.
+        let px: Vec<f64> = (0..37).map(|i| i as f64 * 1.3 - 2.0).collect();
+        let py: Vec<f64> = (0..37).map(|i| 3.0 - i as f64 * 0.7).collect();
+        for (name, imp) in imps {
+            for np in [11, 37] {
+                let (px, py) = (&px[..np], &py[..np]);
+                for k in kernels {
+                    if matches!(Batch::of(k), Batch::Scalar(_)) && name.starts_with("avx") {
+                        continue; // the vector code serves only the batched kernels
                     }
-                    assert!(
-                        (u[j] - eu).abs() < 1e-12 && (v[j] - ev).abs() < 1e-12,
-                        "{k:?} point {j}"
-                    );
+                    for which in [None, Some(&[1u32, 3][..])] {
+                        let (mut u, mut v) = (vec![1.0; np], vec![2.0; np]);
+                        imp(Batch::of(k), &a, which, px, py, &mut u, &mut v);
+                        for j in 0..np {
+                            let (mut eu, mut ev) = (1.0, 2.0);
+                            for i in 0..a.len() {
+                                if which.is_some_and(|w| !w.contains(&(i as u32))) {
+                                    continue;
+                                }
+                                let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
+                                let s = (1.0 / a.is2[i]).sqrt();
+                                let g = k.eval_r2(dx * dx + dy * dy, s);
+                                eu += a.wu[i] * g;
+                                ev += a.wv[i] * g;
+                            }
+                            // Relative to the sum's scale: the terms grow with r.
+                            let tol = 1e-13 * (1.0 + eu.abs().max(ev.abs()));
+                            assert!(
+                                (u[j] - eu).abs() < tol && (v[j] - ev).abs() < tol,
+                                "{name}: {k:?} point {j}: ({}, {}) against ({eu}, {ev})",
+                                u[j],
+                                v[j]
+                            );
+                        }
+                    }
                 }
             }
         }
