@@ -216,6 +216,104 @@ fn wide_bad_rows_are_skipped_with_their_line() {
     }
 }
 
+/// The lines the skipped rows' errors name, and the faces' (name, line).
+type Lines = (Vec<Option<usize>>, Vec<(String, Option<usize>)>);
+
+/// [`Lines`] of a read set.
+fn lines_of(set: &LandmarkSet) -> Lines {
+    (
+        set.skipped.iter().map(|s| line_of(&s.error)).collect(),
+        set.faces
+            .iter()
+            .map(|f| (f.name.clone(), f.source.line))
+            .collect(),
+    )
+}
+
+#[test]
+fn crlf_and_blank_lines_keep_line_numbers_right() {
+    // The csv crate's own count is one low per CRLF line ending and misses
+    // blank lines; every line ending must give the same numbers as LF.
+    let tmp = tempfile::tempdir().unwrap();
+    for nl in ["\n", "\r\n", "\r"] {
+        // Line 2 bad, 3 good, 4 blank, 5 bad, 6 good, 7 a quoted name over
+        // two lines, 9 bad.
+        let wide = [
+            "image,x0,y0,x1,y1",
+            "b.jpg,1,two,3,4",
+            "a.jpg,1,2,3,4",
+            "",
+            "c.jpg,1,2,3",
+            "d.jpg,5,6,7,8",
+            "\"e",
+            ".jpg\",1,2,3,4",
+            "f.jpg,1,2,inf,4",
+            "",
+        ]
+        .join(nl);
+        let p = write(tmp.path(), "w.csv", &wide);
+        let set = read_path(&p, &opts()).unwrap();
+        let e_name = format!("e{nl}.jpg");
+        assert_eq!(
+            lines_of(&set),
+            (
+                vec![Some(2), Some(5), Some(9)],
+                vec![
+                    ("a.jpg".into(), Some(3)),
+                    ("d.jpg".into(), Some(6)),
+                    (e_name, Some(7)),
+                ]
+            ),
+            "line ending {nl:?}"
+        );
+        assert!(
+            set.skipped[0].error.to_string().contains("w.csv:2:"),
+            "{nl:?}: {}",
+            set.skipped[0].error
+        );
+
+        // Long layout: b's point 0 again on line 6, after a blank line.
+        let long = [
+            "image,point,x,y",
+            "a.jpg,0,1,2",
+            "a.jpg,1,3,4",
+            "b.jpg,0,1,2",
+            "",
+            "b.jpg,0,5,6",
+            "b.jpg,1,5,6",
+            "",
+        ]
+        .join(nl);
+        let p = write(tmp.path(), "l.csv", &long);
+        let set = read_path(&p, &opts()).unwrap();
+        assert_eq!(
+            lines_of(&set),
+            (vec![Some(6)], vec![("a.jpg".into(), Some(2))]),
+            "line ending {nl:?}"
+        );
+        let msg = set.skipped[0].error.to_string();
+        assert!(msg.contains("on lines 4 and 6"), "{nl:?}: {msg}");
+        assert!(msg.contains("l.csv:6:"), "{nl:?}: {msg}");
+    }
+}
+
+#[test]
+fn crlf_invalid_utf8_row_names_its_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("u.csv");
+    let mut bytes = b"image,x0,y0,x1,y1\r\na.jpg,1,2,3,4\r\n".to_vec();
+    bytes.extend_from_slice(b"b\xff.jpg,1,2,3,4\r\nc.jpg,1,2,3,4\r\n");
+    fs::write(&p, bytes).unwrap();
+    let set = read_path(&p, &opts()).unwrap();
+    assert_eq!(
+        lines_of(&set),
+        (
+            vec![Some(3)],
+            vec![("a.jpg".into(), Some(2)), ("c.jpg".into(), Some(4))]
+        )
+    );
+}
+
 #[test]
 fn duplicate_rows_keep_the_first_with_a_note() {
     let tmp = tempfile::tempdir().unwrap();

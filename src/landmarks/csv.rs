@@ -188,25 +188,105 @@ struct Group {
     error: Option<Error>,
 }
 
+/// Wraps the file the csv crate reads and notes where each non-empty line
+/// starts, so a record's line can be told from its byte position.
+///
+/// The csv crate's own line count is wrong for CRLF files (a record ends at
+/// the `\r`, so the next record's position sits before the `\n` and counts
+/// one line too few) and after blank lines (its position is the end of the
+/// previous record, before the blank lines it then skips).
+struct LineIndex<R> {
+    inner: R,
+    /// Bytes passed on so far.
+    offset: u64,
+    /// Line breaks seen so far (`\r\n`, `\n` or a lone `\r`).
+    breaks: usize,
+    /// The last byte passed on was `\r` (a `\n` after it ends no new line).
+    after_cr: bool,
+    /// The last byte passed on ended a line (or nothing was passed on yet).
+    at_line_start: bool,
+    /// (offset, 1-based line) of the first byte of each non-empty line not
+    /// yet asked about.
+    starts: std::collections::VecDeque<(u64, usize)>,
+}
+
+impl<R> LineIndex<R> {
+    fn new(inner: R) -> Self {
+        LineIndex {
+            inner,
+            offset: 0,
+            breaks: 0,
+            after_cr: false,
+            at_line_start: true,
+            starts: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// The 1-based line of the first record byte at or after `pos`, the
+    /// position the csv crate gives a record: records start a non-empty
+    /// line, and only line breaks lie between `pos` and that start.
+    /// Positions must be asked for in increasing order (lines before are
+    /// forgotten).
+    fn line_at(&mut self, pos: u64) -> usize {
+        while self.starts.front().is_some_and(|&(o, _)| o < pos) {
+            self.starts.pop_front();
+        }
+        self.starts.front().map_or(self.breaks + 1, |&(_, l)| l)
+    }
+}
+
+impl<R: std::io::Read> std::io::Read for LineIndex<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for (i, &b) in buf[..n].iter().enumerate() {
+            match b {
+                b'\r' => {
+                    self.breaks += 1;
+                    self.after_cr = true;
+                    self.at_line_start = true;
+                }
+                b'\n' => {
+                    if !self.after_cr {
+                        self.breaks += 1;
+                    }
+                    self.after_cr = false;
+                    self.at_line_start = true;
+                }
+                _ => {
+                    if self.at_line_start {
+                        self.starts
+                            .push_back((self.offset + i as u64, self.breaks + 1));
+                    }
+                    self.after_cr = false;
+                    self.at_line_start = false;
+                }
+            }
+        }
+        self.offset += n as u64;
+        Ok(n)
+    }
+}
+
 /// Reads a landmark CSV.
 pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // The csv reader buffers; the index sees the bytes as it reads them.
     let mut rdr = ::csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .trim(::csv::Trim::All)
-        .from_reader(std::io::BufReader::new(file));
+        .from_reader(LineIndex::new(file));
     let mut set = LandmarkSet::default();
-    let mut records = rdr.records();
-    let header: Vec<String> = match records.next() {
-        None => {
+    let mut rec = ::csv::StringRecord::new();
+    let header: Vec<String> = match rdr.read_record(&mut rec) {
+        Ok(false) => {
             return Err(Error::parse(
                 Location::file(path),
                 "empty file: no CSV header",
             ))
         }
-        Some(r) => r
-            .map_err(|e| csv_error(path, e))?
+        Err(e) => return Err(csv_error(path, e, &mut rdr)),
+        Ok(true) => rec
             .iter()
             .enumerate()
             .map(|(i, f)| {
@@ -227,12 +307,14 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
     let mut groups: Vec<Group> = Vec::new();
     let mut group_of: HashMap<String, usize> = HashMap::new();
     let mut first_row: HashMap<String, usize> = HashMap::new();
-    for rec in records {
-        let rec = match rec {
-            Ok(r) => r,
+    loop {
+        match rdr.read_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
             Err(e) => match e.kind() {
                 ::csv::ErrorKind::Utf8 { pos: Some(p), .. } => {
-                    let at = Location::line(path, p.line() as usize);
+                    let line = rdr.get_mut().line_at(p.byte());
+                    let at = Location::line(path, line);
                     set.skipped.push(Skipped {
                         name: None,
                         image: None,
@@ -240,10 +322,14 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
                     });
                     continue;
                 }
-                _ => return Err(csv_error(path, e)),
+                _ => return Err(csv_error(path, e, &mut rdr)),
             },
+        }
+        let rec = &rec;
+        let line = match rec.position() {
+            Some(p) => rdr.get_mut().line_at(p.byte()),
+            None => 0,
         };
-        let line = rec.position().map_or(0, |p| p.line() as usize);
         let at = Location::line(path, line);
         if rec.iter().eq(header.iter().map(String::as_str)) {
             set.skipped.push(Skipped {
@@ -303,7 +389,7 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
                     g.error = Some(e);
                     continue;
                 }
-                let parsed = parse_long_row(&rec, *point, *x, *y, &at);
+                let parsed = parse_long_row(rec, *point, *x, *y, &at);
                 match parsed {
                     Err(e) => g.error = Some(e),
                     Ok((i, p)) => {
@@ -499,8 +585,12 @@ fn push_face(
 }
 
 /// A csv crate error as the library's error, naming the file (and line).
-fn csv_error(path: &Path, e: ::csv::Error) -> Error {
-    let line = e.position().map(|p| p.line() as usize);
+fn csv_error<R: std::io::Read>(
+    path: &Path,
+    e: ::csv::Error,
+    rdr: &mut ::csv::Reader<LineIndex<R>>,
+) -> Error {
+    let line = e.position().map(|p| rdr.get_mut().line_at(p.byte()));
     let msg = e.to_string();
     match e.into_kind() {
         ::csv::ErrorKind::Io(io) => Error::io(path, io),
