@@ -269,3 +269,37 @@ fn convert_reports_skipped_rows_collisions_and_empty_input() {
         "{e}"
     );
 }
+
+#[test]
+fn convert_command_prints_the_readers_notes_once() {
+    // `facenorm convert` tells why rows went missing, as `run` does: an
+    // OpenFace row with success 0 gets a note, and a repeated face's note
+    // (which is also its skipped error) is printed once.
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("of.csv");
+    std::fs::write(
+        &csv,
+        "frame, success, input, x_0, x_1, y_0, y_1\n\
+         1, 1, a.jpg, 1, 2, 3, 4\n\
+         2, 0, b.jpg, 0, 0, 0, 0\n\
+         3, 1, a.jpg, 5, 6, 7, 8\n\
+         4, 1, c.jpg, 1, 2, 3, 4\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
+        .arg("convert")
+        .arg(&csv)
+        .arg(tmp.path().join("out.csv"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        err.lines().any(
+            |l| l.starts_with("note: ") && l.contains("of.csv:3: b.jpg: OpenFace success is 0")
+        ),
+        "{err}"
+    );
+    assert_eq!(err.matches("appears again").count(), 1, "{err}");
+    assert!(err.contains("2 faces written, 1 skipped"), "{err}");
+}

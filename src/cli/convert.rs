@@ -31,8 +31,15 @@ pub fn run(a: ConvertArgs) -> Result<Outcome> {
         ));
     }
     let s = convert(&a.input, &a.output, a.layout)?;
-    for e in &s.skipped {
-        eprintln!("skipped: {}", e.error);
+    // The rows the reader dropped on purpose (OpenFace `success` 0, ...), as
+    // `run` prints them; a note that repeats a skipped row's error is left
+    // to the `skipped:` line below.
+    let skipped: Vec<String> = s.skipped.iter().map(|e| e.error.to_string()).collect();
+    for n in s.notes.iter().filter(|n| !skipped.contains(n)) {
+        eprintln!("note: {n}");
+    }
+    for e in &skipped {
+        eprintln!("skipped: {e}");
     }
     eprintln!("{} faces written, {} skipped", s.written, s.skipped.len());
     Ok(if s.skipped.is_empty() {
