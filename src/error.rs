@@ -40,9 +40,16 @@ impl fmt::Display for Location {
 }
 
 /// Everything that can go wrong in facenorm's library.
+///
+/// Each message is complete on its own: [`Error::Io`]'s includes the
+/// operating system's text, which is also its `source()` for callers that
+/// need the [`std::io::ErrorKind`]. Print an error with `{e}`; a reporter
+/// that walks the chain (anyhow's `{:#}`) shows that text twice unless it
+/// leaves out causes the message already holds, as the CLI does.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// A file could not be read or written.
+    /// A file could not be read or written. The message is `PATH: OS
+    /// message`; the OS error is also the source.
     #[error("{}: {source}", path.display())]
     Io {
         /// The file.

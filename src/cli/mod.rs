@@ -126,7 +126,7 @@ pub fn main() -> ExitCode {
         Ok(Outcome::Partial) => ExitCode::from(3),
         Ok(Outcome::Failed) => ExitCode::from(1),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", message(&e));
             // Usage problems found after parsing (bad option values, an
             // output that would overwrite an input) are usage errors.
             if e.downcast_ref::<UsageError>().is_some() {
@@ -136,6 +136,22 @@ pub fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// The error and its causes, each cause once: a cause whose text the
+/// message already holds is left out. The library's errors include their
+/// source's text (a file error reads `PATH: OS message`), and anyhow's
+/// `{:#}` would print that text a second time.
+fn message(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
 }
 
 /// An error in how the command was called, found after parsing (exit 2).
