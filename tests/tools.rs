@@ -621,6 +621,109 @@ fn animate_command_writes_frames_and_an_animation() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// A London face's 189-point .tem and a copy moved by a smooth field
+/// (points that coincide still coincide), as x,y CSVs.
+fn london_moves(dir: &std::path::Path) -> Option<(PathBuf, PathBuf, PathBuf)> {
+    let faces = common::faces("frl_london_neutral")?;
+    let tem = faces.join("001_03.tem");
+    let shape = facenorm::landmarks::read_shape(&tem).unwrap();
+    assert_eq!(shape.len(), 189);
+    let mut moved = String::from("x,y\n");
+    for p in &shape.points {
+        let (dx, dy) = (3.0 * (p.y / 80.0).sin(), 2.0 * (p.x / 90.0).cos());
+        moved.push_str(&format!("{},{}\n", p.x + dx, p.y + dy));
+    }
+    let to = dir.join("moved.csv");
+    std::fs::write(&to, moved).unwrap();
+    Some((faces.join("001_03.jpg"), tem, to))
+}
+
+#[test]
+fn warp_of_a_real_tem_works_with_default_options() {
+    // WebMorph .tem files put points on top of each other (closed lips,
+    // irises under the lids): the default --merge-distance must merge them.
+    let d = tempfile::tempdir().unwrap();
+    let (image, tem, to) = require!(london_moves(d.path()));
+    let out = d.path().join("w.png");
+    let t = std::time::Instant::now();
+    let o = bin()
+        .arg("warp")
+        .arg(&image)
+        .arg("--from")
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("warp of 001_03.jpg: {:.2?}", t.elapsed());
+    let w = image::open(&out).unwrap();
+    assert_eq!((w.width(), w.height()), (1350, 1350));
+    // A move of a few px keeps the face where it was: the centre is covered
+    // and close to the input.
+    let (a, b) = (image::open(&image).unwrap().to_rgba8(), w.to_rgba8());
+    let c = b.get_pixel(675, 675);
+    assert_eq!(c[3], 255);
+    let diff = (0..3)
+        .map(|k| (a.get_pixel(675, 675)[k] as i32 - c[k] as i32).abs())
+        .max()
+        .unwrap();
+    assert!(diff < 40, "centre pixel moved too far: {diff}");
+
+    // With merging off, the error says which option to use.
+    let o = bin()
+        .arg("warp")
+        .arg(&image)
+        .arg("--from")
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .args(["--merge-distance", "0", "--out"])
+        .arg(d.path().join("w0.png"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("coincide") && err.contains("--merge-distance"),
+        "{err}"
+    );
+}
+
+#[test]
+fn grid_and_overlay_grid_take_a_real_tem_by_default() {
+    let d = tempfile::tempdir().unwrap();
+    let (image, tem, to) = require!(london_moves(d.path()));
+    let o = bin()
+        .arg("grid")
+        .args(["--size", "1350x1350", "--from"])
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(d.path().join("g.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .arg("overlay")
+        .arg(&image)
+        .arg("--landmarks")
+        .arg(&tem)
+        .args(["--grid", "40", "--from"])
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(d.path().join("o.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.path().join("o.png").is_file());
+}
+
 #[test]
 fn blend_overlay_and_grid_commands() {
     let d = tempfile::tempdir().unwrap();

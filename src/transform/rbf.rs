@@ -486,7 +486,7 @@ fn check_coincident(src: &[Point]) -> Result<()> {
         for j in i + 1..src.len() {
             if (src[i] - src[j]).norm_squared() <= tol2 {
                 return Err(Error::Degenerate(format!(
-                    "anchors {i} and {j} coincide at ({:.2}, {:.2}); merge them first (merge_coincident)",
+                    "anchors {i} and {j} coincide at ({:.2}, {:.2}); merge them (`--merge-distance` on the command line, `merge_coincident` in the library)",
                     src[i].x, src[i].y
                 )));
             }
