@@ -544,7 +544,7 @@ fn animate_command_writes_frames_and_an_animation() {
         .status()
         .unwrap();
     assert!(st.success());
-    let frames_dir = d.path().join("anim_frames");
+    let frames_dir = d.path().join("anim_gif_frames");
     for k in 0..3 {
         assert!(frames_dir.join(format!("frame_{k:03}.png")).is_file());
     }
@@ -602,8 +602,8 @@ fn animate_command_writes_frames_and_an_animation() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let mid = image::open(d.path().join("morph_frames/frame_001.png")).unwrap();
-    let first = image::open(d.path().join("morph_frames/frame_000.png")).unwrap();
+    let mid = image::open(d.path().join("morph_gif_frames/frame_001.png")).unwrap();
+    let first = image::open(d.path().join("morph_gif_frames/frame_000.png")).unwrap();
     assert!(
         mean_abs_diff(&mid, &first) > 0.5,
         "the morph does not change"
@@ -619,6 +619,61 @@ fn animate_command_writes_frames_and_an_animation() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn animations_of_one_stem_keep_their_frames_apart() {
+    // an.gif then an.apng: each keeps its own frames folder; a shorter
+    // animation written again into a folder leaves no stale frames.
+    let d = tempfile::tempdir().unwrap();
+    let pairs = d.path().join("moves.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n216,216,216,216\n128,170,128,158\n",
+    )
+    .unwrap();
+    let animate = |out: &str, n: &str| {
+        let o = bin()
+            .arg("animate")
+            .arg(face_path())
+            .arg("--pairs")
+            .arg(&pairs)
+            .args(["--size", "64x64", "--frames", n, "--out"])
+            .arg(d.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let frames_in = |dir: &str| {
+        let mut v: Vec<String> = std::fs::read_dir(d.path().join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    let said = animate("an.gif", "4");
+    assert!(said.contains("an_gif_frames"), "{said}");
+    let gif_frame = std::fs::read(d.path().join("an_gif_frames/frame_003.png")).unwrap();
+    animate("an.apng", "2");
+    assert_eq!(
+        frames_in("an_apng_frames"),
+        ["frame_000.png", "frame_001.png"]
+    );
+    // The GIF's frames are untouched by the APNG.
+    assert_eq!(frames_in("an_gif_frames").len(), 4);
+    assert_eq!(
+        std::fs::read(d.path().join("an_gif_frames/frame_003.png")).unwrap(),
+        gif_frame
+    );
+    assert!(!d.path().join("an_frames").exists());
+    // Written again with fewer frames: the folder holds only the new ones.
+    animate("an.gif", "3");
+    assert_eq!(
+        frames_in("an_gif_frames"),
+        ["frame_000.png", "frame_001.png", "frame_002.png"]
+    );
 }
 
 /// A London face's 189-point .tem and a copy moved by a smooth field

@@ -24,8 +24,11 @@ use std::path::PathBuf;
 /// morphs A into B (shapes and colours blended by t = 0 … 1; the faces
 /// should be in one frame, e.g. aligned by `facenorm align`).
 ///
-/// Writes the frames as PNGs (OUT_frames/frame_000.png, ... or
-/// --frames-dir) and OUT, an animated GIF (.gif) or APNG (.png, .apng).
+/// Writes the frames as PNGs (frame_000.png, ... in --frames-dir, by
+/// default STEM_EXT_frames/ beside OUT: anim.gif → anim_gif_frames/, so
+/// anim.gif and anim.apng keep their frames apart) and OUT, an animated GIF
+/// (.gif) or APNG (.png, .apng). Frames a longer earlier animation left in
+/// that folder are removed.
 #[derive(Args, Debug)]
 pub struct AnimateArgs {
     /// The image to animate (face A of a morph).
@@ -65,7 +68,7 @@ pub struct AnimateArgs {
     /// Time per frame in milliseconds.
     #[arg(long, value_name = "MS", default_value = "200")]
     delay: u32,
-    /// Folder for the frame PNGs [default: OUT_frames beside OUT].
+    /// Folder for the frame PNGs [default: STEM_EXT_frames beside OUT, e.g. anim_gif_frames].
     #[arg(long, value_name = "DIR")]
     frames_dir: Option<PathBuf>,
     /// Background the animation's frames are shown over (GIF has no partial alpha).

@@ -87,28 +87,47 @@ pub fn frames(
 }
 
 /// Writes `frames` as `dir/frame_000.png`, `frame_001.png`, ... (creating
-/// `dir`) and returns their paths.
+/// `dir`) and returns their paths. Frames left in `dir` by a longer
+/// animation written there before (`frame_NNN.png` from the count on) are
+/// removed, so the folder holds this animation's frames only.
 pub fn write_frames(dir: &Path, frames: &[DynamicImage]) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    frames
+    let paths = frames
         .iter()
         .enumerate()
         .map(|(k, f)| {
-            let p = dir.join(format!("frame_{k:03}.png"));
+            let p = dir.join(frame_name(k));
             save(&p, f, 92)?;
             Ok(p)
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?;
+    for k in frames.len().. {
+        let p = dir.join(frame_name(k));
+        if !p.is_file() {
+            break;
+        }
+        std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
+    }
+    Ok(paths)
+}
+
+/// The file name of frame `k`.
+fn frame_name(k: usize) -> String {
+    format!("frame_{k:03}.png")
 }
 
 /// The default frames folder for an animation written to `out`:
-/// `OUT_frames` beside it (`anim.gif` → `anim_frames/`).
+/// `STEM_EXT_frames` beside it (`anim.gif` → `anim_gif_frames/`,
+/// `anim.apng` → `anim_apng_frames/`). The extension is part of the name
+/// so that two animations of one stem keep their frames apart.
 pub fn frames_dir_for(out: &Path) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "animation".into());
-    out.with_file_name(format!("{stem}_frames"))
+    let part = |s: Option<&std::ffi::OsStr>| s.map(|s| s.to_string_lossy().into_owned());
+    let stem = part(out.file_stem()).unwrap_or_else(|| "animation".into());
+    let name = match part(out.extension()) {
+        Some(ext) => format!("{stem}_{ext}_frames"),
+        None => format!("{stem}_frames"),
+    };
+    out.with_file_name(name)
 }
 
 /// Writes `frames` (all the same size) as an animation playing them in
@@ -228,6 +247,14 @@ mod tests {
         assert!(with_lambda(&Model::Affine, 1.0).is_err());
         assert_eq!(
             frames_dir_for(Path::new("x/anim.gif")),
+            PathBuf::from("x/anim_gif_frames")
+        );
+        assert_eq!(
+            frames_dir_for(Path::new("anim.apng")),
+            PathBuf::from("anim_apng_frames")
+        );
+        assert_eq!(
+            frames_dir_for(Path::new("x/anim")),
             PathBuf::from("x/anim_frames")
         );
     }
