@@ -544,7 +544,7 @@ fn animate_command_writes_frames_and_an_animation() {
         .status()
         .unwrap();
     assert!(st.success());
-    let frames_dir = d.path().join("anim_frames");
+    let frames_dir = d.path().join("anim_gif_frames");
     for k in 0..3 {
         assert!(frames_dir.join(format!("frame_{k:03}.png")).is_file());
     }
@@ -602,8 +602,8 @@ fn animate_command_writes_frames_and_an_animation() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let mid = image::open(d.path().join("morph_frames/frame_001.png")).unwrap();
-    let first = image::open(d.path().join("morph_frames/frame_000.png")).unwrap();
+    let mid = image::open(d.path().join("morph_gif_frames/frame_001.png")).unwrap();
+    let first = image::open(d.path().join("morph_gif_frames/frame_000.png")).unwrap();
     assert!(
         mean_abs_diff(&mid, &first) > 0.5,
         "the morph does not change"
@@ -619,6 +619,164 @@ fn animate_command_writes_frames_and_an_animation() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn animations_of_one_stem_keep_their_frames_apart() {
+    // an.gif then an.apng: each keeps its own frames folder; a shorter
+    // animation written again into a folder leaves no stale frames.
+    let d = tempfile::tempdir().unwrap();
+    let pairs = d.path().join("moves.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n216,216,216,216\n128,170,128,158\n",
+    )
+    .unwrap();
+    let animate = |out: &str, n: &str| {
+        let o = bin()
+            .arg("animate")
+            .arg(face_path())
+            .arg("--pairs")
+            .arg(&pairs)
+            .args(["--size", "64x64", "--frames", n, "--out"])
+            .arg(d.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let frames_in = |dir: &str| {
+        let mut v: Vec<String> = std::fs::read_dir(d.path().join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    let said = animate("an.gif", "4");
+    assert!(said.contains("an_gif_frames"), "{said}");
+    let gif_frame = std::fs::read(d.path().join("an_gif_frames/frame_003.png")).unwrap();
+    animate("an.apng", "2");
+    assert_eq!(
+        frames_in("an_apng_frames"),
+        ["frame_000.png", "frame_001.png"]
+    );
+    // The GIF's frames are untouched by the APNG.
+    assert_eq!(frames_in("an_gif_frames").len(), 4);
+    assert_eq!(
+        std::fs::read(d.path().join("an_gif_frames/frame_003.png")).unwrap(),
+        gif_frame
+    );
+    assert!(!d.path().join("an_frames").exists());
+    // Written again with fewer frames: the folder holds only the new ones.
+    animate("an.gif", "3");
+    assert_eq!(
+        frames_in("an_gif_frames"),
+        ["frame_000.png", "frame_001.png", "frame_002.png"]
+    );
+}
+
+/// A London face's 189-point .tem and a copy moved by a smooth field
+/// (points that coincide still coincide), as x,y CSVs.
+fn london_moves(dir: &std::path::Path) -> Option<(PathBuf, PathBuf, PathBuf)> {
+    let faces = common::faces("frl_london_neutral")?;
+    let tem = faces.join("001_03.tem");
+    let shape = facenorm::landmarks::read_shape(&tem).unwrap();
+    assert_eq!(shape.len(), 189);
+    let mut moved = String::from("x,y\n");
+    for p in &shape.points {
+        let (dx, dy) = (3.0 * (p.y / 80.0).sin(), 2.0 * (p.x / 90.0).cos());
+        moved.push_str(&format!("{},{}\n", p.x + dx, p.y + dy));
+    }
+    let to = dir.join("moved.csv");
+    std::fs::write(&to, moved).unwrap();
+    Some((faces.join("001_03.jpg"), tem, to))
+}
+
+#[test]
+fn warp_of_a_real_tem_works_with_default_options() {
+    // WebMorph .tem files put points on top of each other (closed lips,
+    // irises under the lids): the default --merge-distance must merge them.
+    let d = tempfile::tempdir().unwrap();
+    let (image, tem, to) = require!(london_moves(d.path()));
+    let out = d.path().join("w.png");
+    let t = std::time::Instant::now();
+    let o = bin()
+        .arg("warp")
+        .arg(&image)
+        .arg("--from")
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("warp of 001_03.jpg: {:.2?}", t.elapsed());
+    let w = image::open(&out).unwrap();
+    assert_eq!((w.width(), w.height()), (1350, 1350));
+    // A move of a few px keeps the face where it was: the centre is covered
+    // and close to the input.
+    let (a, b) = (image::open(&image).unwrap().to_rgba8(), w.to_rgba8());
+    let c = b.get_pixel(675, 675);
+    assert_eq!(c[3], 255);
+    let diff = (0..3)
+        .map(|k| (a.get_pixel(675, 675)[k] as i32 - c[k] as i32).abs())
+        .max()
+        .unwrap();
+    assert!(diff < 40, "centre pixel moved too far: {diff}");
+
+    // With merging off, the error says which option to use.
+    let o = bin()
+        .arg("warp")
+        .arg(&image)
+        .arg("--from")
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .args(["--merge-distance", "0", "--out"])
+        .arg(d.path().join("w0.png"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("coincide") && err.contains("--merge-distance"),
+        "{err}"
+    );
+}
+
+#[test]
+fn grid_and_overlay_grid_take_a_real_tem_by_default() {
+    let d = tempfile::tempdir().unwrap();
+    let (image, tem, to) = require!(london_moves(d.path()));
+    let o = bin()
+        .arg("grid")
+        .args(["--size", "1350x1350", "--from"])
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(d.path().join("g.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .arg("overlay")
+        .arg(&image)
+        .arg("--landmarks")
+        .arg(&tem)
+        .args(["--grid", "40", "--from"])
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .arg("--out")
+        .arg(d.path().join("o.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.path().join("o.png").is_file());
 }
 
 #[test]
