@@ -41,6 +41,27 @@ fn job(
     }
 }
 
+/// The first `n` faces of a folder of `.tem` + `.jpg` pairs, copied into `to`.
+fn subset(dir: &Path, n: usize, to: &Path) {
+    let mut tems: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "tem"))
+        .collect();
+    tems.sort();
+    assert!(
+        tems.len() >= n,
+        "{} has {} faces",
+        dir.display(),
+        tems.len()
+    );
+    for t in &tems[..n] {
+        for p in [t.clone(), t.with_extension("jpg")] {
+            std::fs::copy(&p, to.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+}
+
 fn synthetic() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic")
 }
@@ -134,7 +155,13 @@ fn synthetic_report_has_a_row_per_mode_and_per_image_and_mode() {
     for (r, l) in rows.iter().zip(&labels) {
         assert_eq!(&r[0], l);
         assert_eq!(r[2], "8", "{l}: images_ok");
-        for (h, v) in head.iter().zip(r).skip(4) {
+        assert_eq!(head.last().unwrap(), "warning");
+        assert_eq!(
+            r.last().unwrap(),
+            "",
+            "{l}: no warning on the synthetic set"
+        );
+        for (h, v) in head.iter().zip(r).skip(4).take(head.len() - 5) {
             let x: f64 = v.parse().unwrap_or_else(|_| panic!("{l} {h}: '{v}'"));
             assert!(x.is_finite(), "{l} {h}: {v}");
         }
@@ -174,7 +201,8 @@ fn synthetic_report_has_a_row_per_mode_and_per_image_and_mode() {
     assert_eq!(s.thumbs.len(), 6 * 2);
     assert!(s.thumbs.iter().all(|t| t.path.is_file()));
     let html = std::fs::read_to_string(out.path().join("index.html")).unwrap();
-    assert_eq!(html.matches("<tr class=\"mode-row\">").count(), 6);
+    assert_eq!(html.matches("<tr class=\"mode-row").count(), 6);
+    assert!(!html.contains("mode-row unreliable"));
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
     assert!(html.matches("<img ").count() >= 6 + 1 + 2 + 12);
     let svg = std::fs::read_to_string(out.path().join("plots/heldout.svg")).unwrap();
@@ -206,8 +234,9 @@ fn cli_compare_runs_and_rejects_bad_modes() {
     assert_eq!(def.status.code(), Some(0), "{err}");
     assert!(err.contains("no 'eyes' point set"), "{err}");
     let (_, rows) = read_csv(&out.path().join("summary.csv"));
-    assert_eq!(rows.len(), 6);
+    assert_eq!(rows.len(), 7);
     assert_eq!(rows[0][0], "similarity");
+    assert!(!err.contains("not ranked"), "{err}");
     let bad = base("tps,spline");
     assert_eq!(
         bad.status.code(),
@@ -307,4 +336,149 @@ fn piecewise_affine_reproduces_landmarks_and_is_continuous_on_real_faces() {
             assert!((m.apply(m.invert_point(q).unwrap()) - q).norm() < 1e-8);
         }
     }
+}
+
+#[test]
+fn default_modes_include_regularised_gaussians_at_two_widths() {
+    let m = parse_modes(compare::DEFAULT_MODES).unwrap();
+    let sigmas: Vec<f64> = m
+        .iter()
+        .filter_map(|m| match &m.model {
+            Model::Rbf(p) if p.kernel == facenorm::transform::Kernel::Gaussian => {
+                // λ = 0 on 189 real landmarks folds or is singular.
+                assert!(
+                    matches!(p.lambda, facenorm::transform::PerAnchor::Global(l) if l > 0.0),
+                    "{}: {:?}",
+                    m.label,
+                    p.lambda
+                );
+                match p.sigma {
+                    facenorm::transform::PerAnchor::Global(s) => Some(s),
+                    _ => None,
+                }
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(sigmas, [0.05, 0.1]);
+    assert!(m.iter().any(|m| m.label == "tps"));
+    assert!(m.iter().any(|m| m.model == Model::PiecewiseAffine));
+}
+
+#[test]
+fn london_default_modes_are_sane_and_a_folding_mode_is_never_best() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let faces = tempfile::tempdir().unwrap();
+    subset(&dir, 12, faces.path());
+    let out = tempfile::tempdir().unwrap();
+    // The default list plus the old default, unregularised σ = 0.05.
+    let modes = format!("{},rbf:gaussian:sigma=0.05", compare::DEFAULT_MODES);
+    let j = job(
+        faces.path(),
+        TemplateSpec::Builtin("frl189".into()),
+        160,
+        &modes,
+        HeldOut::Folds(5),
+        out.path(),
+    );
+    let s = compare::run(&j).unwrap();
+    assert_eq!(s.faces, 12);
+    let n = s.modes.len();
+    for m in &s.modes[..n - 1] {
+        eprintln!(
+            "{}: held-out {:.3} px, spread {:.3} px, folded {:.5}",
+            m.mode.label, m.heldout_mean, m.spread_mean, m.folded_mean
+        );
+        assert_eq!((m.ok, m.failed), (12, 0), "{}", m.mode.label);
+        assert_eq!(
+            compare::report::unreliable(m),
+            None,
+            "{}: folded {}",
+            m.mode.label,
+            m.folded_mean
+        );
+        // Every default mode lands the held-out points within a few px
+        // (similarity on the eyes alone: ~2 px on this canvas).
+        assert!(m.heldout_mean < 4.0, "{}: {}", m.mode.label, m.heldout_mean);
+    }
+    for g in s
+        .modes
+        .iter()
+        .filter(|m| m.mode.label.starts_with("rbf:gaussian"))
+    {
+        let rows = s
+            .rows
+            .iter()
+            .filter(|r| s.modes[r.mode].mode.label == g.mode.label);
+        for r in rows {
+            let a = r.align_rms.unwrap();
+            if g.mode.label.contains("lambda") {
+                // Regularised: near the landmarks, no folds.
+                assert!(a < 3.0, "{} {}: align rms {a}", g.mode.label, r.image);
+                assert!(r.folded.unwrap() < 0.01, "{} {}", g.mode.label, r.image);
+            }
+        }
+    }
+    // The unregularised Gaussian folds, is flagged and never highlighted,
+    // though its folded composite is the "sharpest".
+    let bad = &s.modes[n - 1];
+    assert!(bad.folded_mean > 0.01, "{}", bad.folded_mean);
+    assert!(compare::report::unreliable(bad).unwrap().contains("folds"));
+    let best = compare::report::best_cells(&s.modes);
+    assert!(best[n - 1].iter().all(|b| !b));
+    let html = std::fs::read_to_string(out.path().join("index.html")).unwrap();
+    let row = html
+        .split("<tr class=\"mode-row")
+        .find(|r| r.contains("<code>rbf:gaussian:sigma=0.05</code>"))
+        .expect("a row for the folding mode");
+    let row = &row[..row.find("</tr>").unwrap()];
+    assert!(row.starts_with(" unreliable\""), "{row}");
+    assert!(row.contains("not ranked"), "{row}");
+    assert!(!row.contains("class=\"best\""), "{row}");
+    assert_eq!(html.matches("mode-row unreliable").count(), 1);
+    // Every other column still has a best value among the ranked modes.
+    assert!(html.matches("class=\"best\"").count() >= 8);
+    let (head, rows) = read_csv(&out.path().join("summary.csv"));
+    let wcol = head.iter().position(|h| h == "warning").unwrap();
+    assert!(rows[n - 1][wcol].contains("folds"), "{:?}", rows[n - 1]);
+    // The spread plot keeps every disc inside its own panel (3 columns of
+    // equal panels): before clipping, the folding mode's discs (radius
+    // ~200 canvas px) covered its neighbours.
+    let svg = std::fs::read_to_string(out.path().join("plots/spread.svg")).unwrap();
+    let dim = |k: &str| -> f64 {
+        let i = svg.find(&format!(" {k}=\"")).unwrap() + k.len() + 3;
+        svg[i..i + svg[i..].find('"').unwrap()].parse().unwrap()
+    };
+    let (pw, ph) = (dim("width") / 3.0, dim("height") / n.div_ceil(3) as f64);
+    let mut polygons = 0;
+    for tag in svg.split("<polygon ").skip(1) {
+        let i = tag.find("points=\"").unwrap() + 8;
+        let pts = &tag[i..i + tag[i..].find('"').unwrap()];
+        let xy: Vec<(f64, f64)> = pts
+            .split_whitespace()
+            .map(|p| {
+                let (x, y) = p.split_once(',').unwrap();
+                (x.parse().unwrap(), y.parse().unwrap())
+            })
+            .collect();
+        let lo = xy
+            .iter()
+            .fold((f64::MAX, f64::MAX), |a, p| (a.0.min(p.0), a.1.min(p.1)));
+        let hi = xy
+            .iter()
+            .fold((f64::MIN, f64::MIN), |a, p| (a.0.max(p.0), a.1.max(p.1)));
+        let (col, row) = (
+            ((lo.0 + hi.0) / 2.0 / pw).floor(),
+            ((lo.1 + hi.1) / 2.0 / ph).floor(),
+        );
+        assert!(
+            lo.0 >= col * pw
+                && hi.0 <= (col + 1.0) * pw
+                && lo.1 >= row * ph
+                && hi.1 <= (row + 1.0) * ph,
+            "a disc spills out of panel ({col}, {row}): {lo:?}..{hi:?}"
+        );
+        polygons += 1;
+    }
+    assert!(polygons >= 189 * n / 2, "{polygons} discs");
 }

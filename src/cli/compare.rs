@@ -36,8 +36,9 @@ pub struct CompareArgs {
     /// Modes, comma-separated: FAMILY[:OPTION...], FAMILY one of similarity,
     /// affine, tps, rbf, piecewise-affine; OPTION a point set (eyes, 0-9), a
     /// kernel (gaussian, multiquadric, ...) or lambda=, sigma=, alpha=, c=, units=raw.
-    /// [default: similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05,
-    /// piecewise-affine; plain `similarity` when the template has no eyes set]
+    /// [default: similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05:lambda=0.001,
+    /// rbf:gaussian:sigma=0.1:lambda=0.001,piecewise-affine; plain `similarity` when the
+    /// template has no eyes set]. See docs/compare.md.
     #[arg(long, value_name = "LIST")]
     pub modes: Option<String>,
     /// Held-out error from a named split: fit on SET, measure the other landmarks.
@@ -135,6 +136,14 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
             m.time_ms_mean,
             m.ok
         );
+    }
+    for m in &s.modes {
+        if let Some(why) = compare::report::unreliable(m) {
+            eprintln!(
+                "warning: mode '{}' is not ranked in the report: {why}",
+                m.mode.label
+            );
+        }
     }
     eprintln!("wrote {}", job.out.join("index.html").display());
     Ok(if failed == 0 {

@@ -7,7 +7,7 @@
 //! `thin-plate`, `multiquadric`, `shifted-log`, `power`), or a point set
 //! (`eyes`, `eyes-mouth`, `all`, `0-9`, `0+1`, or `points=...`) that replaces
 //! the run's `--points` for this mode. Modes are separated by commas:
-//! `similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05,piecewise-affine`.
+//! `similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05:lambda=0.001,piecewise-affine`.
 
 use crate::error::{Error, Result};
 use crate::transform::{Kernel, Model, PerAnchor, RbfParams, Units};
@@ -91,8 +91,14 @@ fn per_anchor(p: &PerAnchor) -> String {
 }
 
 /// The modes compared when `--modes` is not given.
-pub const DEFAULT_MODES: &str =
-    "similarity:eyes,affine,tps,tps:lambda=0.01,rbf:gaussian:sigma=0.05,piecewise-affine";
+///
+/// The Gaussian modes carry a small `lambda`: with λ = 0 a Gaussian system
+/// on 189 real landmarks (near-coincident pairs, σ of the order of their
+/// spacing) is either ill-conditioned (σ = 0.1 fails on every London face)
+/// or interpolates with wild oscillations (σ = 0.05 folds ~20% of the
+/// canvas). λ = 0.001 keeps both σ sane: no folds, ~1 px landmark spread.
+pub const DEFAULT_MODES: &str = "similarity:eyes,affine,tps,tps:lambda=0.01,\
+rbf:gaussian:sigma=0.05:lambda=0.001,rbf:gaussian:sigma=0.1:lambda=0.001,piecewise-affine";
 
 /// The default modes for a template: [`DEFAULT_MODES`], except that
 /// `similarity:eyes` becomes plain `similarity` (all points) on a template
@@ -285,7 +291,7 @@ mod tests {
         assert_eq!(plain[0].label, "similarity");
         assert_eq!(plain[0].points, None);
         assert!(note.unwrap().contains("no 'eyes' point set"));
-        assert_eq!(m.len(), 6);
+        assert_eq!(m.len(), 7);
         assert_eq!(m[0].model, Model::Similarity);
         assert_eq!(m[0].points.as_deref(), Some("eyes"));
         assert_eq!(m[1].model, Model::Affine);
@@ -297,17 +303,23 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        match &m[4].model {
-            Model::Rbf(p) => {
-                assert_eq!(p.kernel, Kernel::Gaussian);
-                assert_eq!(p.sigma, PerAnchor::Global(0.05));
-                assert!(matches!(p.units, Units::Normalized { .. }));
+        // Two Gaussian widths, both regularised.
+        for (k, sigma) in [(4, 0.05), (5, 0.1)] {
+            match &m[k].model {
+                Model::Rbf(p) => {
+                    assert_eq!(p.kernel, Kernel::Gaussian);
+                    assert_eq!(p.sigma, PerAnchor::Global(sigma));
+                    assert_eq!(p.lambda, PerAnchor::Global(0.001));
+                    assert!(matches!(p.units, Units::Normalized { .. }));
+                }
+                other => panic!("{other:?}"),
             }
-            other => panic!("{other:?}"),
         }
-        assert_eq!(m[5].model, Model::PiecewiseAffine);
+        assert_eq!(m[6].model, Model::PiecewiseAffine);
         assert_eq!(m[3].slug(), "tps_lambda-0.01");
+        assert_eq!(m[4].label, "rbf:gaussian:sigma=0.05:lambda=0.001");
         assert!(m[4].describe().contains("σ = 0.05"), "{}", m[4].describe());
+        assert!(m[4].describe().contains("λ = 0.001"), "{}", m[4].describe());
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! (plotters), difference images and a self-contained `index.html` (every
 //! image and plot inlined as a data URI, no script or style from outside).
 
-use super::{thumbs, CompareJob, CompareSummary, HeldOut};
+use super::{thumbs, CompareJob, CompareSummary, HeldOut, ModeSummary};
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
 use crate::pipeline::image_io;
@@ -64,6 +64,98 @@ fn default_pair(s: &CompareSummary) -> (usize, usize) {
     (0, b)
 }
 
+/// Largest mean folded-area fraction (share of the canvas where the map's
+/// Jacobian determinant is ≤ 0) of a mode whose numbers the report still
+/// ranks. A folding map smears the face into rings, which *raises* the
+/// sharpness measures, so such a mode must not be called the best.
+pub const FOLDED_LIMIT: f64 = 0.01;
+
+/// Largest share of faces a mode may fail on and still be ranked: its
+/// means are over the faces that worked, which hides the failures.
+pub const FAILED_LIMIT: f64 = 0.1;
+
+/// Why a mode's numbers are not to be trusted (it folds more than
+/// [`FOLDED_LIMIT`] of the canvas on average, or fails on more than
+/// [`FAILED_LIMIT`] of the faces), or `None` when it is fine.
+pub fn unreliable(m: &ModeSummary) -> Option<String> {
+    let mut why = Vec::new();
+    let n = m.ok + m.failed;
+    if m.ok == 0 {
+        why.push(format!("failed on all {n} faces"));
+    } else if m.failed as f64 > FAILED_LIMIT * n as f64 {
+        why.push(format!("failed on {} of {n} faces", m.failed));
+    }
+    if m.folded_mean > FOLDED_LIMIT {
+        why.push(format!(
+            "folds {:.1}% of the canvas on average (limit {}%)",
+            100.0 * m.folded_mean,
+            100.0 * FOLDED_LIMIT
+        ));
+    }
+    (!why.is_empty()).then(|| why.join("; "))
+}
+
+/// A sharpness measure, or NaN when no face reached the composite (no warp
+/// was timed): the measure of an empty canvas means nothing.
+fn sharp(m: &ModeSummary, v: f64) -> f64 {
+    if m.time_ms_mean.is_finite() {
+        v
+    } else {
+        f64::NAN
+    }
+}
+
+/// A summary-table column: value, whether higher is better, digits, scale.
+type Col = (fn(&ModeSummary) -> f64, bool, usize, f64);
+
+/// The numeric columns of the summary table, in order.
+fn columns() -> [Col; 8] {
+    [
+        (|m| m.heldout_mean, false, 2, 1.0),
+        (|m| m.heldout_median, false, 2, 1.0),
+        (|m| sharp(m, m.sharpness.gradient), true, 3, 1.0),
+        (|m| sharp(m, m.sharpness.laplacian_var), true, 3, 1.0),
+        (|m| m.spread_mean, false, 2, 1.0),
+        (|m| m.bending_mean, false, 4, 1.0),
+        (|m| m.folded_mean, false, 3, 100.0),
+        (|m| m.time_ms_mean, false, 1, 1.0),
+    ]
+}
+
+/// Which cells of the summary table are highlighted as the best of their
+/// column: `best[mode][column]`. Only modes that [`unreliable`] passes
+/// compete, and nothing is highlighted with a single mode.
+pub fn best_cells(modes: &[ModeSummary]) -> Vec<Vec<bool>> {
+    let cols = columns();
+    let ranked: Vec<bool> = modes.iter().map(|m| unreliable(m).is_none()).collect();
+    let best: Vec<f64> = cols
+        .iter()
+        .map(|(f, hi, _, _)| {
+            let v = modes
+                .iter()
+                .zip(&ranked)
+                .filter(|(_, &r)| r)
+                .map(|(m, _)| f(m))
+                .filter(|v| v.is_finite());
+            if *hi {
+                v.fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                v.fold(f64::INFINITY, f64::min)
+            }
+        })
+        .collect();
+    modes
+        .iter()
+        .zip(&ranked)
+        .map(|(m, &r)| {
+            cols.iter()
+                .zip(&best)
+                .map(|((f, ..), b)| r && modes.len() > 1 && f(m) == *b)
+                .collect()
+        })
+        .collect()
+}
+
 fn num(v: f64) -> String {
     if v.is_finite() {
         format!("{v:.6}")
@@ -96,6 +188,7 @@ pub fn summary_csv(s: &CompareSummary) -> Result<String> {
         "bending_energy_mean",
         "folded_fraction_mean",
         "time_ms_per_image",
+        "warning",
     ])
     .map_err(csv_err)?;
     for m in &s.modes {
@@ -106,12 +199,13 @@ pub fn summary_csv(s: &CompareSummary) -> Result<String> {
             m.failed.to_string(),
             num(m.heldout_mean),
             num(m.heldout_median),
-            num(m.sharpness.gradient),
-            num(m.sharpness.laplacian_var),
+            num(sharp(m, m.sharpness.gradient)),
+            num(sharp(m, m.sharpness.laplacian_var)),
             num(m.spread_mean),
             num(m.bending_mean),
             num(m.folded_mean),
             num(m.time_ms_mean),
+            unreliable(m).unwrap_or_default(),
         ])
         .map_err(csv_err)?;
     }
@@ -191,6 +285,25 @@ fn quartiles(v: &mut [f64]) -> [f64; 5] {
     [v[0], q(0.25), q(0.5), q(0.75), v[v.len() - 1]]
 }
 
+/// A mode label broken after its `:` into lines of at most `max` characters
+/// (a single option longer than that keeps its own line), so long labels
+/// under neighbouring boxes do not run into each other.
+pub fn label_lines(label: &str, max: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut cur = String::new();
+    let parts: Vec<&str> = label.split_inclusive(':').collect();
+    for part in parts {
+        if !cur.is_empty() && cur.chars().count() + part.chars().count() > max {
+            lines.push(std::mem::take(&mut cur));
+        }
+        cur.push_str(part);
+    }
+    if !cur.is_empty() || lines.is_empty() {
+        lines.push(cur);
+    }
+    lines
+}
+
 /// Box and strip plot of the per-image held-out error per mode (SVG).
 pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
     let nm = s.modes.len();
@@ -223,13 +336,20 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
         .max(1e-4)
         / 1.3;
     let width = (170 * nm as u32 + 120).max(700);
+    // About 20 characters of 13 px text fit under each box.
+    let labels: Vec<Vec<String>> = s
+        .modes
+        .iter()
+        .map(|m| label_lines(&m.mode.label, 20))
+        .collect();
+    let extra = 16 * (labels.iter().map(Vec::len).max().unwrap_or(1) as u32 - 1);
     let mut buf = String::new();
     {
-        let root = SVGBackend::with_string(&mut buf, (width, 460)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut buf, (width, 460 + extra)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let mut chart = ChartBuilder::on(&root)
             .margin(12)
-            .margin_bottom(44)
+            .margin_bottom(44 + extra)
             .x_label_area_size(10)
             .y_label_area_size(64)
             .caption(
@@ -306,22 +426,72 @@ pub fn heldout_svg(s: &CompareSummary) -> Result<String> {
                 plotters::style::text_anchor::VPos::Top,
             ),
         );
-        for m in 0..nm {
+        for (m, lines) in labels.iter().enumerate() {
             let (px, py) = chart.backend_coord(&(m as f64, ymin));
-            root.draw(&Text::new(
-                s.modes[m].mode.label.clone(),
-                (px, py + 8),
-                style.clone(),
-            ))
-            .map_err(plot_err)?;
+            for (k, line) in lines.iter().enumerate() {
+                root.draw(&Text::new(
+                    line.clone(),
+                    (px, py + 8 + 16 * k as i32),
+                    style.clone(),
+                ))
+                .map_err(plot_err)?;
+            }
         }
         root.present().map_err(plot_err)?;
     }
     Ok(buf)
 }
 
-/// Small multiples of the template, one per mode: a circle at each
-/// landmark whose radius is its spread across images, at the canvas scale (SVG).
+/// A disc of radius `r` around `c` as a 64-gon clipped to the rectangle
+/// `[0, w] × [0, h]` (Sutherland–Hodgman against its four edges). Plotters
+/// does not clip elements to a chart's area, so an unclipped disc of a mode
+/// with a huge spread would cover the neighbouring panels.
+pub fn clipped_disc(c: (f64, f64), r: f64, w: f64, h: f64) -> Vec<(f64, f64)> {
+    let n = 64;
+    let mut poly: Vec<(f64, f64)> = (0..n)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / n as f64;
+            (c.0 + r * a.cos(), c.1 + r * a.sin())
+        })
+        .collect();
+    // Each edge as (axis, bound, keep the side ≥ bound?).
+    for (axis, bound, above) in [(0, 0.0, true), (0, w, false), (1, 0.0, true), (1, h, false)] {
+        let get = |p: (f64, f64)| if axis == 0 { p.0 } else { p.1 };
+        let inside = |p: (f64, f64)| {
+            if above {
+                get(p) >= bound
+            } else {
+                get(p) <= bound
+            }
+        };
+        let mut out = Vec::with_capacity(poly.len() + 4);
+        for i in 0..poly.len() {
+            let (p, q) = (poly[i], poly[(i + 1) % poly.len()]);
+            if inside(p) {
+                out.push(p);
+            }
+            if inside(p) != inside(q) {
+                let t = (bound - get(p)) / (get(q) - get(p));
+                // On the edge exactly (no rounding past it).
+                let x = (p.0 + t * (q.0 - p.0), p.1 + t * (q.1 - p.1));
+                out.push(if axis == 0 {
+                    (bound, x.1)
+                } else {
+                    (x.0, bound)
+                });
+            }
+        }
+        poly = out;
+        if poly.is_empty() {
+            break;
+        }
+    }
+    poly
+}
+
+/// Small multiples of the template, one per mode: a disc at each landmark
+/// whose radius is its spread across images, at the canvas scale, clipped
+/// to the panel's canvas (SVG).
 pub fn spread_svg(s: &CompareSummary) -> Result<String> {
     let nm = s.modes.len();
     let cols = nm.min(3);
@@ -342,7 +512,16 @@ pub fn spread_svg(s: &CompareSummary) -> Result<String> {
             let mut chart = ChartBuilder::on(area)
                 .margin(10)
                 .caption(
-                    format!("{}: mean {:.2} px", ms.mode.label, ms.spread_mean),
+                    format!(
+                        "{}{}: {}",
+                        if unreliable(ms).is_some() { "⚠ " } else { "" },
+                        ms.mode.label,
+                        if ms.spread_mean.is_finite() {
+                            format!("mean {:.2} px", ms.spread_mean)
+                        } else {
+                            "no face aligned".to_string()
+                        }
+                    ),
                     ("sans-serif", 14),
                 )
                 .build_cartesian_2d(0f64..w, h..0f64)
@@ -354,17 +533,28 @@ pub fn spread_svg(s: &CompareSummary) -> Result<String> {
             let (x0, _) = chart.backend_coord(&(0.0, 0.0));
             let (x1, _) = chart.backend_coord(&(w, 0.0));
             let k = (x1 - x0) as f64 / w;
+            let on_canvas =
+                |p: &&crate::Point| (0.0..=w).contains(&p.x) && (0.0..=h).contains(&p.y);
+            // At least one screen pixel, so a landmark of spread 0 still shows.
+            let min_r = 1.0 / k.max(1e-9);
             chart
-                .draw_series(t.shape.points.iter().zip(&ms.spread).map(|(p, &sd)| {
-                    let r = (sd * k).round().max(1.0) as i32;
-                    Circle::new((p.x, p.y), r, c.mix(0.35).filled())
-                }))
+                .draw_series(
+                    t.shape
+                        .points
+                        .iter()
+                        .zip(&ms.spread)
+                        .filter(|(_, sd)| sd.is_finite())
+                        .map(|(p, &sd)| clipped_disc((p.x, p.y), sd.max(min_r), w, h))
+                        .filter(|poly| poly.len() >= 3)
+                        .map(|poly| Polygon::new(poly, c.mix(0.35).filled())),
+                )
                 .map_err(plot_err)?;
             chart
                 .draw_series(
                     t.shape
                         .points
                         .iter()
+                        .filter(on_canvas)
                         .map(|p| Circle::new((p.x, p.y), 1, BLACK.filled())),
                 )
                 .map_err(plot_err)?;
@@ -436,9 +626,10 @@ figcaption b{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:13px}
 table{border-collapse:collapse;font-size:14px;margin-top:8px}th,td{border:1px solid #ddd;padding:5px 9px;text-align:right}
 th{background:#f3f3f3;font-weight:600}td.l,th.l{text-align:left}td.best{font-weight:700;background:#eef7ee}
 code{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:13px;background:#f3f3f3;padding:1px 4px;border-radius:3px}
-.worst{display:flex;gap:10px;align-items:flex-start;margin-bottom:14px}.worst h3{width:190px;font-size:14px;margin:4px 0;font-family:ui-monospace,Menlo,Consolas,monospace}
+.worst{display:flex;gap:10px;align-items:flex-start;margin-bottom:14px}.worst h3{flex:0 0 190px;overflow-wrap:anywhere;font-size:14px;margin:4px 0;font-family:ui-monospace,Menlo,Consolas,monospace}
 .plot{max-width:100%;height:auto;border:1px solid #e2e2e2;border-radius:6px}
 select{font-size:14px;padding:2px 4px}.note{font-size:13px;color:#555;max-width:960px}
+tr.unreliable td{background:#fdf0ef}.warn{color:#b3261e;font-weight:600;font-size:12px}
 .key span{display:inline-block;width:10px;height:10px;border-radius:5px;margin:0 4px 0 12px;vertical-align:middle}
 "#;
 
@@ -500,14 +691,17 @@ fn html(
     for (m, (ms, img)) in s.modes.iter().zip(composites).enumerate() {
         let _ = writeln!(
         h,
-        "<figure><img id=\"comp{m}\" src=\"{}\" alt=\"composite {}\" width=\"{}\" height=\"{}\"><figcaption><b>{}</b><br>{}<br>{} faces</figcaption></figure>",
+        "<figure><img id=\"comp{m}\" src=\"{}\" alt=\"composite {}\" width=\"{}\" height=\"{}\"><figcaption><b>{}</b><br>{}<br>{} faces{}</figcaption></figure>",
             png_uri(img)?,
             esc(&ms.mode.label),
             img.width(),
             img.height(),
             esc(&ms.mode.label),
             esc(&ms.mode.describe()),
-            ms.ok
+            ms.ok,
+            unreliable(ms)
+                .map(|w| format!("<br><span class=\"warn\">⚠ {}</span>", esc(&w)))
+                .unwrap_or_default()
         );
     }
     w(&mut h, "</div>\n");
@@ -545,33 +739,18 @@ fn html(
 
     // Summary table.
     w(&mut h, "<h2 id=\"summary-table\">Summary</h2>\n<table id=\"summary\"><thead><tr><th class=\"l\">mode</th><th class=\"l\">parameters</th><th>faces</th><th>held-out rms, mean (px)</th><th>median (px)</th><th>sharpness: mean gradient</th><th>Laplacian variance</th><th>landmark spread, mean (px)</th><th>bending energy</th><th>folded area (%)</th><th>time per face (ms)</th></tr></thead><tbody>\n");
-    type Col = (fn(&super::ModeSummary) -> f64, bool, usize, f64);
-    let cols: [Col; 8] = [
-        (|m| m.heldout_mean, false, 2, 1.0),
-        (|m| m.heldout_median, false, 2, 1.0),
-        (|m| m.sharpness.gradient, true, 3, 1.0),
-        (|m| m.sharpness.laplacian_var, true, 3, 1.0),
-        (|m| m.spread_mean, false, 2, 1.0),
-        (|m| m.bending_mean, false, 4, 1.0),
-        (|m| m.folded_mean, false, 3, 100.0),
-        (|m| m.time_ms_mean, false, 1, 1.0),
-    ];
-    let best: Vec<f64> = cols
-        .iter()
-        .map(|(f, hi, _, _)| {
-            let v = s.modes.iter().map(f).filter(|v| v.is_finite());
-            if *hi {
-                v.fold(f64::NEG_INFINITY, f64::max)
-            } else {
-                v.fold(f64::INFINITY, f64::min)
-            }
-        })
-        .collect();
-    for ms in &s.modes {
+    let cols = columns();
+    let best = best_cells(&s.modes);
+    for (ms, best) in s.modes.iter().zip(&best) {
+        let warn = unreliable(ms);
         let _ = write!(
             h,
-            "<tr class=\"mode-row\"><td class=\"l\"><code>{}</code></td><td class=\"l\">{}</td><td>{}{}</td>",
+            "<tr class=\"mode-row{}\"><td class=\"l\"><code>{}</code>{}</td><td class=\"l\">{}</td><td>{}{}</td>",
+            if warn.is_some() { " unreliable" } else { "" },
             esc(&ms.mode.label),
+            warn.as_deref()
+                .map(|w| format!("<br><span class=\"warn\">⚠ not ranked: {}</span>", esc(w)))
+                .unwrap_or_default(),
             esc(&ms.mode.describe()),
             ms.ok,
             if ms.failed > 0 {
@@ -580,18 +759,19 @@ fn html(
                 String::new()
             }
         );
-        for ((f, _, d, k), b) in cols.iter().zip(&best) {
-            let v = f(ms);
-            let cls = if v == *b && s.modes.len() > 1 {
-                " class=\"best\""
-            } else {
-                ""
-            };
-            let _ = write!(h, "<td{cls}>{}</td>", fmt(v * k, *d));
+        for ((f, _, d, k), &b) in cols.iter().zip(best) {
+            let cls = if b { " class=\"best\"" } else { "" };
+            let _ = write!(h, "<td{cls}>{}</td>", fmt(f(ms) * k, *d));
         }
         w(&mut h, "</tr>\n");
     }
-    w(&mut h, "</tbody></table>\n<p class=\"note\">Bold: the best value of each column. <b>Held-out rms</b>: each mode is fitted on the training points only, and the other landmarks, carried into the template frame, are compared with the template (canvas px; lower is better). <b>Sharpness</b> is measured on the composite's luma (0–255) inside the convex hull of the template; higher means a crisper average, but a map that folds (see folded area) adds spurious edges that raise it too, so read it together with the folded area. <b>Spread</b>: per-landmark standard deviation of the aligned landmarks across faces (the alignment points of interpolating modes have spread 0 by construction). <b>Bending energy</b>: ∬ u<sub>xx</sub>² + 2u<sub>xy</sub>² + u<sub>yy</sub>² (both coordinates) of the map over the canvas, in canvas units, from the Jacobian at nodes ");
+    let _ = write!(
+        h,
+        "</tbody></table>\n<p class=\"note\">Bold: the best value of each column among the ranked modes. Rows marked <span class=\"warn\">⚠ not ranked</span> are never highlighted: their map folds more than {}% of the canvas on average (a folded composite looks sharp because of the rings it draws) or they failed on more than {}% of the faces (their means cover only the faces that worked). ",
+        100.0 * FOLDED_LIMIT,
+        100.0 * FAILED_LIMIT
+    );
+    w(&mut h, "<b>Held-out rms</b>: each mode is fitted on the training points only, and the other landmarks, carried into the template frame, are compared with the template (canvas px; lower is better). <b>Sharpness</b> is measured on the composite's luma (0–255) inside the convex hull of the template; higher means a crisper average, but a map that folds (see folded area) adds spurious edges that raise it too, so read it together with the folded area. <b>Spread</b>: per-landmark standard deviation of the aligned landmarks across faces (the alignment points of interpolating modes have spread 0 by construction). <b>Bending energy</b>: ∬ u<sub>xx</sub>² + 2u<sub>xy</sub>² + u<sub>yy</sub>² (both coordinates) of the map over the canvas, in canvas units, from the Jacobian at nodes ");
     let _ = writeln!(
         h,
         "{} px apart; for piecewise-affine maps the true value is infinite (kinks at the edges) and the estimate grows as the spacing shrinks. <b>Folded area</b>: share of those nodes where the Jacobian determinant is ≤ 0. <b>Time</b>: wall time to fit, carry the landmarks and warp one face. Full numbers: <code>summary.csv</code>, <code>per_image.csv</code>.</p>", job.smooth_step);
@@ -609,14 +789,22 @@ fn html(
         "<img class=\"plot\" src=\"{}\" alt=\"per-landmark spread\">",
         svg_uri(spread_svg)
     );
-    w(&mut h, "<p class=\"note\">Each landmark of the template (black dot) with a disc whose radius is the standard deviation of that landmark across the aligned faces, at the canvas's scale.</p>\n");
+    w(&mut h, "<p class=\"note\">Each landmark of the template (black dot) with a disc whose radius is the standard deviation of that landmark across the aligned faces, at the canvas's scale. Each disc is clipped to its panel's canvas, so a spread larger than the face fills the panel instead of covering its neighbours; ⚠ marks the modes not ranked in the summary.</p>\n");
 
     // Worst images.
     let _ = writeln!(
         h,
         "<h2 id=\"worst\">Worst faces per mode</h2>\n<p class=\"note key\">The {} faces with the largest held-out error for each mode, aligned by the held-out fit (of the fold where the face did worst). <span style=\"border:2px solid rgb(40,220,90);background:none;width:6px;height:6px\"></span>template position of a held-out landmark <span style=\"background:rgb(235,40,40)\"></span>where that landmark of the face landed; yellow lines join them.</p>", job.worst);
     for (m, ms) in s.modes.iter().enumerate() {
-        let _ = write!(h, "<div class=\"worst\"><h3>{}</h3>", esc(&ms.mode.label));
+        // Break long labels after their colons to fit the heading's column.
+        let _ = write!(
+            h,
+            "<div class=\"worst\"><h3>{}</h3>",
+            esc(&ms.mode.label).replace(':', ":<wbr>")
+        );
+        if !s.thumbs.iter().any(|t| t.mode == m) {
+            w(&mut h, "<p class=\"note\">No face could be measured.</p>");
+        }
         for th in s.thumbs.iter().filter(|t| t.mode == m) {
             let fold = if s.folds.len() > 1 {
                 format!(", fold {}", th.fold)
@@ -695,6 +883,131 @@ mod tests {
             assert_eq!(base64(i.as_bytes()), o);
         }
         assert_eq!(esc("<a&\"b\">"), "&lt;a&amp;&quot;b&quot;&gt;");
+    }
+
+    fn summary(label: &str, heldout: f64, sharp: f64, folded: f64, ok: usize) -> ModeSummary {
+        ModeSummary {
+            mode: super::super::parse_mode(label).unwrap(),
+            ok,
+            failed: 10 - ok,
+            heldout_mean: heldout,
+            heldout_median: heldout,
+            sharpness: super::super::measures::Sharpness {
+                gradient: sharp,
+                laplacian_var: 10.0 * sharp,
+                pixels: 100,
+            },
+            spread_mean: heldout,
+            spread: vec![heldout],
+            bending_mean: 1.0,
+            folded_mean: folded,
+            time_ms_mean: 5.0,
+            composite: PathBuf::new(),
+        }
+    }
+
+    #[test]
+    fn folding_or_failing_modes_are_never_best() {
+        // The folding mode has the lowest error and the highest sharpness,
+        // the failing one the lowest time: neither may be highlighted.
+        let mut failing = summary("tps:lambda=1", 5.0, 1.0, 0.0, 8);
+        failing.time_ms_mean = 0.1;
+        let modes = vec![
+            summary("affine", 3.0, 5.0, 0.0, 10),
+            summary("rbf:gaussian:sigma=0.05", 1.0, 9.0, 0.195, 10),
+            summary("tps", 2.0, 6.0, 0.005, 10),
+            failing,
+        ];
+        assert_eq!(unreliable(&modes[0]), None);
+        assert!(unreliable(&modes[1]).unwrap().contains("folds 19.5%"));
+        assert_eq!(unreliable(&modes[2]), None, "0.5% folded is tolerated");
+        assert!(unreliable(&modes[3]).unwrap().contains("failed on 2 of 10"));
+        let best = best_cells(&modes);
+        assert!(best[1].iter().all(|b| !b), "{:?}", best[1]);
+        assert!(best[3].iter().all(|b| !b), "{:?}", best[3]);
+        // Among the rest: tps has the lowest error and is the sharpest,
+        // affine does not fold and (of those ranked) is the fastest.
+        assert!(best[2][0] && best[2][1] && best[2][2] && best[2][3]);
+        assert!(best[0][6] && !best[2][6]);
+        assert!(best[0][7] && best[2][7], "equal times are both best");
+        // One mode alone is never "best"; a mode with no face is unreliable.
+        assert!(best_cells(&modes[..1])[0].iter().all(|b| !b));
+        let none = summary("affine", f64::NAN, 0.0, f64::NAN, 0);
+        assert!(unreliable(&none).unwrap().contains("all 10 faces"));
+        // The CSV says why.
+        let csv_row = summary_csv_rows(&modes);
+        assert!(csv_row[1].ends_with("(limit 1%)"), "{}", csv_row[1]);
+        assert!(csv_row[0].ends_with(','), "{}", csv_row[0]);
+    }
+
+    /// The data rows of a summary CSV of these modes, as text.
+    fn summary_csv_rows(modes: &[ModeSummary]) -> Vec<String> {
+        let t = crate::template::Template::builtin("frl189").unwrap();
+        let s = CompareSummary {
+            modes: modes.to_vec(),
+            rows: Vec::new(),
+            faces: 10,
+            template: t,
+            folds: Vec::new(),
+            thumbs: Vec::new(),
+            written: Vec::new(),
+            notes: Vec::new(),
+        };
+        summary_csv(&s)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(String::from)
+            .collect()
+    }
+
+    #[test]
+    fn discs_are_clipped_to_the_canvas() {
+        let (w, h) = (100.0, 80.0);
+        // Inside: untouched, 64 vertices at the radius.
+        let d = clipped_disc((50.0, 40.0), 10.0, w, h);
+        assert_eq!(d.len(), 64);
+        assert!(d
+            .iter()
+            .all(|p| ((p.0 - 50.0).hypot(p.1 - 40.0) - 10.0).abs() < 1e-9));
+        // Huge: the canvas rectangle itself.
+        for d in [
+            clipped_disc((50.0, 40.0), 1000.0, w, h),
+            clipped_disc((0.0, 0.0), 30.0, w, h),
+            clipped_disc((99.0, 79.0), 200.0, w, h),
+        ] {
+            assert!(d.len() >= 3);
+            for p in &d {
+                assert!(
+                    (0.0..=w).contains(&p.0) && (0.0..=h).contains(&p.1),
+                    "{p:?}"
+                );
+            }
+        }
+        let big = clipped_disc((50.0, 40.0), 1000.0, w, h);
+        let area = big
+            .iter()
+            .zip(big.iter().cycle().skip(1))
+            .map(|(a, b)| a.0 * b.1 - b.0 * a.1)
+            .sum::<f64>()
+            .abs()
+            / 2.0;
+        assert!((area - w * h).abs() < 1e-6, "{area}");
+        // Entirely outside: nothing.
+        assert!(clipped_disc((-50.0, 40.0), 10.0, w, h).is_empty());
+    }
+
+    #[test]
+    fn long_labels_break_after_colons() {
+        assert_eq!(label_lines("tps", 20), ["tps"]);
+        assert_eq!(
+            label_lines("rbf:gaussian:sigma=0.05:lambda=0.001", 20),
+            ["rbf:gaussian:", "sigma=0.05:", "lambda=0.001"]
+        );
+        assert_eq!(
+            label_lines("piecewise-affine-with-a-long-name", 20),
+            ["piecewise-affine-with-a-long-name"]
+        );
     }
 
     #[test]
