@@ -10,7 +10,10 @@
 #   whether the difference picker computes an image when the pair changes.
 # - Fails unless every image loaded, the table has one row per mode of
 #   DIR/summary.csv, and the picker worked.
-# - Writes a screenshot of the page to DIR/screenshot.png (1400×3000).
+# - Writes a screenshot of the whole page to DIR/screenshot.png: 1400 px
+#   wide and as tall as the page measured in the first load (at most
+#   16000 px, Chromium's limit for one capture), so the spread plot and the
+#   worst-face thumbnails at the bottom are in it.
 # - Skips (exit 0, with a message) when Chromium is absent; --install
 #   installs Debian's `chromium` package first.
 set -euo pipefail
@@ -74,8 +77,11 @@ window.addEventListener("load", function () {
     var cv = document.getElementById("diffcanvas"), cap = document.getElementById("diffcap");
     diff = (cv.style.display === "block" && cap.textContent.indexOf("cannot") < 0) ? "ok" : "fail";
   }
+  // The page height before the probe adds its line, for the screenshot.
+  var height = Math.ceil(Math.max(document.documentElement.scrollHeight, document.body.scrollHeight));
   var pre = document.createElement("pre");
   pre.textContent = "FACENORM-CHECK images=" + imgs.length + " broken=" + broken.length +
+    " height=" + height +
     " rows=" + rows + " diff=" + diff + " missing=[" + broken.join("|") + "] END";
   document.body.appendChild(pre);
 });
@@ -87,7 +93,9 @@ PROBE="$probe" awk '{ i = index($0, "</body>"); if (i) $0 = substr($0, 1, i - 1)
 flags=(--headless --no-sandbox --disable-gpu --disable-background-networking
     --disable-component-update --disable-sync --no-first-run --hide-scrollbars
     --user-data-dir="$profile")
-dom=$(timeout 180 "$browser" "${flags[@]}" --virtual-time-budget=15000 --dump-dom \
+# The same width as the screenshot, so the measured height is the one it needs.
+width=1400
+dom=$(timeout 180 "$browser" "${flags[@]}" --window-size=$width,3000 --virtual-time-budget=15000 --dump-dom \
     "file://$work/index.html" 2>/dev/null || true)
 line=$(grep -o 'FACENORM-CHECK[^<]*END' <<<"$dom" || true)
 if [[ -z "$line" ]]; then
@@ -96,11 +104,26 @@ if [[ -z "$line" ]]; then
 fi
 echo "check_report: $line (expected rows=$modes)"
 
-timeout 180 "$browser" "${flags[@]}" --virtual-time-budget=15000 --window-size=1400,3000 \
-    --screenshot="$(cd "$dir" && pwd)/screenshot.png" "file://$(cd "$dir" && pwd)/index.html" \
-    >/dev/null 2>&1 || echo "check_report: warning: no screenshot" >&2
-
 num() { sed -n "s/.* $1=\([0-9a-z]*\).*/\1/p" <<<"$line"; }
+
+# The whole page: its measured height plus a margin, within 600..16000 px.
+height=$(num height)
+[[ "$height" =~ ^[0-9]+$ ]] || height=8000
+height=$((height + 40))
+((height < 600)) && height=600
+if ((height > 16000)); then
+    echo "check_report: warning: the page is $height px tall; the screenshot stops at 16000" >&2
+    height=16000
+fi
+shot="$(cd "$dir" && pwd)/screenshot.png"
+rm -f "$shot"
+timeout 180 "$browser" "${flags[@]}" --virtual-time-budget=15000 --window-size=$width,$height \
+    --screenshot="$shot" "file://$(cd "$dir" && pwd)/index.html" >/dev/null 2>&1 || true
+if [[ -s "$shot" ]]; then
+    echo "check_report: screenshot $shot (${width}×${height})"
+else
+    echo "check_report: warning: no screenshot" >&2
+fi
 fail=0
 [[ $(num images) -gt 0 ]] || { echo "check_report: FAIL: no images on the page" >&2; fail=1; }
 [[ $(num broken) == 0 ]] || { echo "check_report: FAIL: broken images: $line" >&2; fail=1; }
