@@ -389,6 +389,16 @@ fn bilinear_u8<const C: usize, const CO: usize, P: Coords>(
     out: &mut [u8],
 ) {
     #[cfg(target_arch = "x86_64")]
+    if (C == 3 || C == 4)
+        && CO == 4
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+    {
+        // SAFETY: the CPU has AVX-512F and BW (checked just above).
+        unsafe { avx512::bilinear_rgba::<C, CO, P>(src, pts, out) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if (C == 3 || C == 4) && CO == 4 && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
         unsafe { avx2::bilinear_rgba::<C, CO, P>(src, pts, out) };
@@ -663,6 +673,200 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    //! The 8-bit bilinear kernel with AVX-512 (F + BW): sixteen output
+    //! pixels per step, the tap rows fetched by gathers, with the scalar
+    //! loop's arithmetic, so that the results are identical.
+    use super::{bilinear_u8_scalar, Coords, Src};
+    use std::arch::x86_64::*;
+
+    /// Samples the run `pts` into `out` (RGBA8), as
+    /// [`super::avx2::bilinear_rgba`] does eight pixels at a time.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F and AVX-512BW.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn bilinear_rgba<const C: usize, const CO: usize, P: Coords>(
+        src: &Src<'_, u8, C>,
+        pts: &P,
+        out: &mut [u8],
+    ) {
+        let n = pts.len().min(out.len() / CO);
+        let data: &[u8] = &src.data;
+        let stride = src.stride;
+        // As for AVX2: i32 offsets, and every 8-byte tap-row load inside
+        // `data` (k + stride + 8 ≤ len).
+        let fits = CO == 4
+            && data.len() < i32::MAX as usize
+            && data.len() >= stride + 8
+            && src.w >= 2
+            && src.h >= 2;
+        if !fits {
+            bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
+            return;
+        }
+        let kmax = (data.len() - stride - 8) as i32;
+        let xl = _mm512_set1_epi32((256 * (src.w - 1)) as i32);
+        let yl = _mm512_set1_epi32((256 * (src.h - 1)) as i32);
+        let kmax1 = _mm512_set1_epi32(kmax + 1);
+        let minus1 = _mm512_set1_epi32(-1);
+        let c256 = _mm512_set1_pd(256.0);
+        let half = _mm512_set1_pd(0.5);
+        let zero = _mm512_setzero_pd();
+        let m255 = _mm512_set1_epi32(255);
+        let i256 = _mm512_set1_epi32(256);
+        let vstride = _mm512_set1_epi32(stride as i32);
+        let round = _mm512_set1_epi32(1 << 15);
+        let alpha = _mm512_set1_epi32(0xff00_0000u32 as i32);
+        // After widening, each 128-bit lane holds one pixel's tap row as
+        // 16-bit values: [c0 c1 c2 c3](x0) [c0 c1 c2 c3](x0 + 1) for four
+        // channels, [c0 c1 c2](x0) [c0 c1 c2](x0 + 1) for three. The shuffle
+        // pairs them channel by channel for madd; a missing fourth channel
+        // is zero (alpha is set afterwards).
+        let lane: [i8; 16] = if C == 4 {
+            [0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15]
+        } else {
+            [0, 1, 6, 7, 2, 3, 8, 9, 4, 5, 10, 11, -128, -128, -128, -128]
+        };
+        let mut pattern = [0i8; 64];
+        for (k, p) in pattern.iter_mut().enumerate() {
+            *p = lane[k % 16];
+        }
+        // SAFETY: 64 bytes.
+        let shuf = _mm512_loadu_si512(pattern.as_ptr().cast());
+        // Lane selectors: pixel 4g + l of a group into 128-bit lane l.
+        let sel: [__m512i; 4] = std::array::from_fn(|g| {
+            let g = 4 * g as i32;
+            _mm512_setr_epi32(
+                g,
+                g,
+                g,
+                g,
+                g + 1,
+                g + 1,
+                g + 1,
+                g + 1,
+                g + 2,
+                g + 2,
+                g + 2,
+                g + 2,
+                g + 3,
+                g + 3,
+                g + 3,
+                g + 3,
+            )
+        });
+        // After the packs, 32-bit pixels come in the order
+        // 0 4 8 12 1 5 9 13 2 6 10 14 3 7 11 15.
+        let unzip = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
+        let base = data.as_ptr();
+        // X = ⌊256·s + ½⌋ (the scalar loop's mul then add; out-of-range
+        // values convert to i32::MIN).
+        let fix = |a: __m512d| -> __m256i {
+            _mm512_cvttpd_epi32(_mm512_roundscale_pd::<
+                { _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC },
+            >(_mm512_add_pd(_mm512_mul_pd(a, c256), half)))
+        };
+        let join = |lo: __m256i, hi: __m256i| -> __m512i {
+            _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi)
+        };
+        let mut i = 0;
+        while i + 16 <= n {
+            let (xa, ya) = pts.at8(i);
+            let (xb, yb) = pts.at8(i + 8);
+            let sx0 = _mm512_loadu_pd(xa.as_ptr());
+            let sx1 = _mm512_loadu_pd(xb.as_ptr());
+            let sy0 = _mm512_loadu_pd(ya.as_ptr());
+            let sy1 = _mm512_loadu_pd(yb.as_ptr());
+            // sx, sy ≥ 0 (false for NaN).
+            let ge = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sx0, zero)
+                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sy0, zero)
+                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sx1, zero)
+                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sy1, zero);
+            let fx = join(fix(sx0), fix(sx1));
+            let fy = join(fix(sy0), fix(sy1));
+            let x0 = _mm512_srai_epi32::<8>(fx);
+            let y0 = _mm512_srai_epi32::<8>(fy);
+            let k = _mm512_add_epi32(
+                _mm512_mullo_epi32(y0, vstride),
+                if C == 4 {
+                    _mm512_slli_epi32::<2>(x0)
+                } else {
+                    _mm512_add_epi32(x0, _mm512_slli_epi32::<1>(x0))
+                },
+            );
+            let inside = _mm512_cmpgt_epi32_mask(fx, minus1)
+                & _mm512_cmpgt_epi32_mask(xl, fx)
+                & _mm512_cmpgt_epi32_mask(fy, minus1)
+                & _mm512_cmpgt_epi32_mask(yl, fy)
+                & _mm512_cmpgt_epi32_mask(kmax1, k);
+            if ge != 0xff || inside != 0xffff {
+                bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 16, out);
+                i += 16;
+                continue;
+            }
+            let wx = _mm512_and_si512(fx, m255);
+            let wy = _mm512_and_si512(fy, m255);
+            // [256 − wx, wx] as two i16 per pixel, for madd.
+            let wxp = _mm512_or_si512(_mm512_sub_epi32(i256, wx), _mm512_slli_epi32::<16>(wx));
+            let iy = _mm512_sub_epi32(i256, wy);
+            let kb = _mm512_add_epi32(k, vstride);
+            // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 (checked in `inside`),
+            // so every 8-byte gather at k and k + stride lies inside `data`.
+            let rows = [
+                _mm512_i32gather_epi64::<1>(_mm512_castsi512_si256(k), base.cast()),
+                _mm512_i32gather_epi64::<1>(_mm512_extracti64x4_epi64::<1>(k), base.cast()),
+            ];
+            let rows_b = [
+                _mm512_i32gather_epi64::<1>(_mm512_castsi512_si256(kb), base.cast()),
+                _mm512_i32gather_epi64::<1>(_mm512_extracti64x4_epi64::<1>(kb), base.cast()),
+            ];
+            let mut res = [_mm512_setzero_si512(); 4];
+            for (g, r) in res.iter_mut().enumerate() {
+                // Group g: pixels 4g..4g + 4, one per 128-bit lane.
+                let pick = |v: &[__m512i; 2]| -> __m256i {
+                    let q = v[g / 2];
+                    if g % 2 == 0 {
+                        _mm512_castsi512_si256(q)
+                    } else {
+                        _mm512_extracti64x4_epi64::<1>(q)
+                    }
+                };
+                let w = _mm512_permutexvar_epi32(sel[g], wxp);
+                let t = _mm512_shuffle_epi8(_mm512_cvtepu8_epi16(pick(&rows)), shuf);
+                let b = _mm512_shuffle_epi8(_mm512_cvtepu8_epi16(pick(&rows_b)), shuf);
+                let top = _mm512_madd_epi16(t, w);
+                let bot = _mm512_madd_epi16(b, w);
+                let v = _mm512_add_epi32(
+                    _mm512_add_epi32(
+                        _mm512_mullo_epi32(top, _mm512_permutexvar_epi32(sel[g], iy)),
+                        _mm512_mullo_epi32(bot, _mm512_permutexvar_epi32(sel[g], wy)),
+                    ),
+                    round,
+                );
+                *r = _mm512_srli_epi32::<16>(v);
+            }
+            let p = _mm512_packus_epi16(
+                _mm512_packus_epi32(res[0], res[1]),
+                _mm512_packus_epi32(res[2], res[3]),
+            );
+            let mut p = _mm512_permutexvar_epi32(unzip, p);
+            if C == 3 {
+                p = _mm512_or_si512(p, alpha);
+            } else {
+                // Pixels whose alpha is 0 are all zero.
+                let opaque = _mm512_test_epi32_mask(p, alpha);
+                p = _mm512_maskz_mov_epi32(opaque, p);
+            }
+            // SAFETY: i + 16 ≤ n ≤ out.len() / 4, so 64 bytes fit at 4·i.
+            _mm512_storeu_si512(out.as_mut_ptr().add(4 * i).cast(), p);
+            i += 16;
+        }
+        bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
+    }
+}
+
 /// The per-pixel loop for one sampler `S` (0 nearest, 1 bilinear, 2 bicubic).
 #[inline(always)]
 fn run<T: Px, const C: usize, const CO: usize, const S: u8>(
@@ -788,6 +992,47 @@ mod tests {
         bilinear_generic::<u8, 3, 4, _>(&s3, &Points { xs: &lx, ys: &ly }, &mut e);
         assert_eq!(d, e);
         assert!(d.chunks(4).filter(|p| p[3] == 255).count() > 60);
+
+        // Every vector kernel this CPU has, not only the one dispatched, on
+        // points that are mostly interior (whole vector blocks) with a few
+        // border and NaN points among them.
+        let mut ix: Vec<f64> = (0..4001).map(|_| rnd() * (w as f64 - 1.0)).collect();
+        let mut iy: Vec<f64> = (0..4001).map(|_| rnd() * (h as f64 - 1.0)).collect();
+        for k in (0..4001).step_by(97) {
+            ix[k] = [-0.3, f64::NAN, 36.2, 1e9][k % 4];
+            iy[k] = [5.0, 3.0, 22.4, -2.0][k % 4];
+        }
+        let ipts = Points { xs: &ix, ys: &iy };
+        let mut want3 = vec![0u8; ix.len() * 4];
+        let mut want4 = want3.clone();
+        bilinear_generic::<u8, 3, 4, _>(&s3, &ipts, &mut want3);
+        bilinear_generic::<u8, 4, 4, _>(&s4, &ipts, &mut want4);
+        let mut got = vec![0u8; ix.len() * 4];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { avx2::bilinear_rgba::<3, 4, _>(&s3, &ipts, &mut got) };
+                assert!(got == want3, "avx2, 3 channels");
+                // SAFETY: as above.
+                unsafe { avx2::bilinear_rgba::<4, 4, _>(&s4, &ipts, &mut got) };
+                assert!(got == want4, "avx2, 4 channels");
+            }
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512bw")
+            {
+                // SAFETY: the CPU has AVX-512F and BW (checked just above).
+                unsafe { avx512::bilinear_rgba::<3, 4, _>(&s3, &ipts, &mut got) };
+                assert!(got == want3, "avx512, 3 channels");
+                // SAFETY: as above.
+                unsafe { avx512::bilinear_rgba::<4, 4, _>(&s4, &ipts, &mut got) };
+                assert!(got == want4, "avx512, 4 channels");
+            }
+        }
+        bilinear_u8::<4, 4, _>(&s4, &ipts, &mut got);
+        assert!(got == want4, "dispatched, 4 channels");
+        // Most of these points go through whole vector blocks.
+        assert!(want4.chunks(4).filter(|p| p[3] != 0).count() > 3500);
     }
 
     #[test]
