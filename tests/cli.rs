@@ -301,3 +301,275 @@ fn run_on_shipped_data_and_exit_codes() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+fn synthetic() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/synthetic")
+}
+
+/// `facenorm -q align` of the synthetic set onto its template, 128×128.
+fn align_synthetic(out: &Path, extra: &[&str]) -> std::process::Output {
+    let d = synthetic();
+    bin()
+        .args(["--quiet", "align", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "128x128", "--out"])
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// The rows of a wide landmark CSV: name and flat coordinates.
+fn wide_rows(path: &Path) -> Vec<(String, Vec<f64>)> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    r.records()
+        .map(|x| {
+            let x = x.unwrap();
+            (
+                x[0].to_string(),
+                x.iter().skip(1).map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn composite_writes_the_mean_landmarks_of_what_it_averaged() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("a");
+    let o = align_synthetic(&out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = out.join("aligned");
+    let rows = wide_rows(&dir.join("landmarks.csv"));
+    assert_eq!(rows.len(), 8);
+    // Leave one image out: its row must not count.
+    std::fs::remove_file(dir.join("copy02.png")).unwrap();
+    let comp = tmp.path().join("comp.png");
+    let o = bin()
+        .args(["--quiet", "composite"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(&comp)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("7 averaged, 0 failed"));
+    let mean = wide_rows(&tmp.path().join("comp.csv"));
+    assert_eq!(mean.len(), 1);
+    assert_eq!(
+        mean[0].0, "comp.png",
+        "the row names the composite beside it"
+    );
+    let kept: Vec<&Vec<f64>> = rows
+        .iter()
+        .filter(|(n, _)| n != "copy02.png")
+        .map(|(_, v)| v)
+        .collect();
+    for (k, got) in mean[0].1.iter().enumerate() {
+        let want = kept.iter().map(|v| v[k]).sum::<f64>() / kept.len() as f64;
+        assert!((got - want).abs() < 1e-9, "coordinate {k}: {got} vs {want}");
+    }
+    // The mean of all eight differs, so the left-out row really was left out.
+    let all = rows.iter().map(|(_, v)| v[0]).sum::<f64>() / 8.0;
+    assert!((mean[0].1[0] - all).abs() > 1e-6);
+
+    // An image with no row: no landmark file rather than a wrong mean.
+    std::fs::copy(dir.join("copy00.png"), dir.join("extra.png")).unwrap();
+    let comp2 = tmp.path().join("comp2.png");
+    let o = bin()
+        .args(["--quiet", "composite"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(&comp2)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no row in"));
+    assert!(!tmp.path().join("comp2.csv").exists());
+
+    // --out whose landmarks would replace DIR/landmarks.csv: usage error.
+    let o = bin()
+        .args(["--quiet", "composite"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(dir.join("landmarks.png"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(wide_rows(&dir.join("landmarks.csv")).len(), 8);
+}
+
+#[test]
+fn composite_exit_codes_and_closing_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("a");
+    assert!(align_synthetic(&out, &[]).status.success());
+    let dir = out.join("aligned");
+    let comp = |name: &str| {
+        bin()
+            .args(["--quiet", "composite"])
+            .arg(&dir)
+            .arg("--out")
+            .arg(tmp.path().join(name))
+            .output()
+            .unwrap()
+    };
+    std::fs::write(dir.join("copy00.png"), "not a picture").unwrap();
+    let o = comp("c1.png");
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("7 averaged, 1 failed"));
+    assert!(tmp.path().join("c1.png").is_file());
+    for i in 1..8 {
+        std::fs::write(dir.join(format!("copy{i:02}.png")), "not a picture").unwrap();
+    }
+    let o = comp("c2.png");
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("0 averaged, 8 failed"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("copy07.png"));
+    assert!(!tmp.path().join("c2.png").exists());
+}
+
+#[test]
+fn depth_8_writes_an_8_bit_png_composite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = synthetic();
+    // run
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "128x128", "--depth", "8", "--out"])
+        .arg(tmp.path().join("r"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bits = |p: &Path| image::open(p).unwrap().color();
+    assert_eq!(
+        bits(&tmp.path().join("r/composite.png")),
+        image::ColorType::Rgb8
+    );
+    // align --composite, 8 and the 16-bit default
+    let a8 = tmp.path().join("a8.png");
+    let o = align_synthetic(
+        &tmp.path().join("a"),
+        &["--depth", "8", "--composite", a8.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(bits(&a8), image::ColorType::Rgb8);
+    let a16 = tmp.path().join("a16.png");
+    let o = align_synthetic(
+        &tmp.path().join("b"),
+        &["--composite", a16.to_str().unwrap()],
+    );
+    assert!(o.status.success());
+    assert_eq!(bits(&a16), image::ColorType::Rgb16);
+    // composite
+    let c8 = tmp.path().join("c8.png");
+    let o = bin()
+        .args(["--quiet", "composite"])
+        .arg(tmp.path().join("a/aligned"))
+        .arg("--out")
+        .arg(&c8)
+        .args(["--depth", "8"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(bits(&c8), image::ColorType::Rgb8);
+    // 16 bits into a JPEG, or a depth that does not exist: usage errors.
+    for (depth, out) in [("16", "c.jpg"), ("12", "c.png")] {
+        let o = bin()
+            .args(["--quiet", "composite"])
+            .arg(tmp.path().join("a/aligned"))
+            .arg("--out")
+            .arg(tmp.path().join(out))
+            .args(["--depth", depth])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "--depth {depth} {out}");
+        assert!(!tmp.path().join(out).exists());
+    }
+    let o = align_synthetic(
+        &tmp.path().join("j"),
+        &[
+            "--depth",
+            "16",
+            "--composite",
+            tmp.path().join("j.jpg").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--depth 16"));
+}
+
+#[test]
+fn mean_template_with_every_image_missing_exits_1_with_a_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The landmarks alone, without their images.
+    let lm = tmp.path().join("lm.csv");
+    std::fs::copy(synthetic().join("landmarks.csv"), &lm).unwrap();
+    let out = tmp.path().join("out");
+    for cmd in ["run", "align"] {
+        let o = bin()
+            .args(["--quiet", cmd, "--landmarks"])
+            .arg(&lm)
+            .args(["--template", "mean", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{cmd}: {err}");
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("0 aligned, 8 failed"),
+            "{cmd}"
+        );
+        assert!(err.contains("image not found"), "{cmd}: {err}");
+        let report = std::fs::read_to_string(out.join("report.csv")).unwrap();
+        let rows: Vec<&str> = report.lines().skip(1).collect();
+        assert_eq!(rows.len(), 8, "{report}");
+        assert!(rows.iter().all(|r| r.contains(",error,")), "{report}");
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+    // A usage error with the same template still exits 2.
+    let d = synthetic();
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .args(["--template", "mean", "--points", "no-such-set", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

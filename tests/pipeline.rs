@@ -92,13 +92,13 @@ fn london_tps_exact_on_all_189_points() {
     let set = read_path(&dir, &ReadOptions::default()).unwrap();
     let cfg = AlignConfig {
         model: on_canvas(&tps(0.0), 512.0, 512.0),
-        selection: s.template.selection("all").unwrap(),
+        selection: s.template.as_ref().unwrap().selection("all").unwrap(),
         merge_distance: 0.5,
         direction: Direction::Backward,
     };
     let mut merged_faces = 0;
     for f in &set.faces {
-        let al = align_face(&f.shape, &s.template, &cfg).unwrap();
+        let al = align_face(&f.shape, s.template.as_ref().unwrap(), &cfg).unwrap();
         let merged: Vec<usize> = al
             .notes
             .iter()
@@ -120,7 +120,7 @@ fn london_tps_exact_on_all_189_points() {
             .carried
             .points
             .iter()
-            .zip(&s.template.shape.points)
+            .zip(&s.template.as_ref().unwrap().shape.points)
             .enumerate()
         {
             if !merged.contains(&i) {
@@ -286,7 +286,7 @@ fn london_tps_composite_is_sharper_than_similarity() {
         let s = pipeline::run(&j).unwrap();
         assert_eq!(s.failed, 0);
         let c = image::open(out.path().join("composite.png")).unwrap();
-        let (x0, y0, x1, y1) = face_box(&s.template);
+        let (x0, y0, x1, y1) = face_box(s.template.as_ref().unwrap());
         sharp.push(sharpness(&c, x0, y0, x1, y1));
     }
     eprintln!(
@@ -463,4 +463,132 @@ fn dlib_to_arcface_crops() {
         .fold(0.0, f64::max);
     eprintln!("arcface: worst five-point rms {worst:.3} px");
     assert!(worst < 4.0);
+}
+
+/// The report's `coverage` column by image name (`None` for an empty cell),
+/// after checking that the first five columns keep their order.
+fn coverage_column(report: &Path) -> Vec<(String, String, Option<f64>)> {
+    let mut r = csv::Reader::from_path(report).unwrap();
+    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(
+        h[..5],
+        ["image", "status", "message", "align_rms_px", "all_rms_px"],
+        "the first five columns are fixed"
+    );
+    let c = h
+        .iter()
+        .position(|x| x == "coverage")
+        .expect("coverage column");
+    r.records()
+        .map(|x| {
+            let x = x.unwrap();
+            (
+                x[0].to_string(),
+                x[1].to_string(),
+                (!x[c].is_empty()).then(|| x[c].parse().unwrap()),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn report_has_coverage_for_png_and_jpeg_aligned_images() {
+    let d = data_dir();
+    let tmp = tempfile::tempdir().unwrap();
+    // One image missing, so one row fails.
+    let input = tmp.path().join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    for i in 0..8 {
+        let n = format!("copy{i:02}.png");
+        if i != 5 {
+            std::fs::copy(d.join(&n), input.join(&n)).unwrap();
+        }
+    }
+    std::fs::copy(d.join("landmarks.csv"), input.join("landmarks.csv")).unwrap();
+    let mut cols = Vec::new();
+    for format in [pipeline::AlignedFormat::Png, pipeline::AlignedFormat::Jpg] {
+        let out = tmp.path().join(format!("{format:?}"));
+        let mut j = job(
+            &input.join("landmarks.csv"),
+            TemplateSpec::File(d.join("template.csv")),
+            Some((128, 128)),
+            Model::Similarity,
+            &out,
+        );
+        j.write_aligned = true;
+        j.aligned_format = format;
+        let s = pipeline::run(&j).unwrap();
+        assert_eq!((s.ok, s.failed), (7, 1));
+        let col = coverage_column(&out.join("report.csv"));
+        assert_eq!(col.len(), 8);
+        for (name, status, cov) in &col {
+            if name == "copy05.png" {
+                assert_eq!(status, "error");
+                assert_eq!(*cov, None, "a failed row has no coverage");
+                continue;
+            }
+            let cov = cov.unwrap_or_else(|| panic!("{name}: no coverage"));
+            assert!(cov > 0.3 && cov <= 1.0, "{name}: coverage {cov}");
+            if format == pipeline::AlignedFormat::Png {
+                // The mean alpha of the PNG written, over the whole canvas.
+                let stem = name.trim_end_matches(".png");
+                let img = image::open(out.join("aligned").join(format!("{stem}.png")))
+                    .unwrap()
+                    .to_rgba8();
+                let mean = img.pixels().map(|p| p.0[3] as f64).sum::<f64>()
+                    / (255.0 * img.width() as f64 * img.height() as f64);
+                assert!((mean - cov).abs() < 1e-6, "{name}: {mean} vs {cov}");
+            }
+        }
+        // Most copies are shrunk or shifted: their corners stay uncovered.
+        let partial = col.iter().filter(|c| c.2.is_some_and(|v| v < 0.99)).count();
+        assert!(partial >= 3, "{col:?}");
+        cols.push(col);
+    }
+    // JPEG has no alpha; the report carries the same coverage.
+    assert_eq!(cols[0], cols[1]);
+}
+
+#[test]
+fn composite_depth_8_and_16() {
+    let d = data_dir();
+    let mut raw = Vec::new();
+    for depth in [None, Some(pipeline::average::Depth::Eight)] {
+        let out = tempfile::tempdir().unwrap();
+        let mut j = job(
+            &d.join("landmarks.csv"),
+            TemplateSpec::File(d.join("template.csv")),
+            Some((128, 128)),
+            Model::Similarity,
+            out.path(),
+        );
+        j.composite_depth = depth;
+        pipeline::run(&j).unwrap();
+        let c = image::open(out.path().join("composite.png")).unwrap();
+        raw.push(c);
+    }
+    assert_eq!(raw[0].color(), image::ColorType::Rgb16, "PNG default");
+    assert_eq!(raw[1].color(), image::ColorType::Rgb8, "--depth 8");
+    // The 8-bit composite is the 16-bit one rounded.
+    let (a, b) = (raw[0].to_rgb16(), raw[1].to_rgb8());
+    for (p, q) in a.pixels().zip(b.pixels()) {
+        for c in 0..3 {
+            assert_eq!(((p.0[c] as u32 + 128) / 257) as u8, q.0[c]);
+        }
+    }
+    // 16 bits cannot go into a JPEG: refused before any work.
+    let out = tempfile::tempdir().unwrap();
+    let mut j = job(
+        &d.join("landmarks.csv"),
+        TemplateSpec::File(d.join("template.csv")),
+        Some((128, 128)),
+        Model::Similarity,
+        out.path(),
+    );
+    j.composite = Some(out.path().join("c.jpg"));
+    j.composite_depth = Some(pipeline::average::Depth::Sixteen);
+    let e = pipeline::run(&j).unwrap_err();
+    assert!(matches!(e, facenorm::Error::Invalid(_)), "{e}");
+    assert!(e.to_string().contains("--depth 16"), "{e}");
+    assert!(!out.path().join("report.csv").exists());
 }

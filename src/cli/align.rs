@@ -5,6 +5,7 @@ use super::{usage, Outcome};
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use facenorm::composite::Background;
+use facenorm::pipeline::average::Depth;
 use facenorm::pipeline::{self, AlignedFormat, Exif, Job, LoadOptions, TemplateSpec};
 use facenorm::transform::{Model, Units};
 use facenorm::warp::WarpOptions;
@@ -103,6 +104,9 @@ pub struct PipelineArgs {
     /// Background of composite pixels nothing covers: mean, black, white, grey, #rrggbb, r,g,b.
     #[arg(long, value_parser = background, default_value = "mean")]
     pub background: Background,
+    /// Bits per channel of the composite [default: 16 for PNG; JPEG is always 8].
+    #[arg(long, value_name = "8|16")]
+    pub depth: Option<Depth>,
     /// Treat folded maps and badly conditioned systems as errors, not warnings.
     #[arg(long)]
     pub strict: bool,
@@ -128,8 +132,9 @@ pub struct AlignArgs {
     pub composite: Option<PathBuf>,
 }
 
-/// Align and average in one streamed pass. Writes the composite (PNG 8/16-bit
-/// or JPEG by extension), its mean landmarks beside it, and report.csv.
+/// Align and average in one streamed pass. Writes the composite (PNG, 16-bit
+/// unless --depth 8, or JPEG, by extension), its mean landmarks beside it,
+/// and report.csv.
 #[derive(Args, Debug)]
 pub struct RunArgs {
     #[command(flatten)]
@@ -194,6 +199,7 @@ fn job(
         },
         jpeg_quality: a.quality,
         composite,
+        composite_depth: a.depth,
         background: a.background,
         load: LoadOptions {
             max_pixels: a.max_pixels,
@@ -211,6 +217,9 @@ fn job(
 }
 
 fn finish(j: &Job) -> Result<Outcome> {
+    // The pipeline reports bad options and outputs over inputs as
+    // `Invalid`; faults of the data (no readable face for a mean template,
+    // say) come as other variants, or as report rows, and exit 1 or 3.
     let s = pipeline::run(j).map_err(|e| match e {
         facenorm::Error::Invalid(m) => usage(m),
         e => e.into(),

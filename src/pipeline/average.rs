@@ -1,9 +1,11 @@
 //! Averaging a folder of already aligned images (`facenorm composite`).
 
-use crate::composite::{Background, Pool};
+use crate::composite::{Accumulator, Background, Pool};
 use crate::error::{Error, Result};
-use crate::pipeline::{image_io, progress};
+use crate::landmarks::{self, Face, Format, ReadOptions};
+use crate::pipeline::{image_io, output_stem, progress, write_mean_landmarks};
 use rayon::prelude::*;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// The aligned images under `dir` (PNG, TIFF, WebP, which can carry
@@ -38,18 +40,106 @@ pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Averages `images` (same size; alpha = coverage) into `out`. Returns the
-/// number averaged and the images that could not be used, with why.
+/// Bits per channel of a composite image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Depth {
+    /// 8 bits (rounded from the exact 16-bit mean); what JPEG holds.
+    Eight,
+    /// 16 bits (PNG, TIFF).
+    Sixteen,
+}
+
+impl std::str::FromStr for Depth {
+    type Err = String;
+
+    /// `8` or `16`.
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s.trim() {
+            "8" => Ok(Depth::Eight),
+            "16" => Ok(Depth::Sixteen),
+            other => Err(format!("bit depth is 8 or 16, not '{other}'")),
+        }
+    }
+}
+
+/// Whether a file of this extension can hold 16 bits per channel.
+fn holds_16_bits(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    matches!(ext.as_deref(), Some("png" | "tif" | "tiff"))
+}
+
+/// The depth of a composite saved to `path`: `asked`, or by default 16 bits
+/// where the format holds them (PNG, TIFF) and 8 elsewhere (JPEG). Fails
+/// with [`Error::Invalid`] when 16 bits are asked of a format that cannot
+/// hold them, before any work is done.
+pub fn composite_depth(path: &Path, asked: Option<Depth>) -> Result<Depth> {
+    match (asked, holds_16_bits(path)) {
+        (Some(Depth::Sixteen), false) => Err(Error::Invalid(format!(
+            "{}: this format holds 8 bits per channel; --depth 16 needs a .png or .tif composite",
+            path.display()
+        ))),
+        (Some(d), _) => Ok(d),
+        (None, true) => Ok(Depth::Sixteen),
+        (None, false) => Ok(Depth::Eight),
+    }
+}
+
+/// Finishes `acc` at `depth` on `background` and saves it to `path` (by
+/// extension; `jpeg_quality` for JPEG). `run`, `align --composite` and
+/// `composite` all save through here.
+pub fn save_composite(
+    path: &Path,
+    acc: &Accumulator,
+    background: Background,
+    depth: Depth,
+    jpeg_quality: u8,
+) -> Result<()> {
+    let img = match depth {
+        Depth::Eight => acc.finish_8bit(background),
+        Depth::Sixteen => acc.finish(background),
+    };
+    image_io::save(path, &img, jpeg_quality)
+}
+
+/// What [`average`] did.
+#[derive(Debug)]
+pub struct Averaged {
+    /// The images that went into the composite, in input order.
+    pub averaged: Vec<PathBuf>,
+    /// The images that could not be used, with why.
+    pub failed: Vec<(PathBuf, Error)>,
+}
+
+/// Averages `images` (same size; alpha = coverage) into `out`, at `depth`
+/// (see [`composite_depth`]). When no image can be used, nothing is
+/// written and [`Averaged::averaged`] is empty.
 pub fn average(
     images: &[PathBuf],
     out: &Path,
     background: Background,
+    depth: Option<Depth>,
     show_progress: bool,
-) -> Result<(usize, Vec<(PathBuf, Error)>)> {
-    let first = images
-        .first()
-        .ok_or_else(|| Error::Invalid("no aligned images to average".into()))?;
-    let (w, h) = image::image_dimensions(first).map_err(|e| Error::image(first, e.to_string()))?;
+) -> Result<Averaged> {
+    let depth = composite_depth(out, depth)?;
+    if images.is_empty() {
+        return Err(Error::Invalid("no aligned images to average".into()));
+    }
+    // The canvas is that of the first readable image: one broken file
+    // fails alone, as anywhere else in the set.
+    let dims = |p: &PathBuf| image::image_dimensions(p).map_err(|e| Error::image(p, e.to_string()));
+    let Some((w, h)) = images.iter().find_map(|p| dims(p).ok()) else {
+        let failed = images
+            .iter()
+            .filter_map(|p| dims(p).err().map(|e| (p.clone(), e)))
+            .collect();
+        return Ok(Averaged {
+            averaged: Vec::new(),
+            failed,
+        });
+    };
     let pool = Pool::new(w, h, 3);
     let pb = progress::bar(images.len() as u64, show_progress, "averaging");
     let failures: Vec<(PathBuf, Error)> = images
@@ -72,8 +162,71 @@ pub fn average(
         })
         .collect();
     pb.finish_and_clear();
-    let total = pool.total()?;
-    let acc = total.ok_or_else(|| Error::Invalid("no image could be averaged".into()))?;
-    image_io::save(out, &acc.finish(background), 92)?;
-    Ok((images.len() - failures.len(), failures))
+    let bad: HashSet<&PathBuf> = failures.iter().map(|(p, _)| p).collect();
+    let averaged: Vec<PathBuf> = images
+        .iter()
+        .filter(|p| !bad.contains(p))
+        .cloned()
+        .collect();
+    if let Some(acc) = pool.total()? {
+        save_composite(out, &acc, background, depth, 92)?;
+    }
+    Ok(Averaged {
+        averaged,
+        failed: failures,
+    })
+}
+
+/// What became of a composite's landmark file (see [`mean_landmarks`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum MeanLandmarks {
+    /// The mean landmarks were written to this file.
+    Written(PathBuf),
+    /// The folder has no `landmarks.csv`: nothing to average.
+    NoFile,
+    /// These averaged images have no row in `landmarks.csv`. Nothing was
+    /// written: the mean of only some of the faces is not the composite's.
+    Unmatched(Vec<PathBuf>),
+}
+
+/// Writes the mean landmarks of the `averaged` images (found under `dir`)
+/// beside `composite`, as `run` does (`composite.csv` for `composite.png`),
+/// from `dir/landmarks.csv`, which `align` writes beside its aligned
+/// images. Rows are matched to images by name, the way `align` names its
+/// outputs: the row's image name and the image's path under `dir`, both
+/// without extension (`id1/0001.jpg` ↔ `id1/0001.png`). Rows of images
+/// that are not averaged are ignored.
+pub fn mean_landmarks(dir: &Path, averaged: &[PathBuf], composite: &Path) -> Result<MeanLandmarks> {
+    let file = dir.join("landmarks.csv");
+    if !file.is_file() {
+        return Ok(MeanLandmarks::NoFile);
+    }
+    let read = ReadOptions {
+        images_dir: None,
+        check_images: false,
+    };
+    let set = landmarks::read_path(&file, &read)?;
+    let by_stem: HashMap<PathBuf, &Face> = set
+        .faces
+        .iter()
+        .map(|f| (output_stem(&f.name), f))
+        .collect();
+    let mut faces = Vec::with_capacity(averaged.len());
+    let mut unmatched = Vec::new();
+    for p in averaged {
+        let rel = p.strip_prefix(dir).unwrap_or(p);
+        match by_stem.get(&output_stem(&rel.to_string_lossy())) {
+            Some(f) => faces.push((*f).clone()),
+            None => unmatched.push(p.clone()),
+        }
+    }
+    if !unmatched.is_empty() {
+        return Ok(MeanLandmarks::Unmatched(unmatched));
+    }
+    Ok(
+        match write_mean_landmarks(composite, &faces, Format::CsvWide)? {
+            Some(p) => MeanLandmarks::Written(p),
+            None => MeanLandmarks::NoFile,
+        },
+    )
 }

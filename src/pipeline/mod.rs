@@ -90,6 +90,9 @@ pub struct Job {
     pub jpeg_quality: u8,
     /// Composite output path, if a composite is wanted.
     pub composite: Option<PathBuf>,
+    /// Bits per channel of the composite; `None`: 16 for PNG, 8 for JPEG
+    /// (see [`average::composite_depth`]).
+    pub composite_depth: Option<average::Depth>,
     /// Colour of pixels that nothing covers.
     pub background: Background,
     /// Decoding options.
@@ -129,6 +132,7 @@ impl Job {
             warp: WarpOptions::default(),
             merge_distance: 0.5,
             composite: Some(out.join("composite.png")),
+            composite_depth: None,
             out,
             write_aligned: false,
             aligned_format: AlignedFormat::Png,
@@ -155,8 +159,9 @@ pub struct Summary {
     pub outliers: usize,
     /// The report's rows, in input order.
     pub rows: Vec<Row>,
-    /// The template used, on the output canvas.
-    pub template: Template,
+    /// The template used, on the output canvas; `None` when none could be
+    /// built (`--template mean` with no usable face: every row is an error).
+    pub template: Option<Template>,
     /// Files written.
     pub written: Vec<PathBuf>,
     /// Notes from reading (rows skipped on purpose, duplicates).
@@ -224,8 +229,13 @@ pub fn resolve_template(
             .ok_or_else(|| Error::Invalid(format!("no built-in template '{name}'")))?,
         TemplateSpec::File(path) => return Template::from_file(path, size),
         TemplateSpec::Mean => {
+            // No face to average is a fault of the data, not of the command
+            // line: a data-error variant, so the command exits 1, not 2.
             let n = faces.first().map(|f| f.shape.len()).ok_or_else(|| {
-                Error::Invalid("--template mean needs at least one readable face".into())
+                Error::Degenerate(
+                    "--template mean needs at least one readable face, and none could be read"
+                        .into(),
+                )
             })?;
             // A face whose points all coincide has no shape to average;
             // leave it to its own error instead of failing the whole run.
@@ -235,6 +245,12 @@ pub fn resolve_template(
                 .filter(|f| template::procrustes::normalise(&f.shape).is_ok())
                 .map(|f| f.shape.clone())
                 .collect();
+            if shapes.is_empty() {
+                return Err(Error::Degenerate(format!(
+                    "--template mean needs at least one face whose points do not all coincide; none of the {} read has one",
+                    faces.len()
+                )));
+            }
             // The inputs' frame: the first image's size (all faces of a set
             // normally share it), else the landmarks' bounding box.
             let (w, h) = faces
@@ -316,6 +332,9 @@ struct Done {
     message: String,
     align_rms_px: Option<f64>,
     all_rms_px: Option<f64>,
+    /// Mean alpha of the aligned image (absent in older checkpoints).
+    #[serde(default)]
+    coverage: Option<f64>,
     /// Carried landmarks as f64 bit patterns (exact through JSON).
     carried: Option<Vec<[u64; 2]>>,
 }
@@ -332,6 +351,7 @@ impl Done {
             message: self.message.clone(),
             align_rms_px: self.align_rms_px,
             all_rms_px: self.all_rms_px,
+            coverage: self.coverage,
         }
     }
     fn carried(&self) -> Option<Shape> {
@@ -350,6 +370,7 @@ impl Done {
             message,
             align_rms_px: None,
             all_rms_px: None,
+            coverage: None,
             carried: None,
         }
     }
@@ -478,9 +499,22 @@ pub fn run(job: &Job) -> Result<Summary> {
     };
     let mut set = landmarks::read_path(&job.landmarks, &read)?;
     set.faces.sort_by(|a, b| a.name.cmp(&b.name));
-    let template = resolve_template(&job.template, job.size, &set.faces)?;
-    let selection = template.selection(&job.points)?;
     check_outputs(job, &set.faces)?;
+    // Refused before any face is aligned: 16 bits asked of a JPEG.
+    let depth = match &job.composite {
+        Some(c) => Some(average::composite_depth(c, job.composite_depth)?),
+        None => None,
+    };
+    let template = match resolve_template(&job.template, job.size, &set.faces) {
+        Ok(t) => t,
+        // A mean of no usable face is a data failure: every face is
+        // reported, as when each of them fails on its own.
+        Err(e) if job.template == TemplateSpec::Mean && !matches!(e, Error::Invalid(_)) => {
+            return without_template(job, set, &e);
+        }
+        Err(e) => return Err(e),
+    };
+    let selection = template.selection(&job.points)?;
     let cfg = AlignConfig {
         model: on_canvas(&job.model, template.width as f64, template.height as f64),
         selection,
@@ -584,6 +618,7 @@ pub fn run(job: &Job) -> Result<Summary> {
                 message: notes.join("; "),
                 align_rms_px: Some(al.align_rms),
                 all_rms_px: Some(al.all_rms),
+                coverage: None,
                 carried: None,
                 name: face.name.clone(),
             });
@@ -593,6 +628,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             Direction::Forward => warp::warp_forward(&img, &al.map, w, h, &job.warp)?,
         };
         drop(img);
+        let coverage = report::coverage(&out);
         if job.write_aligned {
             let path = aligned_dir
                 .join(output_stem(&face.name))
@@ -613,6 +649,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             message: notes.join("; "),
             align_rms_px: Some(al.align_rms),
             all_rms_px: Some(al.all_rms),
+            coverage: Some(coverage),
             carried: Some(
                 al.carried
                     .points
@@ -683,26 +720,7 @@ pub fn run(job: &Job) -> Result<Summary> {
 
     // Report: reading failures first, then every face in name order.
     done.sort_by(|a, b| a.name.cmp(&b.name));
-    let mut rows: Vec<Row> = Vec::with_capacity(done.len() + set.skipped.len());
-    for s in &set.skipped {
-        // An entry with no name (a repeated header line) is named by its
-        // place in the file.
-        let place = match &s.error {
-            Error::Parse { at, .. } => at.to_string(),
-            _ => String::new(),
-        };
-        rows.push(Row {
-            image: s
-                .name
-                .clone()
-                .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
-                .unwrap_or(place),
-            status: Status::Error,
-            message: s.error.to_string().trim_end().to_string(),
-            align_rms_px: None,
-            all_rms_px: None,
-        });
-    }
+    let mut rows = skipped_rows(&set);
     let by_name: std::collections::HashMap<&str, &Face> =
         set.faces.iter().map(|f| (f.name.as_str(), f)).collect();
     let mut carried_faces = Vec::new();
@@ -730,10 +748,9 @@ pub fn run(job: &Job) -> Result<Summary> {
         landmarks::write_faces(&p, &carried_faces, Format::CsvWide)?;
         written.push(p);
     }
-    if let Some(cpath) = &job.composite {
+    if let (Some(cpath), Some(depth)) = (&job.composite, depth) {
         if let Some(acc) = &master {
-            let img = acc.finish(job.background);
-            image_io::save(cpath, &img, job.jpeg_quality)?;
+            average::save_composite(cpath, acc, job.background, depth, job.jpeg_quality)?;
             written.push(cpath.clone());
             if let Some(p) = write_mean_landmarks(cpath, &carried_faces, input_format(job, &set))? {
                 written.push(p);
@@ -748,9 +765,59 @@ pub fn run(job: &Job) -> Result<Summary> {
         failed,
         outliers,
         rows,
-        template,
+        template: Some(template),
         written,
         notes: set.notes,
+    })
+}
+
+/// The report rows of the entries skipped while reading.
+fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
+    set.skipped
+        .iter()
+        .map(|s| {
+            // An entry with no name (a repeated header line) is named by
+            // its place in the file.
+            let place = match &s.error {
+                Error::Parse { at, .. } => at.to_string(),
+                _ => String::new(),
+            };
+            Row {
+                image: s
+                    .name
+                    .clone()
+                    .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
+                    .unwrap_or(place),
+                status: Status::Error,
+                message: s.error.to_string().trim_end().to_string(),
+                align_rms_px: None,
+                all_rms_px: None,
+                coverage: None,
+            }
+        })
+        .collect()
+}
+
+/// The end of a run whose template could not be built (`why`): every face
+/// read is an error too, the report is written, and nothing else is.
+fn without_template(job: &Job, set: LandmarkSet, why: &Error) -> Result<Summary> {
+    let mut rows = skipped_rows(&set);
+    for f in &set.faces {
+        rows.push(Done::failed(&f.name, Status::Error, describe(f, why)).row());
+    }
+    let report_path = job.out.join("report.csv");
+    report::write(&report_path, &rows)?;
+    // When nothing was read at all, no row carries the reason.
+    let mut notes = set.notes;
+    notes.push(format!("no template could be built: {why}"));
+    Ok(Summary {
+        ok: 0,
+        failed: rows.len(),
+        outliers: 0,
+        rows,
+        template: None,
+        written: vec![report_path],
+        notes,
     })
 }
 
@@ -847,7 +914,7 @@ pub(crate) fn check_jpeg(path: &Path) -> Result<()> {
 
 /// Writes the mean of the aligned landmarks beside the composite, in the
 /// inputs' format (`composite.tem`, `.pts` or `.csv`).
-fn write_mean_landmarks(
+pub(crate) fn write_mean_landmarks(
     composite: &Path,
     faces: &[Face],
     format: Format,
@@ -878,8 +945,11 @@ fn write_mean_landmarks(
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
+    // The image is the composite itself, so the CSV's image column names
+    // it relative to the CSV (an image relative to the working folder
+    // would be written as an absolute path).
     let face = Face {
-        image: Some(PathBuf::from(&name)),
+        image: Some(composite.to_path_buf()),
         name,
         shape,
         lines: first.lines.clone(),
