@@ -256,7 +256,7 @@ fn run_on_shipped_data_and_exit_codes() {
         }
     }
     std::fs::remove_file(broken.join("copy03.png")).unwrap();
-    std::fs::write(broken.join("lm.csv"), text).unwrap();
+    std::fs::write(broken.join("lm.csv"), &text).unwrap();
     let out2 = tmp.path().join("out2");
     let o = bin()
         .args(["--quiet", "run", "--landmarks"])
@@ -280,6 +280,24 @@ fn run_on_shipped_data_and_exit_codes() {
             .lines()
             .any(|l| l.contains("copy03") && l.contains(",error,")),
         "{report}"
+    );
+
+    // Landmarks with a header and no face: nothing could be done, exit 1.
+    let header = text.lines().next().unwrap().to_string() + "\n";
+    std::fs::write(broken.join("empty.csv"), header).unwrap();
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(broken.join("empty.csv"))
+        .arg("--template")
+        .arg(data.join("template.csv"))
+        .args(["--size", "64x64", "--out"])
+        .arg(tmp.path().join("out-empty"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no face"),
+        "{o:?}"
     );
 
     // --out over an input is refused with exit 2.

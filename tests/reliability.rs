@@ -1416,11 +1416,17 @@ fn broken_corpus_never_panics_and_each_file_is_reported() {
         let name = format!("lm{i:02}.csv");
         if out.join("report.csv").is_file() {
             let rows = report(&out);
-            assert!(
-                r.code == 0 || rows.iter().any(|x| x.status == "error"),
-                "{name}: exit {} with no error row {rows:#?}",
-                r.code
-            );
+            // Exit 0 needs faces; a file that holds none exits 1 and says so.
+            if rows.is_empty() {
+                assert_eq!(r.code, 1, "{name}: no face, {r}");
+                assert!(r.stderr.contains("no face"), "{name}: {r}");
+            } else {
+                assert!(
+                    r.code == 0 || rows.iter().any(|x| x.status == "error"),
+                    "{name}: exit {} with no error row {rows:#?}",
+                    r.code
+                );
+            }
             assert!(
                 rows.iter()
                     .filter(|x| x.status == "error")

@@ -245,6 +245,11 @@ fn finish(j: &Job) -> Result<Outcome> {
     } else {
         println!("{} aligned, {} failed", s.ok, s.failed);
     }
+    if s.rows.is_empty() {
+        // Nothing to align is a failure, not a success with no output.
+        eprintln!("error: the landmarks hold no face to align");
+        return Ok(Outcome::Failed);
+    }
     Ok(if s.failed == 0 {
         Outcome::Ok
     } else if s.ok > 0 {

@@ -309,10 +309,11 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     };
     let set = landmarks::read_path(&job.landmarks, &read)?;
     if set.faces.is_empty() {
-        return Err(Error::Invalid(format!(
-            "{}: no readable faces",
-            job.landmarks.display()
-        )));
+        // A data failure (exit 1), not a usage error.
+        return Err(Error::parse(
+            crate::Location::file(&job.landmarks),
+            "no readable faces",
+        ));
     }
     let template = pipeline::resolve_template(&job.template, job.size, &set.faces)?;
     let mut early_notes = Vec::new();
