@@ -4,13 +4,14 @@
 # for the memory target of issue #5 (< 300 MB; < 10% growth at 4×).
 #
 #   bench/memory.sh [MODE]      MODE: similarity (default) or tps
+#   FACENORM_BIN=path/to/facenorm bench/memory.sh   (another build)
 #
 # Needs GNU time (/usr/bin/time) and a release build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mode=${1:-similarity}
 faces=${FACENORM_FACES:-../shared/data/faces/frl_london_neutral}
-bin=./target/release/facenorm
+bin=${FACENORM_BIN:-./target/release/facenorm}
 [[ -x $bin ]] || cargo build --release
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

@@ -55,6 +55,10 @@ pub struct Accumulator {
     narrow: Vec<u32>,
     /// Images summed in `narrow`.
     narrow_count: u32,
+    /// Whether `sums` and `cov` may hold anything: until then their pages
+    /// are never touched (a zeroed allocation costs no memory), which keeps
+    /// an accumulator of 8-bit images at one narrow canvas of sums.
+    wide_used: bool,
     count: usize,
 }
 
@@ -131,10 +135,14 @@ impl Pool {
         Ok(())
     }
 
-    /// The merged total of everything added; `None` when nothing was.
+    /// The merged total of everything added, [settled](Accumulator::settle);
+    /// `None` when nothing was.
     pub fn total(&self) -> Result<Option<Accumulator>> {
         let mut t = None;
         self.drain_into(&mut t)?;
+        if let Some(a) = &mut t {
+            a.settle();
+        }
         Ok(t)
     }
 }
@@ -172,6 +180,7 @@ impl Accumulator {
             cov: vec![0; n],
             narrow: Vec::new(),
             narrow_count: 0,
+            wide_used: false,
             count: 0,
         })
     }
@@ -240,6 +249,7 @@ impl Accumulator {
     /// `scale` puts values on the 16-bit scale.
     fn add_raw<T: Copy + Into<u64> + Sync, const C: usize>(&mut self, data: &[T], scale: u64) {
         let w = self.width as usize;
+        self.wide_used = true;
         match self.channels {
             1 => add_rows::<T, C, 1>(&mut self.sums, &mut self.cov, data, w, scale),
             _ => add_rows::<T, C, 3>(&mut self.sums, &mut self.cov, data, w, scale),
@@ -270,24 +280,18 @@ impl Accumulator {
             return;
         }
         let (nc, w) = (self.channels, self.width as usize);
-        self.sums
-            .par_chunks_mut(w * nc)
-            .zip(self.cov.par_chunks_mut(w))
-            .zip(self.narrow.par_chunks_mut(w * (nc + 1)))
-            .for_each(|((s, c), n)| {
-                for ((sp, cp), np) in s
-                    .chunks_exact_mut(nc)
-                    .zip(c)
-                    .zip(n.chunks_exact_mut(nc + 1))
-                {
-                    for (sv, nv) in sp.iter_mut().zip(np.iter()) {
-                        *sv += 257 * 257 * *nv as u64;
-                    }
-                    *cp += 257 * np[nc] as u64;
-                    np.fill(0);
-                }
-            });
+        fold_narrow(&self.narrow, nc, w, &mut self.sums, &mut self.cov);
+        self.wide_used = true;
+        self.narrow.fill(0);
         self.narrow_count = 0;
+    }
+
+    /// Folds the pending 8-bit sums into the exact wide ones and frees
+    /// their buffer, so that [`finish`](Self::finish) and the other readers
+    /// need no copy. Call it once no more images will be added.
+    pub fn settle(&mut self) {
+        self.fold();
+        self.narrow = Vec::new();
     }
 
     /// `self` with every narrow sum folded in (a copy only when some are
@@ -305,23 +309,43 @@ impl Accumulator {
     /// Adds the sums of `other` (same canvas and channels) into `self`, so
     /// that workers can each fill one accumulator. Fails with
     /// [`Error::Invalid`] when the canvases or channels differ.
-    pub fn merge(&mut self, mut other: Accumulator) -> Result<()> {
+    pub fn merge(&mut self, other: Accumulator) -> Result<()> {
         if (other.width, other.height, other.channels) != (self.width, self.height, self.channels) {
             return Err(Error::Invalid(format!(
                 "cannot merge a {}×{}×{} composite into a {}×{}×{} one",
                 other.width, other.height, other.channels, self.width, self.height, self.channels
             )));
         }
-        self.fold();
-        other.fold();
-        self.sums
-            .par_iter_mut()
-            .zip(other.sums.par_iter())
-            .for_each(|(a, b)| *a += b);
-        self.cov
-            .par_iter_mut()
-            .zip(other.cov.par_iter())
-            .for_each(|(a, b)| *a += b);
+        if other.wide_used {
+            self.wide_used = true;
+            self.sums
+                .par_iter_mut()
+                .zip(other.sums.par_iter())
+                .for_each(|(a, b)| *a += b);
+            self.cov
+                .par_iter_mut()
+                .zip(other.cov.par_iter())
+                .for_each(|(a, b)| *a += b);
+        }
+        // Narrow sums stay narrow while they fit, so that a total of 8-bit
+        // images holds one narrow canvas, not a wide one.
+        if other.narrow_count > 0 {
+            if self.narrow_count + other.narrow_count <= NARROW_MAX {
+                if self.narrow.is_empty() {
+                    self.narrow = other.narrow;
+                } else {
+                    self.narrow
+                        .par_iter_mut()
+                        .zip(other.narrow.par_iter())
+                        .for_each(|(a, b)| *a += b);
+                }
+                self.narrow_count += other.narrow_count;
+            } else {
+                let (nc, w) = (self.channels, self.width as usize);
+                fold_narrow(&other.narrow, nc, w, &mut self.sums, &mut self.cov);
+                self.wide_used = true;
+            }
+        }
         self.count += other.count;
         Ok(())
     }
@@ -329,26 +353,50 @@ impl Accumulator {
     /// Writes the exact sums (for checkpoints that `--resume` reads back):
     /// a magic tag, the canvas, the count, then every sum as little-endian u64.
     pub fn write_to(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
-        let this = self.folded();
-        let this = this.as_ref();
         w.write_all(ACC_MAGIC)?;
         for v in [
-            this.width as u64,
-            this.height as u64,
-            this.channels as u64,
-            this.count as u64,
+            self.width as u64,
+            self.height as u64,
+            self.channels as u64,
+            self.count as u64,
         ] {
             w.write_all(&v.to_le_bytes())?;
         }
+        // The folded sums, computed as they are written (no copy).
+        let (nc, l) = (self.channels, self.channels + 1);
+        let pending = self.narrow_count > 0;
+        let sum = |i: usize| {
+            let n = if pending {
+                self.narrow[i / nc * l + i % nc] as u64
+            } else {
+                0
+            };
+            self.sums[i] + 257 * 257 * n
+        };
+        let cov = |p: usize| {
+            let n = if pending {
+                self.narrow[p * l + nc] as u64
+            } else {
+                0
+            };
+            self.cov[p] + 257 * n
+        };
         let mut buf = Vec::with_capacity(8 * 4096);
-        for chunk in this.sums.chunks(4096).chain(this.cov.chunks(4096)) {
-            buf.clear();
-            for v in chunk {
-                buf.extend_from_slice(&v.to_le_bytes());
+        let mut put = |v: u64, buf: &mut Vec<u8>| -> std::io::Result<()> {
+            buf.extend_from_slice(&v.to_le_bytes());
+            if buf.len() >= 8 * 4096 {
+                w.write_all(buf)?;
+                buf.clear();
             }
-            w.write_all(&buf)?;
+            Ok(())
+        };
+        for i in 0..self.sums.len() {
+            put(sum(i), &mut buf)?;
         }
-        Ok(())
+        for p in 0..self.cov.len() {
+            put(cov(p), &mut buf)?;
+        }
+        w.write_all(&buf)
     }
 
     /// Reads sums written by [`Accumulator::write_to`].
@@ -370,6 +418,7 @@ impl Accumulator {
         }
         let mut acc = Accumulator::new(w as u32, h as u32, c as usize)?;
         acc.count = count as usize;
+        acc.wide_used = true;
         let mut buf = vec![0u8; 8 * 4096];
         for dst in [&mut acc.sums, &mut acc.cov] {
             for chunk in dst.chunks_mut(4096) {
@@ -519,10 +568,31 @@ fn to_8bit(v: u16) -> u8 {
     ((v as u32 + 128) / 257) as u8
 }
 
+/// Adds narrow sums (`nc + 1` lanes per pixel, 8-bit scale) into wide
+/// ones exactly: each value lane times 257², the coverage lane times 257.
+fn fold_narrow(narrow: &[u32], nc: usize, w: usize, sums: &mut [u64], cov: &mut [u64]) {
+    sums.par_chunks_mut(w * nc)
+        .zip(cov.par_chunks_mut(w))
+        .zip(narrow.par_chunks(w * (nc + 1)))
+        .for_each(|((s, c), n)| {
+            for ((sp, cp), np) in s.chunks_exact_mut(nc).zip(c).zip(n.chunks_exact(nc + 1)) {
+                for (sv, nv) in sp.iter_mut().zip(np) {
+                    *sv += 257 * 257 * *nv as u64;
+                }
+                *cp += 257 * np[nc] as u64;
+            }
+        });
+}
+
 /// Adds rows of an 8-bit `C`-channel image into narrow sums of `L = NC + 1`
-/// lanes per pixel, in parallel. No branch on alpha: adding a zero product
-/// is cheaper than testing for it, and the fixed lane count lets the loop
-/// vectorise.
+/// lanes per pixel. No branch on alpha: adding a zero product is cheaper
+/// than testing for it, and the fixed lane count lets the loop vectorise.
+///
+/// Sequential on purpose: workers add while holding an accumulator taken
+/// from a [`Pool`], and a parallel loop here would let a worker steal
+/// another image's task, find the pool empty and make one more accumulator
+/// (measured: +20% peak memory over 408 faces). Images run in parallel
+/// across workers instead.
 fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
     narrow: &mut [u32],
     data: &[u8],
@@ -531,8 +601,8 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
     let has_alpha = C == 2 || C == 4;
     let colour = C >= 3;
     narrow
-        .par_chunks_mut(w * L)
-        .zip(data.par_chunks(w * C))
+        .chunks_mut(w * L)
+        .zip(data.chunks(w * C))
         .for_each(|(s, d)| {
             #[cfg(target_arch = "x86_64")]
             if C == 4 && L == 4 && std::arch::is_x86_feature_detected!("avx2") {
@@ -595,7 +665,8 @@ mod avx2 {
     }
 }
 
-/// Adds rows of a `C`-channel image into `NC`-channel sums, in parallel.
+/// Adds rows of a `C`-channel image into `NC`-channel sums (sequential, as
+/// [`add_rows_narrow`] is).
 fn add_rows<T: Copy + Into<u64> + Sync, const C: usize, const NC: usize>(
     sums: &mut [u64],
     cov: &mut [u64],
@@ -605,9 +676,9 @@ fn add_rows<T: Copy + Into<u64> + Sync, const C: usize, const NC: usize>(
 ) {
     let has_alpha = C == 2 || C == 4;
     let colour = C >= 3;
-    sums.par_chunks_mut(w * NC)
-        .zip(cov.par_chunks_mut(w))
-        .zip(data.par_chunks(w * C))
+    sums.chunks_mut(w * NC)
+        .zip(cov.chunks_mut(w))
+        .zip(data.chunks(w * C))
         .for_each(|((s, c), d)| {
             for ((sp, cp), px) in s
                 .chunks_exact_mut(NC)
@@ -835,6 +906,30 @@ mod tests {
                 .get_pixel(0, 0)
                 .0,
             [65535; 3]
+        );
+        // Two totals whose narrow sums together would overflow are merged
+        // through the wide sums, exactly; a checkpoint of pending narrow
+        // sums reads back equal.
+        let grey = rgba8(1, 1, |_, _| [100, 150, 200, 128]);
+        let (mut d, mut e) = (
+            Accumulator::new(1, 1, 3).unwrap(),
+            Accumulator::new(1, 1, 3).unwrap(),
+        );
+        for _ in 0..40_000 {
+            d.add(&grey).unwrap();
+            e.add(&grey).unwrap();
+        }
+        let mut bytes = Vec::new();
+        e.write_to(&mut bytes).unwrap();
+        assert_eq!(Accumulator::read_from(&mut bytes.as_slice()).unwrap(), e);
+        d.merge(e).unwrap();
+        assert_eq!(d.count(), 80_000);
+        assert_eq!(d.coverage_sum(), vec![80_000 * 128 * 257]);
+        assert_eq!(
+            d.folded().sums,
+            [100u64, 150, 200]
+                .map(|v| 80_000 * v * 257 * 128 * 257)
+                .to_vec()
         );
     }
 }

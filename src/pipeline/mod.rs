@@ -716,6 +716,9 @@ pub fn run(job: &Job) -> Result<Summary> {
         }
     }
     pool.drain_into(&mut master)?;
+    if let Some(m) = &mut master {
+        m.settle();
+    }
     pb.finish_and_clear();
 
     // Report: reading failures first, then every face in name order.
