@@ -267,12 +267,7 @@ fn run_on_shipped_data_and_exit_codes() {
         .arg(&out2)
         .output()
         .unwrap();
-    assert_eq!(
-        o.status.code(),
-        Some(3),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 3);
     assert!(String::from_utf8_lossy(&o.stdout).contains("7 aligned, 1 failed"));
     let report = std::fs::read_to_string(out2.join("report.csv")).unwrap();
     assert!(
@@ -312,12 +307,7 @@ fn run_on_shipped_data_and_exit_codes() {
         .arg(broken.join("copy00.png"))
         .output()
         .unwrap();
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 2);
 }
 
 fn synthetic() -> std::path::PathBuf {
@@ -372,12 +362,7 @@ fn composite_writes_the_mean_landmarks_of_what_it_averaged() {
         .arg(&comp)
         .output()
         .unwrap();
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 0);
     assert!(String::from_utf8_lossy(&o.stdout).contains("7 averaged, 0 failed"));
     let mean = wide_rows(&tmp.path().join("comp.csv"));
     assert_eq!(mean.len(), 1);
@@ -420,12 +405,7 @@ fn composite_writes_the_mean_landmarks_of_what_it_averaged() {
         .arg(dir.join("landmarks.png"))
         .output()
         .unwrap();
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 2);
     assert_eq!(wide_rows(&dir.join("landmarks.csv")).len(), 8);
 }
 
@@ -446,24 +426,14 @@ fn composite_exit_codes_and_closing_line() {
     };
     std::fs::write(dir.join("copy00.png"), "not a picture").unwrap();
     let o = comp("c1.png");
-    assert_eq!(
-        o.status.code(),
-        Some(3),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 3);
     assert!(String::from_utf8_lossy(&o.stdout).contains("7 averaged, 1 failed"));
     assert!(tmp.path().join("c1.png").is_file());
     for i in 1..8 {
         std::fs::write(dir.join(format!("copy{i:02}.png")), "not a picture").unwrap();
     }
     let o = comp("c2.png");
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 1);
     assert!(String::from_utf8_lossy(&o.stdout).contains("0 averaged, 8 failed"));
     assert!(String::from_utf8_lossy(&o.stderr).contains("copy07.png"));
     assert!(!tmp.path().join("c2.png").exists());
@@ -538,12 +508,7 @@ fn depth_8_writes_an_8_bit_png_composite() {
             tmp.path().join("j.jpg").to_str().unwrap(),
         ],
     );
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--depth 16"));
 }
 
@@ -584,10 +549,5 @@ fn mean_template_with_every_image_missing_exits_1_with_a_report() {
         .arg(&out)
         .output()
         .unwrap();
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::assert_exit(&o, 2);
 }

@@ -238,20 +238,10 @@ fn cli_compare_runs_and_rejects_bad_modes() {
     assert_eq!(rows[0][0], "similarity");
     assert!(!err.contains("not ranked"), "{err}");
     let bad = base("tps,spline");
-    assert_eq!(
-        bad.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&bad.stderr)
-    );
+    common::assert_exit(&bad, 2);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown family 'spline'"));
     let ok = base("affine,piecewise-affine");
-    assert_eq!(
-        ok.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    common::assert_exit(&ok, 0);
     let stdout = String::from_utf8_lossy(&ok.stdout);
     assert!(
         stdout.contains("piecewise-affine") && stdout.contains("held-out"),

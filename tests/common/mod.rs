@@ -44,3 +44,14 @@ macro_rules! require {
         }
     };
 }
+
+/// Asserts the exit status of a finished command, showing its stderr when
+/// it differs.
+pub fn assert_exit(o: &std::process::Output, code: i32) {
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
