@@ -302,4 +302,22 @@ fn convert_command_prints_the_readers_notes_once() {
     );
     assert_eq!(err.matches("appears again").count(), 1, "{err}");
     assert!(err.contains("2 faces written, 1 skipped"), "{err}");
+    // Every row success 0: the error says why nothing was written.
+    std::fs::write(
+        &csv,
+        "frame, success, input, x_0, x_1, y_0, y_1\n2, 0, b.jpg, 0, 0, 0, 0\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
+        .arg("convert")
+        .arg(&csv)
+        .arg(tmp.path().join("none.csv"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("no faces to write") && err.contains("success is 0"),
+        "{err}"
+    );
 }

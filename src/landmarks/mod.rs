@@ -306,15 +306,18 @@ pub fn convert(input: &Path, output: &Path, layout: Option<CsvLayout>) -> Result
         ..Default::default()
     };
     if set.faces.is_empty() {
+        // Say why: the first bad row, else the first row dropped on purpose
+        // (an OpenFace `success` 0, say).
         let why = summary
             .skipped
             .first()
             .map(|s| format!(" (first skipped: {})", s.error))
+            .or_else(|| summary.notes.first().map(|n| format!(" ({n})")))
             .unwrap_or_default();
-        return Err(Error::Invalid(format!(
-            "{}: no faces to write{why}",
-            input.display()
-        )));
+        return Err(Error::parse(
+            crate::Location::file(input),
+            format!("no faces to write{why}"),
+        ));
     }
     let one_file = format.csv_layout().is_some() || set.faces.len() == 1;
     if one_file {
