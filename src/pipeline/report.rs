@@ -62,17 +62,26 @@ pub const HEADER: [&str; 6] = [
 /// Mean alpha of `img` over its whole canvas, 0..1 (1 for an image
 /// without alpha, which covers everything).
 pub fn coverage(img: &DynamicImage) -> f64 {
-    // Sums of alpha on the image's own scale, so no copy is made.
-    fn mean<T: Copy + Into<f64>>(data: &[T], stride: usize, full: f64) -> f64 {
+    // Integer sums of alpha on the image's own scale: exact, no copy, and
+    // in blocks the compiler vectorises (one f64 add per pixel was a
+    // latency-bound chain that cost ~2 ms on a 1024² canvas).
+    fn mean<T: Copy + Into<u64>>(data: &[T], stride: usize, full: f64) -> f64 {
         let n = data.len() / stride;
         if n == 0 {
             return 0.0;
         }
-        let s: f64 = data
-            .chunks_exact(stride)
-            .map(|p| p[stride - 1].into())
+        // A block of 4096 pixels of 16-bit alpha sums below 2³² in u32.
+        let s: u64 = data
+            .chunks(4096 * stride)
+            .map(|b| {
+                let t: u32 = b
+                    .chunks_exact(stride)
+                    .map(|p| Into::<u64>::into(p[stride - 1]) as u32)
+                    .sum();
+                t as u64
+            })
             .sum();
-        s / (n as f64 * full)
+        s as f64 / (n as f64 * full)
     }
     use DynamicImage as D;
     match img {
@@ -80,7 +89,15 @@ pub fn coverage(img: &DynamicImage) -> f64 {
         D::ImageRgba8(b) => mean(b.as_raw(), 4, 255.0),
         D::ImageLumaA16(b) => mean(b.as_raw(), 2, 65535.0),
         D::ImageRgba16(b) => mean(b.as_raw(), 4, 65535.0),
-        D::ImageRgba32F(b) => mean(b.as_raw(), 4, 1.0),
+        D::ImageRgba32F(b) => {
+            let a: f64 = b.as_raw().chunks_exact(4).map(|p| p[3] as f64).sum();
+            let n = b.as_raw().len() / 4;
+            if n == 0 {
+                0.0
+            } else {
+                a / n as f64
+            }
+        }
         _ => 1.0,
     }
 }
@@ -104,4 +121,28 @@ pub fn write(path: &Path, rows: &[Row]) -> Result<()> {
         csv.flush()?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{ImageBuffer, LumaA, Rgba};
+
+    #[test]
+    fn coverage_is_the_exact_mean_alpha() {
+        // 5000 pixels: more than one 4096-pixel block.
+        let img = ImageBuffer::from_fn(100, 50, |x, _| {
+            Rgba([9, 9, 9, if x < 25 { 255 } else { 0 }])
+        });
+        assert_eq!(coverage(&DynamicImage::ImageRgba8(img)), 0.25);
+        let img = ImageBuffer::from_fn(100, 50, |x, _| {
+            LumaA([0u16, if x % 2 == 0 { 65535 } else { 0 }])
+        });
+        assert_eq!(coverage(&DynamicImage::ImageLumaA16(img)), 0.5);
+        let img = ImageBuffer::from_pixel(3, 3, image::Rgb([1u8, 2, 3]));
+        assert_eq!(coverage(&DynamicImage::ImageRgb8(img)), 1.0);
+        let img: ImageBuffer<Rgba<f32>, Vec<f32>> =
+            ImageBuffer::from_pixel(4, 4, Rgba([0.0, 0.0, 0.0, 0.5]));
+        assert_eq!(coverage(&DynamicImage::ImageRgba32F(img)), 0.5);
+    }
 }
