@@ -258,15 +258,22 @@ pub fn folded_fraction(map: &Transform, w: u32, h: u32) -> f64 {
         (w as f64 / step).ceil() as usize,
         (h as f64 / step).ceil() as usize,
     );
-    let mut folded = 0usize;
+    let (mut px, mut py) = (Vec::with_capacity(nx * ny), Vec::with_capacity(nx * ny));
     for j in 0..ny {
         for i in 0..nx {
-            let p = Point::new((i as f64 + 0.5) * step - 0.5, (j as f64 + 0.5) * step - 0.5);
-            if map.jacobian(p).determinant() <= 0.0 {
-                folded += 1;
-            }
+            px.push((i as f64 + 0.5) * step - 0.5);
+            py.push((j as f64 + 0.5) * step - 0.5);
         }
     }
+    let folded = match crate::warp::jacobian_determinants(map, &px, &py) {
+        Ok(d) => d.iter().filter(|&&d| d <= 0.0).count(),
+        // A map the batched evaluator refuses (non-finite parts): point by point.
+        Err(_) => px
+            .iter()
+            .zip(&py)
+            .filter(|&(&x, &y)| map.jacobian(Point::new(x, y)).determinant() <= 0.0)
+            .count(),
+    };
     folded as f64 / (nx * ny) as f64
 }
 

@@ -758,9 +758,44 @@ impl MapField {
 }
 
 /// Row `y` of an interpolated tile: Catmull-Rom in y gives one value per
-/// node column, then Catmull-Rom in x per pixel with weights from the table.
+/// node column, then each cell's cubic in x, in power form, per pixel.
 #[inline]
 fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked just above).
+        unsafe { leaf_row_avx512(leaf, y, xs, ys, wt) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { leaf_row_avx2(leaf, y, xs, ys, wt) };
+        return;
+    }
+    leaf_row_body(leaf, y, xs, ys, wt);
+}
+
+/// [`leaf_row_body`] compiled for AVX-512F (eight pixels per vector).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn leaf_row_avx512(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
+    leaf_row_body(leaf, y, xs, ys, wt);
+}
+
+/// [`leaf_row_body`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
+    leaf_row_body(leaf, y, xs, ys, wt);
+}
+
+/// The arithmetic of [`leaf_row`], written for the vectoriser: the x pass
+/// evaluates each cell's cubic `p(t) = c0 + t·(c1 + t·(c2 + t·c3))` at
+/// `t = i/h` (three multiply-adds per pixel and coordinate, no weight
+/// table), the same polynomial as the Catmull-Rom weights within rounding.
+#[inline(always)]
+fn leaf_row_body(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
     let h = leaf.h;
     let ry = y - leaf.y0;
     let wy = wt[ry % h];
@@ -778,17 +813,34 @@ fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4
             wy[0] * a[1] + wy[1] * b[1] + wy[2] * cc[1] + wy[3] * d[1],
         ];
     }
+    let inv = 1.0 / h as f64;
     for (k, (cx, cy)) in xs.chunks_mut(h).zip(ys.chunks_mut(h)).enumerate() {
         let [a, b, c, d] = [col[k], col[k + 1], col[k + 2], col[k + 3]];
-        for ((ox, oy), w) in cx.iter_mut().zip(cy.iter_mut()).zip(wt) {
-            *ox = w[0] * a[0] + w[1] * b[0] + w[2] * c[0] + w[3] * d[0];
-            *oy = w[0] * a[1] + w[1] * b[1] + w[2] * c[1] + w[3] * d[1];
+        let pu = cubic(a[0], b[0], c[0], d[0]);
+        let pv = cubic(a[1], b[1], c[1], d[1]);
+        for (i, (ox, oy)) in cx.iter_mut().zip(cy.iter_mut()).enumerate() {
+            let t = i as f64 * inv;
+            *ox = pu[0] + t * (pu[1] + t * (pu[2] + t * pu[3]));
+            *oy = pv[0] + t * (pv[1] + t * (pv[2] + t * pv[3]));
         }
     }
 }
 
-/// The interpolated value of a tile at one pixel (the same arithmetic as
-/// [`leaf_row`], for the test points).
+/// Power-form coefficients of the Catmull-Rom cubic through `b` (t = 0) and
+/// `c` (t = 1) with outer nodes `a` and `d`: the weights of [`catmull_rom`]
+/// collected by powers of `t`.
+#[inline(always)]
+fn cubic(a: f64, b: f64, c: f64, d: f64) -> [f64; 4] {
+    [
+        b,
+        0.5 * (c - a),
+        a - 2.5 * b + 2.0 * c - 0.5 * d,
+        0.5 * (d - a) + 1.5 * (b - c),
+    ]
+}
+
+/// The interpolated value of a tile at one pixel (the interpolant of
+/// [`leaf_row`], within rounding, for the test points).
 fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
     let h = leaf.h as f64;
     let (rx, ry) = (x - leaf.x0, y - leaf.y0);
@@ -905,6 +957,30 @@ impl Builder<'_> {
         if h as f64 > self.max_cell {
             return self.split(x0, y0, side);
         }
+        // An anchor within a cell of the tile puts a kernel singularity
+        // (thin-plate r² log r, power r^α) among the nodes, where the error peaks
+        // within a pixel or two of the anchor, off the test points (on
+        // London maps: 2× their largest error, on a node line). Such tiles
+        // are accepted only with local correction, which takes the
+        // singular terms out of the grid.
+        let singular = self.rbf.is_some_and(|r| {
+            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
+                && r.anchors
+                    .iter()
+                    .any(|a| tile_distance2(a, x0, y0, side) <= (h * h) as f64)
+        });
+        // The anchors a local correction would take out of the grid, if
+        // its per-pixel cost is within budget.
+        let near = self.rbf.and_then(|r| {
+            let near = near_anchors(r, x0, y0, side);
+            let cost = side * side * near.len();
+            (!near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len()).then_some(near)
+        });
+        // A singular tile that cannot be corrected is split whatever its
+        // test points say: skip evaluating them (the tree is the same).
+        if singular && near.is_none() {
+            return self.split(x0, y0, side);
+        }
         let ncx = (self.w - x0).min(side).div_ceil(h);
         let ncy = (self.h - y0).min(side).div_ceil(h);
         let mut node_pts = Vec::with_capacity(NODES * NODES);
@@ -951,44 +1027,30 @@ impl Builder<'_> {
             nodes,
             near: Vec::new(),
         };
-        // An anchor within a cell of the tile puts a kernel singularity
-        // (thin-plate r² log r, power r^α) among the nodes, where the error peaks
-        // within a pixel or two of the anchor, off the test points (on
-        // London maps: 2× their largest error, on a node line). Such tiles
-        // are accepted only with local correction, which takes the
-        // singular terms out of the grid.
-        let singular = self.rbf.is_some_and(|r| {
-            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
-                && r.anchors
-                    .iter()
-                    .any(|a| tile_distance2(a, x0, y0, side) <= (h * h) as f64)
-        });
-        let err = self.leaf_error(&leaf, &test_pts, &want, split);
-        if err <= self.target && !singular {
-            return self.accept(leaf, err, side);
+        if !singular {
+            let err = self.leaf_error(&leaf, &test_pts, &want, split);
+            if err <= self.target {
+                return self.accept(leaf, err, side);
+            }
         }
         // Local correction: leave the anchors near the tile out of the grid
         // (their terms make the map rough there) and add them per pixel.
-        if let Some(r) = self.rbf {
-            let near = near_anchors(r, x0, y0, side);
-            let cost = side * side * near.len();
-            if !near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len() {
-                let at_nodes = near_terms(self.rbf, &near, &node_pts);
-                let nodes = leaf
-                    .nodes
-                    .iter()
-                    .zip(&at_nodes)
-                    .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
-                    .collect();
-                let corrected = Leaf {
-                    nodes,
-                    near,
-                    ..leaf
-                };
-                let err = self.leaf_error(&corrected, &test_pts, &want, split);
-                if err <= self.target {
-                    return self.accept(corrected, err, side);
-                }
+        if let Some(near) = near {
+            let at_nodes = near_terms(self.rbf, &near, &node_pts);
+            let nodes = leaf
+                .nodes
+                .iter()
+                .zip(&at_nodes)
+                .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
+                .collect();
+            let corrected = Leaf {
+                nodes,
+                near,
+                ..leaf
+            };
+            let err = self.leaf_error(&corrected, &test_pts, &want, split);
+            if err <= self.target {
+                return self.accept(corrected, err, side);
             }
         }
         self.split(x0, y0, side)
@@ -1091,6 +1153,48 @@ fn quarter_points(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
     v
 }
 
+/// Step of the central differences in [`jacobian_determinants`], in px: a
+/// power of two, small against every length scale of a face map (the
+/// truncation error is `e²/6 · |T'''|`), large enough that rounding
+/// (~10⁻¹³ px on maps of canvas size, divided by `2e`) stays far below it.
+const JACOBIAN_STEP: f64 = 1.0 / 64.0;
+
+/// The Jacobian determinant of `map` at each point `(px[j], py[j])`, by
+/// central differences of the batched evaluation: four map values per point,
+/// within ~10⁻⁸ of the analytic determinant on face maps, which is all a
+/// sign test (does the map fold here?) needs. Many times faster than the
+/// analytic Jacobian per point, whose `ln` per anchor dominated the
+/// pipeline's fold check on thin-plate maps.
+pub fn jacobian_determinants(map: &Transform, px: &[f64], py: &[f64]) -> Result<Vec<f64>> {
+    let exact = Exact::new(map)?;
+    let e = JACOBIAN_STEP;
+    let n = px.len().min(py.len());
+    let mut out = Vec::with_capacity(n);
+    // Per chunk of points: the four displaced copies side by side.
+    const Q: usize = BATCH / 4;
+    let (mut qx, mut qy) = ([0.0; BATCH], [0.0; BATCH]);
+    let (mut u, mut v) = ([0.0; BATCH], [0.0; BATCH]);
+    for (cx, cy) in px[..n].chunks(Q).zip(py[..n].chunks(Q)) {
+        let m = cx.len();
+        for (k, (&x, &y)) in cx.iter().zip(cy).enumerate() {
+            for (d, (dx, dy)) in [(e, 0.0), (-e, 0.0), (0.0, e), (0.0, -e)]
+                .into_iter()
+                .enumerate()
+            {
+                qx[d * Q + k] = x + dx;
+                qy[d * Q + k] = y + dy;
+            }
+        }
+        exact.eval_batch(&qx, &qy, &mut u, &mut v);
+        for k in 0..m {
+            let (ux, vx) = (u[k] - u[Q + k], v[k] - v[Q + k]);
+            let (uy, vy) = (u[2 * Q + k] - u[3 * Q + k], v[2 * Q + k] - v[3 * Q + k]);
+            out.push((ux * vy - uy * vx) / (4.0 * e * e));
+        }
+    }
+    Ok(out)
+}
+
 /// The true largest distance, in source pixels, between the fast
 /// evaluation of `map` by [`MapField`] with `opts` and the exact map, over
 /// every pixel centre of a `width × height` canvas. Slow (the exact map at
@@ -1148,6 +1252,12 @@ mod tests {
                 .map(|(k, wk)| wk * (k as f64 - 1.0))
                 .sum();
             assert!((lin - i as f64 / 10.0).abs() < 1e-14);
+            // The power form of leaf_row is the same cubic.
+            let (n, t) = ([3.0, -1.5, 7.25, 2.0], i as f64 / 10.0);
+            let p = cubic(n[0], n[1], n[2], n[3]);
+            let want: f64 = w.iter().zip(n).map(|(wk, nk)| wk * nk).sum();
+            let got = p[0] + t * (p[1] + t * (p[2] + t * p[3]));
+            assert!((got - want).abs() < 1e-13, "t = {t}: {got} vs {want}");
         }
     }
 
@@ -1178,6 +1288,63 @@ mod tests {
         let m = e.as_affine().unwrap();
         // (x, y) → (2x + 1, 3y) → (−3y, 2x + 5)
         assert_eq!(aff_apply(&m, 1.0, 2.0), [-6.0, 7.0]);
+    }
+
+    #[test]
+    fn jacobian_determinants_match_the_analytic_jacobian() {
+        let centres: Vec<(f64, f64)> = (0..12)
+            .map(|i| {
+                (
+                    80.0 * i as f64 + 37.5,
+                    500.0 + 300.0 * (i as f64 * 1.7).sin(),
+                )
+            })
+            .collect();
+        let weights: Vec<[f64; 2]> = (0..12)
+            .map(|i| [6e-6 * (i as f64 - 5.5), -4.5e-6 * ((i % 3) as f64 - 1.0)])
+            .collect();
+        let mut gauss = tps(&centres, &weights);
+        gauss.kernel = Kernel::Gaussian;
+        gauss.sigma = vec![60.0; 12];
+        gauss.weights = weights.iter().map(|w| [w[0] * 1e6, w[1] * 1e6]).collect();
+        let maps = [
+            Transform::Rbf(tps(&centres, &weights)),
+            Transform::Rbf(gauss.clone()),
+            Transform::Compose(vec![
+                Transform::Rbf(gauss),
+                Transform::Affine(crate::transform::Affine2 {
+                    m: [[0.5, -0.2, 3.0], [0.1, 0.7, -4.0]],
+                }),
+            ]),
+        ];
+        let mut px = Vec::new();
+        let mut py = Vec::new();
+        for j in 0..40 {
+            for i in 0..40 {
+                px.push(-50.0 + 27.5 * i as f64);
+                py.push(-50.0 + 27.5 * j as f64);
+            }
+        }
+        // On an anchor too (the thin-plate kernel's singular point).
+        px.push(centres[3].0);
+        py.push(centres[3].1);
+        for map in &maps {
+            let d = jacobian_determinants(map, &px, &py).unwrap();
+            assert_eq!(d.len(), px.len());
+            let mut folded = 0;
+            for ((&x, &y), &got) in px.iter().zip(&py).zip(&d) {
+                let want = map.jacobian(Point::new(x, y)).determinant();
+                assert!(
+                    (got - want).abs() <= 1e-7 * want.abs().max(1.0),
+                    "at ({x}, {y}): {got} vs {want}"
+                );
+                folded += usize::from(want <= 0.0);
+            }
+            // The test must see both signs to mean anything for a fold check.
+            if matches!(map, Transform::Rbf(r) if r.kernel == Kernel::ThinPlate) {
+                assert!(folded > 0 && folded < d.len(), "{folded} of {}", d.len());
+            }
+        }
     }
 
     #[test]

@@ -29,7 +29,7 @@ mod forward;
 mod kernels;
 mod sample;
 
-pub use fastmap::{map_error, FieldStats, MapField};
+pub use fastmap::{jacobian_determinants, map_error, FieldStats, MapField};
 
 use crate::error::{Error, Result};
 use crate::transform::Transform;
