@@ -549,7 +549,10 @@ impl MapField {
                         h,
                         target,
                         max_cell,
-                        memo: Memo::default(),
+                        // About what a root tile of a face map evaluates
+                        // (2–6 thousand points): growing the table was ~2%
+                        // of a thin-plate run.
+                        memo: Memo::with_capacity_and_hasher(4096, Default::default()),
                         stats: FieldStats::default(),
                     };
                     let t = b.build(
