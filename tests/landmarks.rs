@@ -331,6 +331,27 @@ fn duplicate_rows_keep_the_first_with_a_note() {
 }
 
 #[test]
+fn header_errors_name_the_header_line_after_blank_lines() {
+    let tmp = tempfile::tempdir().unwrap();
+    for nl in ["\n", "\r\n", "\r"] {
+        // Two blank lines, then a header the reader does not know (line 3).
+        let text = ["", "", "image,u0,v0", "a.jpg,1,2"].join(nl);
+        let p = write(tmp.path(), "h.csv", &text);
+        let err = read_path(&p, &opts()).unwrap_err().to_string();
+        assert!(err.contains("h.csv:3:"), "{nl:?}: {err}");
+        // A good header there still reads, and rows keep their own lines.
+        let text = ["", "", "image,x0,y0", "a.jpg,1,2", "b.jpg,1,x"].join(nl);
+        let p = write(tmp.path(), "g.csv", &text);
+        let set = read_path(&p, &opts()).unwrap();
+        assert_eq!(
+            lines_of(&set),
+            (vec![Some(5)], vec![("a.jpg".into(), Some(4))]),
+            "{nl:?}"
+        );
+    }
+}
+
+#[test]
 fn repeated_header_line_is_skipped() {
     let tmp = tempfile::tempdir().unwrap();
     let p = write(

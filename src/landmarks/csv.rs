@@ -64,7 +64,7 @@ enum Layout {
 fn indexed_columns(
     names: &[String],
     sep: &str,
-    path: &Path,
+    at: &Location,
 ) -> Result<Option<(Vec<usize>, Vec<usize>)>> {
     let mut xs: BTreeMap<usize, usize> = BTreeMap::new();
     let mut ys: BTreeMap<usize, usize> = BTreeMap::new();
@@ -87,7 +87,7 @@ fn indexed_columns(
         };
         if let Some(prev) = map.insert(i, c) {
             return Err(Error::parse(
-                Location::line(path, 1),
+                at.clone(),
                 format!("columns {} and {} both name point {i}", prev + 1, c + 1),
             ));
         }
@@ -100,7 +100,7 @@ fn indexed_columns(
         for (axis, map) in [("x", &xs), ("y", &ys)] {
             if !map.contains_key(&i) {
                 return Err(Error::parse(
-                    Location::line(path, 1),
+                    at.clone(),
                     format!(
                         "header has point columns up to {} but no {axis}{sep}{i}",
                         n - 1
@@ -115,9 +115,10 @@ fn indexed_columns(
     )))
 }
 
-/// Recognises the layout from the (trimmed) header fields.
-fn sniff(header: &[String], path: &Path) -> Result<Layout> {
-    let at = Location::line(path, 1);
+/// Recognises the layout from the (trimmed) header fields; errors point at
+/// `at`, the header's line.
+fn sniff(header: &[String], at: &Location) -> Result<Layout> {
+    let at = at.clone();
     // A map, not a pairwise scan: a header of 10^6 columns must not take
     // 10^12 comparisons.
     let mut seen: HashMap<&str, usize> = HashMap::with_capacity(header.len());
@@ -154,7 +155,7 @@ fn sniff(header: &[String], path: &Path) -> Result<Layout> {
     }
     let success = col(&["success"]);
     // Split first: its `x_0` must not be taken for something else.
-    if let Some((xs, ys)) = indexed_columns(header, "_", path)? {
+    if let Some((xs, ys)) = indexed_columns(header, "_", &at)? {
         return Ok(Layout::Columns {
             image: image.ok_or_else(no_image)?,
             xs,
@@ -162,7 +163,7 @@ fn sniff(header: &[String], path: &Path) -> Result<Layout> {
             success,
         });
     }
-    if let Some((xs, ys)) = indexed_columns(&lower, "", path)? {
+    if let Some((xs, ys)) = indexed_columns(&lower, "", &at)? {
         return Ok(Layout::Columns {
             image: image.ok_or_else(no_image)?,
             xs,
@@ -298,7 +299,12 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
             })
             .collect(),
     };
-    let layout = sniff(&header, path)?;
+    // Blank lines before the header are skipped by the reader: name the
+    // header's own line.
+    let header_line = rec
+        .position()
+        .map_or(1, |p| rdr.get_mut().line_at(p.byte()));
+    let layout = sniff(&header, &Location::line(path, header_line))?;
     let base = match &opts.images_dir {
         Some(d) => d.clone(),
         None => path.parent().map(Path::to_path_buf).unwrap_or_default(),
@@ -725,7 +731,7 @@ mod tests {
 
     #[test]
     fn sniffs_each_layout() {
-        let p = Path::new("a.csv");
+        let p = &Location::line(Path::new("a.csv"), 1);
         assert!(matches!(sniff(&h("x,y"), p), Ok(Layout::Xy)));
         assert!(matches!(sniff(&h("X,Y"), p), Ok(Layout::Xy)));
         assert!(matches!(
@@ -775,7 +781,7 @@ mod tests {
             "image,x0,y0,x00,y1",
             "file,point,x",
         ] {
-            assert!(sniff(&h(bad), p).is_err(), "{bad}");
+            assert!(sniff(&h(bad), &Location::line(p, 1)).is_err(), "{bad}");
         }
     }
 }
