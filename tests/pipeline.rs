@@ -592,3 +592,40 @@ fn composite_depth_8_and_16() {
     assert!(e.to_string().contains("--depth 16"), "{e}");
     assert!(!out.path().join("report.csv").exists());
 }
+
+#[test]
+fn composite_csv_keeps_the_input_layout() {
+    let d = data_dir();
+    let read = ReadOptions::default();
+    let set = read_path(&d.join("landmarks.csv"), &read).unwrap();
+    use facenorm::landmarks::Format;
+    for (format, header) in [
+        (Format::CsvWide, "image,x0,y0"),
+        (Format::CsvLong, "image,point,x,y"),
+        (Format::CsvSplit, "image,x_0,x_1"),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let csv = tmp.path().join("in.csv");
+        facenorm::landmarks::write_faces(&csv, &set.faces, format).unwrap();
+        let out = tmp.path().join("out");
+        let j = job(
+            &csv,
+            TemplateSpec::File(d.join("template.csv")),
+            Some((64, 64)),
+            Model::Similarity,
+            &out,
+        );
+        let s = pipeline::run(&j).unwrap();
+        assert_eq!((s.failed, s.ok), (0, set.faces.len()), "{format:?}");
+        let text = std::fs::read_to_string(out.join("composite.csv")).unwrap();
+        assert!(
+            text.starts_with(header),
+            "{format:?}: {}",
+            &text[..60.min(text.len())]
+        );
+        // It reads back as one face with every point.
+        let back = read_path(&out.join("composite.csv"), &read).unwrap();
+        assert_eq!(back.faces.len(), 1, "{format:?}");
+        assert_eq!(back.faces[0].shape.len(), set.faces[0].shape.len());
+    }
+}

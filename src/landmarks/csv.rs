@@ -56,7 +56,21 @@ enum Layout {
         xs: Vec<usize>,
         ys: Vec<usize>,
         success: Option<usize>,
+        /// OpenFace's split layout (`x_0..x_N, y_0..y_N`), not the wide one.
+        split: bool,
     },
+}
+
+impl Layout {
+    /// The format a file of this layout is written back in.
+    fn format(&self) -> Format {
+        match self {
+            Layout::Xy => Format::CsvXy,
+            Layout::Long { .. } => Format::CsvLong,
+            Layout::Columns { split: true, .. } => Format::CsvSplit,
+            Layout::Columns { split: false, .. } => Format::CsvWide,
+        }
+    }
 }
 
 /// Finds the header's point columns named `x{sep}{i}` / `y{sep}{i}` (`names`
@@ -161,6 +175,7 @@ fn sniff(header: &[String], at: &Location) -> Result<Layout> {
             xs,
             ys,
             success,
+            split: true,
         });
     }
     if let Some((xs, ys)) = indexed_columns(&lower, "", &at)? {
@@ -169,6 +184,7 @@ fn sniff(header: &[String], at: &Location) -> Result<Layout> {
             xs,
             ys,
             success: None,
+            split: false,
         });
     }
     Err(Error::parse(
@@ -305,6 +321,7 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
         .position()
         .map_or(1, |p| rdr.get_mut().line_at(p.byte()));
     let layout = sniff(&header, &Location::line(path, header_line))?;
+    set.format = Some(layout.format());
     let base = match &opts.images_dir {
         Some(d) => d.clone(),
         None => path.parent().map(Path::to_path_buf).unwrap_or_default(),
@@ -418,6 +435,7 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
                 xs,
                 ys,
                 success,
+                ..
             } => {
                 let name = rec.get(*image).unwrap_or("").to_string();
                 let known = (!name.is_empty()).then(|| name.clone());
@@ -749,6 +767,7 @@ mod tests {
                 xs,
                 ys,
                 success: None,
+                split: false,
             }) => {
                 assert_eq!((xs, ys), (vec![1, 3], vec![2, 4]));
             }
@@ -763,6 +782,7 @@ mod tests {
                 xs,
                 ys,
                 success: Some(2),
+                split: true,
             }) => {
                 assert_eq!((xs, ys), (vec![4, 5], vec![6, 7]));
             }

@@ -122,6 +122,9 @@ pub struct LandmarkSet {
     pub skipped: Vec<Skipped>,
     /// Informational notes for the report.
     pub notes: Vec<String>,
+    /// The format of the file read, where it is a CSV (its layout), so that
+    /// what is written from it can keep that layout; `None` otherwise.
+    pub format: Option<Format>,
 }
 
 /// How to read a batch of landmarks.

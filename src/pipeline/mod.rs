@@ -214,7 +214,8 @@ fn input_format(job: &Job, set: &LandmarkSet) -> Format {
     match ext(&src).as_deref() {
         Some("tem") => Format::Tem,
         Some("pts") => Format::Pts,
-        _ => Format::CsvWide,
+        // A CSV keeps its layout (long in, long out).
+        _ => set.format.unwrap_or(Format::CsvWide),
     }
 }
 
