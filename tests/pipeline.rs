@@ -552,16 +552,19 @@ fn report_has_coverage_for_png_and_jpeg_aligned_images() {
 #[test]
 fn composite_depth_8_and_16() {
     let d = data_dir();
-    let mut raw = Vec::new();
-    for depth in [None, Some(pipeline::average::Depth::Eight)] {
-        let out = tempfile::tempdir().unwrap();
-        let mut j = job(
+    let similarity_job = |out: &Path| {
+        job(
             &d.join("landmarks.csv"),
             TemplateSpec::File(d.join("template.csv")),
             Some((128, 128)),
             Model::Similarity,
-            out.path(),
-        );
+            out,
+        )
+    };
+    let mut raw = Vec::new();
+    for depth in [None, Some(pipeline::average::Depth::Eight)] {
+        let out = tempfile::tempdir().unwrap();
+        let mut j = similarity_job(out.path());
         j.composite_depth = depth;
         pipeline::run(&j).unwrap();
         let c = image::open(out.path().join("composite.png")).unwrap();
@@ -578,13 +581,7 @@ fn composite_depth_8_and_16() {
     }
     // 16 bits cannot go into a JPEG: refused before any work.
     let out = tempfile::tempdir().unwrap();
-    let mut j = job(
-        &d.join("landmarks.csv"),
-        TemplateSpec::File(d.join("template.csv")),
-        Some((128, 128)),
-        Model::Similarity,
-        out.path(),
-    );
+    let mut j = similarity_job(out.path());
     j.composite = Some(out.path().join("c.jpg"));
     j.composite_depth = Some(pipeline::average::Depth::Sixteen);
     let e = pipeline::run(&j).unwrap_err();
