@@ -507,7 +507,7 @@ fn warp_command_takes_pairs_and_point_files_alike() {
         .arg(d.path().join("c.png"))
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    common::assert_exit(&out, 1);
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("per anchor"),
         "{}",
@@ -521,7 +521,7 @@ fn warp_command_takes_pairs_and_point_files_alike() {
         .arg(d.path().join("c.png"))
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    common::assert_exit(&out, 2);
 }
 
 #[test]
@@ -618,7 +618,7 @@ fn animate_command_writes_frames_and_an_animation() {
         .arg(d.path().join("x.gif"))
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    common::assert_exit(&out, 2);
 }
 
 #[test]
@@ -815,7 +815,7 @@ fn blend_overlay_and_grid_commands() {
         .arg(&out)
         .output()
         .unwrap();
-    assert_eq!(st.status.code(), Some(2));
+    common::assert_exit(&st, 2);
 
     let ov = d.path().join("overlay.png");
     let st = bin()
