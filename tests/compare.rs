@@ -253,17 +253,16 @@ fn cli_compare_runs_and_rejects_bad_modes() {
     let empty = out.path().join("empty.csv");
     let header = std::fs::read_to_string(&lm).unwrap();
     std::fs::write(&empty, header.lines().next().unwrap().to_string() + "\n").unwrap();
-    let o = std::process::Command::new(bin)
-        .args(["compare", "-q", "--landmarks"])
-        .arg(&empty)
-        .arg("--template")
-        .arg(&tm)
-        .args(["--size", "96x96", "--out"])
-        .arg(out.path().join("empty-report"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    let err = common::stderr_of(
+        std::process::Command::new(bin)
+            .args(["compare", "-q", "--landmarks"])
+            .arg(&empty)
+            .arg("--template")
+            .arg(&tm)
+            .args(["--size", "96x96", "--out"])
+            .arg(out.path().join("empty-report")),
+        1,
+    );
     assert!(
         err.contains("empty.csv") && err.contains("no readable faces"),
         "{err}"

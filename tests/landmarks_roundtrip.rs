@@ -286,14 +286,16 @@ fn convert_command_prints_the_readers_notes_once() {
          4, 1, c.jpg, 1, 2, 3, 4\n",
     )
     .unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
-        .arg("convert")
-        .arg(&csv)
-        .arg(tmp.path().join("out.csv"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(3), "{err}");
+    let convert = |to: &str, code| {
+        common::stderr_of(
+            std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
+                .arg("convert")
+                .arg(&csv)
+                .arg(tmp.path().join(to)),
+            code,
+        )
+    };
+    let err = convert("out.csv", 3);
     assert!(
         err.lines().any(
             |l| l.starts_with("note: ") && l.contains("of.csv:3: b.jpg: OpenFace success is 0")
@@ -308,14 +310,7 @@ fn convert_command_prints_the_readers_notes_once() {
         "frame, success, input, x_0, x_1, y_0, y_1\n2, 0, b.jpg, 0, 0, 0, 0\n",
     )
     .unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
-        .arg("convert")
-        .arg(&csv)
-        .arg(tmp.path().join("none.csv"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_ne!(out.status.code(), Some(0), "{err}");
+    let err = convert("none.csv", 1);
     assert!(
         err.contains("no faces to write") && err.contains("success is 0"),
         "{err}"

@@ -728,19 +728,18 @@ fn warp_of_a_real_tem_works_with_default_options() {
     assert!(diff < 40, "centre pixel moved too far: {diff}");
 
     // With merging off, the error says which option to use.
-    let o = bin()
-        .arg("warp")
-        .arg(&image)
-        .arg("--from")
-        .arg(&tem)
-        .arg("--to")
-        .arg(&to)
-        .args(["--merge-distance", "0", "--out"])
-        .arg(d.path().join("w0.png"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    let err = common::stderr_of(
+        bin()
+            .arg("warp")
+            .arg(&image)
+            .arg("--from")
+            .arg(&tem)
+            .arg("--to")
+            .arg(&to)
+            .args(["--merge-distance", "0", "--out"])
+            .arg(d.path().join("w0.png")),
+        1,
+    );
     assert!(
         err.contains("coincide") && err.contains("--merge-distance"),
         "{err}"

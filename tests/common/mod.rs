@@ -55,3 +55,11 @@ pub fn assert_exit(o: &std::process::Output, code: i32) {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Runs `cmd`, asserts its exit status (showing stderr when it differs) and
+/// returns its stderr.
+pub fn stderr_of(cmd: &mut std::process::Command, code: i32) -> String {
+    let o = cmd.output().unwrap();
+    assert_exit(&o, code);
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
