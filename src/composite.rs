@@ -107,12 +107,20 @@ impl Pool {
     /// Adds one image (see [`Accumulator::add`]) into one of the pool's
     /// accumulators.
     pub fn add(&self, img: &DynamicImage) -> Result<()> {
+        self.with(|acc| acc.add(img))
+    }
+
+    /// Runs `f` on one of the pool's accumulators, taken out for the time
+    /// (made when none is free). `f` should not wait on parallel work that
+    /// may run another `with` of this pool: while it holds one accumulator,
+    /// that would make another.
+    pub fn with<R>(&self, f: impl FnOnce(&mut Accumulator) -> Result<R>) -> Result<R> {
         let taken = self.accs.lock().map_err(|_| Self::poisoned())?.pop();
         let mut acc = match taken {
             Some(a) => a,
             None => Accumulator::new(self.width, self.height, self.channels)?,
         };
-        let r = acc.add(img);
+        let r = f(&mut acc);
         self.accs.lock().map_err(|_| Self::poisoned())?.push(acc);
         r
     }
@@ -144,6 +152,54 @@ impl Pool {
             a.settle();
         }
         Ok(t)
+    }
+}
+
+/// One image being added to an [`Accumulator`] band by band (from
+/// [`Accumulator::start_image`]): [`push`](Self::push) its bands of rows
+/// top to bottom, then [`finish`](Self::finish) counts it. Sums are added
+/// as bands come, so an image left unfinished is partly in them: push
+/// only bands that are ready.
+#[derive(Debug)]
+pub struct ImageBands<'a> {
+    acc: &'a mut Accumulator,
+    next_row: u32,
+    narrow: bool,
+}
+
+impl ImageBands<'_> {
+    /// Adds the next rows of the image: `band` has the canvas width and
+    /// at most the rows left. Fails with [`Error::Invalid`] otherwise,
+    /// adding nothing.
+    pub fn push(&mut self, band: &DynamicImage) -> Result<()> {
+        let (w, h) = (self.acc.width, self.acc.height);
+        if band.width() != w || band.height() > h - self.next_row {
+            return Err(Error::Invalid(format!(
+                "a band of {}×{} rows from row {} does not fit the {w}×{h} composite canvas",
+                band.width(),
+                band.height(),
+                self.next_row
+            )));
+        }
+        self.narrow |= self.acc.add_band(self.next_row, band);
+        self.next_row += band.height();
+        Ok(())
+    }
+
+    /// Counts the image. Fails with [`Error::Invalid`] when its bands did
+    /// not reach the canvas's last row (the rows pushed stay in the sums).
+    pub fn finish(self) -> Result<()> {
+        if self.narrow {
+            self.acc.narrow_count += 1;
+        }
+        self.acc.count += 1;
+        if self.next_row != self.acc.height {
+            return Err(Error::Invalid(format!(
+                "an image added in bands stopped at row {} of {}",
+                self.next_row, self.acc.height
+            )));
+        }
+        Ok(())
     }
 }
 
@@ -228,49 +284,77 @@ impl Accumulator {
                 self.height
             )));
         }
-        use DynamicImage as D;
-        match (self.channels, img) {
-            (_, D::ImageLuma8(b)) => self.add_narrow::<1>(b.as_raw()),
-            (_, D::ImageLumaA8(b)) => self.add_narrow::<2>(b.as_raw()),
-            (_, D::ImageLuma16(b)) => self.add_raw::<u16, 1>(b.as_raw(), 1),
-            (_, D::ImageLumaA16(b)) => self.add_raw::<u16, 2>(b.as_raw(), 1),
-            (3, D::ImageRgb8(b)) => self.add_narrow::<3>(b.as_raw()),
-            (3, D::ImageRgba8(b)) => self.add_narrow::<4>(b.as_raw()),
-            (3, D::ImageRgb16(b)) => self.add_raw::<u16, 3>(b.as_raw(), 1),
-            (3, D::ImageRgba16(b)) => self.add_raw::<u16, 4>(b.as_raw(), 1),
-            (3, other) => self.add_raw::<u16, 4>(other.to_rgba16().as_raw(), 1),
-            (_, other) => self.add_raw::<u16, 2>(other.to_luma_alpha16().as_raw(), 1),
-        }
-        self.count += 1;
-        Ok(())
+        let mut adding = self.start_image();
+        adding.push(img)?;
+        adding.finish()
     }
 
-    /// Adds a raw image of `C` channels (alpha last when `C` is 2 or 4);
-    /// `scale` puts values on the 16-bit scale.
-    fn add_raw<T: Copy + Into<u64> + Sync, const C: usize>(&mut self, data: &[T], scale: u64) {
-        let w = self.width as usize;
-        self.wide_used = true;
-        match self.channels {
-            1 => add_rows::<T, C, 1>(&mut self.sums, &mut self.cov, data, w, scale),
-            _ => add_rows::<T, C, 3>(&mut self.sums, &mut self.cov, data, w, scale),
-        }
-    }
-
-    /// Adds an 8-bit image of `C` channels (alpha last when `C` is 2 or 4)
-    /// into the narrow sums, folding them first when they are full.
-    fn add_narrow<const C: usize>(&mut self, data: &[u8]) {
+    /// Starts adding one image band by band, top to bottom, so that no
+    /// whole canvas of it need exist (the pipeline adds each band of rows
+    /// as the warp renders it). The sums are those of [`add`](Self::add)
+    /// with the whole image.
+    pub fn start_image(&mut self) -> ImageBands<'_> {
         if self.narrow_count == NARROW_MAX {
             self.fold();
         }
+        ImageBands {
+            acc: self,
+            next_row: 0,
+            narrow: false,
+        }
+    }
+
+    /// Adds the rows of `band` from canvas row `y0`; returns whether they
+    /// went into the narrow sums.
+    fn add_band(&mut self, y0: u32, band: &DynamicImage) -> bool {
+        use DynamicImage as D;
+        match (self.channels, band) {
+            (_, D::ImageLuma8(b)) => self.add_narrow::<1>(y0, b.as_raw()),
+            (_, D::ImageLumaA8(b)) => self.add_narrow::<2>(y0, b.as_raw()),
+            (_, D::ImageLuma16(b)) => self.add_raw::<u16, 1>(y0, b.as_raw(), 1),
+            (_, D::ImageLumaA16(b)) => self.add_raw::<u16, 2>(y0, b.as_raw(), 1),
+            (3, D::ImageRgb8(b)) => self.add_narrow::<3>(y0, b.as_raw()),
+            (3, D::ImageRgba8(b)) => self.add_narrow::<4>(y0, b.as_raw()),
+            (3, D::ImageRgb16(b)) => self.add_raw::<u16, 3>(y0, b.as_raw(), 1),
+            (3, D::ImageRgba16(b)) => self.add_raw::<u16, 4>(y0, b.as_raw(), 1),
+            (3, other) => self.add_raw::<u16, 4>(y0, other.to_rgba16().as_raw(), 1),
+            (_, other) => self.add_raw::<u16, 2>(y0, other.to_luma_alpha16().as_raw(), 1),
+        }
+    }
+
+    /// Adds rows of a raw image of `C` channels (alpha last when `C` is 2
+    /// or 4) from canvas row `y0`; `scale` puts values on the 16-bit scale.
+    fn add_raw<T: Copy + Into<u64> + Sync, const C: usize>(
+        &mut self,
+        y0: u32,
+        data: &[T],
+        scale: u64,
+    ) -> bool {
         let w = self.width as usize;
+        let (nc, p0) = (self.channels, y0 as usize * w);
+        self.wide_used = true;
+        let (sums, cov) = (&mut self.sums[p0 * nc..], &mut self.cov[p0..]);
+        match nc {
+            1 => add_rows::<T, C, 1>(sums, cov, data, w, scale),
+            _ => add_rows::<T, C, 3>(sums, cov, data, w, scale),
+        }
+        false
+    }
+
+    /// Adds rows of an 8-bit image of `C` channels (alpha last when `C` is
+    /// 2 or 4) from canvas row `y0` into the narrow sums.
+    fn add_narrow<const C: usize>(&mut self, y0: u32, data: &[u8]) -> bool {
+        let w = self.width as usize;
+        let lanes = self.channels + 1;
         if self.narrow.is_empty() {
-            self.narrow = vec![0; w * self.height as usize * (self.channels + 1)];
+            self.narrow = written_zeros(w * self.height as usize * lanes);
         }
+        let narrow = &mut self.narrow[y0 as usize * w * lanes..];
         match self.channels {
-            1 => add_rows_narrow::<C, 1, 2>(&mut self.narrow, data, w),
-            _ => add_rows_narrow::<C, 3, 4>(&mut self.narrow, data, w),
+            1 => add_rows_narrow::<C, 1, 2>(narrow, data, w),
+            _ => add_rows_narrow::<C, 3, 4>(narrow, data, w),
         }
-        self.narrow_count += 1;
+        true
     }
 
     /// Moves the narrow sums into the wide ones (exactly: each narrow lane
@@ -280,7 +364,8 @@ impl Accumulator {
             return;
         }
         let (nc, w) = (self.channels, self.width as usize);
-        fold_narrow(&self.narrow, nc, w, &mut self.sums, &mut self.cov);
+        let fresh = !self.wide_used;
+        fold_narrow(&self.narrow, nc, w, &mut self.sums, &mut self.cov, fresh);
         self.wide_used = true;
         self.narrow.fill(0);
         self.narrow_count = 0;
@@ -342,7 +427,8 @@ impl Accumulator {
                 self.narrow_count += other.narrow_count;
             } else {
                 let (nc, w) = (self.channels, self.width as usize);
-                fold_narrow(&other.narrow, nc, w, &mut self.sums, &mut self.cov);
+                let fresh = !self.wide_used;
+                fold_narrow(&other.narrow, nc, w, &mut self.sums, &mut self.cov, fresh);
                 self.wide_used = true;
             }
         }
@@ -568,18 +654,40 @@ fn to_8bit(v: u16) -> u8 {
     ((v as u32 + 128) / 257) as u8
 }
 
+/// `n` zeros in memory written once: the pages of a fresh zeroed
+/// allocation are mapped to the shared zero page on the first read, and
+/// the write that follows costs a copy-on-write fault and a TLB shootdown
+/// across the cores per page (measured: 2.4% of a similarity run, when the
+/// narrow sums were read before they were ever written).
+fn written_zeros(n: usize) -> Vec<u32> {
+    let mut v = Vec::with_capacity(n);
+    v.resize(n, 0);
+    v
+}
+
 /// Adds narrow sums (`nc + 1` lanes per pixel, 8-bit scale) into wide
 /// ones exactly: each value lane times 257², the coverage lane times 257.
-fn fold_narrow(narrow: &[u32], nc: usize, w: usize, sums: &mut [u64], cov: &mut [u64]) {
+/// `fresh` wide sums (all zero, never touched) are written, not added to,
+/// so that their pages are never read first (see [`written_zeros`]).
+fn fold_narrow(
+    narrow: &[u32],
+    nc: usize,
+    w: usize,
+    sums: &mut [u64],
+    cov: &mut [u64],
+    fresh: bool,
+) {
     sums.par_chunks_mut(w * nc)
         .zip(cov.par_chunks_mut(w))
         .zip(narrow.par_chunks(w * (nc + 1)))
         .for_each(|((s, c), n)| {
             for ((sp, cp), np) in s.chunks_exact_mut(nc).zip(c).zip(n.chunks_exact(nc + 1)) {
                 for (sv, nv) in sp.iter_mut().zip(np) {
-                    *sv += 257 * 257 * *nv as u64;
+                    let v = 257 * 257 * *nv as u64;
+                    *sv = if fresh { v } else { *sv + v };
                 }
-                *cp += 257 * np[nc] as u64;
+                let v = 257 * np[nc] as u64;
+                *cp = if fresh { v } else { *cp + v };
             }
         });
 }
@@ -850,6 +958,43 @@ mod tests {
             fwd.finish(Background::MeanBorder),
             b.finish(Background::MeanBorder)
         );
+    }
+
+    #[test]
+    fn bands_add_what_the_whole_image_adds() {
+        let (w, h) = (13u32, 11u32);
+        let imgs = [
+            rgba8(w, h, |x, y| {
+                [(x * 19) as u8, (y * 23) as u8, 7, ((x + y) * 12) as u8]
+            }),
+            DynamicImage::ImageRgb16(ImageBuffer::from_fn(w, h, |x, y| {
+                Rgb([x as u16 * 4000, y as u16 * 5000, 300])
+            })),
+        ];
+        let (mut whole, mut banded) = (
+            Accumulator::new(w, h, 3).unwrap(),
+            Accumulator::new(w, h, 3).unwrap(),
+        );
+        for img in &imgs {
+            whole.add(img).unwrap();
+            let mut adding = banded.start_image();
+            for (y0, n) in [(0, 4), (4, 1), (5, 6)] {
+                adding.push(&img.crop_imm(0, y0, w, n)).unwrap();
+            }
+            adding.finish().unwrap();
+        }
+        assert_eq!(whole, banded);
+        assert_eq!(banded.count(), 2);
+
+        // A band that does not fit adds nothing; an unfinished image says so.
+        let mut adding = banded.start_image();
+        let e = adding.push(&rgba8(w + 1, 2, |_, _| [1; 4])).unwrap_err();
+        assert!(e.to_string().contains("does not fit"), "{e}");
+        adding.push(&rgba8(w, 10, |_, _| [1; 4])).unwrap();
+        let e = adding.push(&rgba8(w, 2, |_, _| [1; 4])).unwrap_err();
+        assert!(e.to_string().contains("from row 10"), "{e}");
+        let e = adding.finish().unwrap_err();
+        assert!(e.to_string().contains("stopped at row 10 of 11"), "{e}");
     }
 
     #[test]

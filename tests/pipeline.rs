@@ -626,3 +626,34 @@ fn composite_csv_keeps_the_input_layout() {
         assert_eq!(back.faces[0].shape.len(), set.faces[0].shape.len());
     }
 }
+
+#[test]
+fn streamed_composite_equals_the_whole_canvas_path() {
+    // Without aligned images the warp is streamed into the composite band
+    // by band; with them, whole canvases are rendered, saved and added.
+    // Both must give the same bytes and the same report coverage, on a
+    // canvas whose height is not a whole number of bands.
+    let d = data_dir();
+    for model in [Model::Similarity, tps(0.0)] {
+        let mut outs = Vec::new();
+        for aligned in [false, true] {
+            let out = tempfile::tempdir().unwrap();
+            let mut j = job(
+                &d.join("landmarks.csv"),
+                TemplateSpec::File(d.join("template.csv")),
+                Some((250, 233)),
+                model.clone(),
+                out.path(),
+            );
+            j.write_aligned = aligned;
+            let s = pipeline::run(&j).unwrap();
+            assert_eq!(s.failed, 0);
+            let png = std::fs::read(out.path().join("composite.png")).unwrap();
+            let cov = coverage_column(&out.path().join("report.csv"));
+            assert!(cov.iter().all(|c| c.2.is_some_and(|v| v > 0.3)), "{cov:?}");
+            outs.push((png, cov, out));
+        }
+        assert!(outs[0].0 == outs[1].0, "{model:?}: composites differ");
+        assert_eq!(outs[0].1, outs[1].1, "{model:?}: coverage differs");
+    }
+}

@@ -8,7 +8,9 @@ mod common;
 
 use facenorm::composite::{Accumulator, Background};
 use facenorm::transform::{Affine2, Kernel, RbfMap, Transform};
-use facenorm::warp::{map_error, warp_backward, warp_forward, MapField, Sampling, WarpOptions};
+use facenorm::warp::{
+    map_error, warp_backward, warp_forward, Backward, MapField, Sampling, WarpOptions,
+};
 use facenorm::Point;
 use image::{DynamicImage, ImageBuffer, Luma, LumaA, Rgb, Rgb32FImage, Rgba};
 use nalgebra::{DMatrix, DVector};
@@ -593,6 +595,35 @@ fn fast_and_exact_tps_warps_agree() {
         }
     }
     assert!(differ < 400 * 400 / 50, "{differ} samples differ");
+}
+
+#[test]
+fn bands_of_rows_equal_the_whole_warp() {
+    // Every colour type, a thin-plate map and an affine one, bands of
+    // uneven height (one running past the canvas, clipped).
+    let (w, h) = (97, 61);
+    let tps = Transform::Rbf(face_like_tps(20, 97.0, 120.0, 9));
+    let aff = affine(similarity(1.1, 0.2, 5.0, -3.0));
+    for src in all_types(120, 120) {
+        for t in [&tps, &aff] {
+            let warp = Backward::new(&src, t, w, h, &WarpOptions::default()).unwrap();
+            let whole = warp.render().unwrap();
+            assert!(whole == warp_backward(&src, t, w, h, &WarpOptions::default()).unwrap());
+            let mut rows = 0;
+            for (y0, n) in [(0, 16), (16, 1), (17, 30), (47, 100)] {
+                let band = warp.render_rows(y0..y0 + n).unwrap();
+                let n = n.min(h - y0);
+                assert_eq!((band.width(), band.height()), (w, n));
+                assert!(
+                    band == whole.crop_imm(0, y0, w, n),
+                    "{:?} rows {y0}+{n}",
+                    src.color()
+                );
+                rows += n;
+            }
+            assert_eq!(rows, h);
+        }
+    }
 }
 
 // -------------------------------------------------------------- forward

@@ -485,6 +485,10 @@ fn save_checkpoint(
     Ok(())
 }
 
+/// Rows per band of a streamed warp: a band of RGBA8 rows (64 KiB at
+/// 1024 px) and its rows of narrow sums stay in the core's cache.
+const BAND_ROWS: u32 = 16;
+
 /// Runs a batch: align every face, write what the job asks for, and report.
 /// Faces that fail are reported and left out; the rest of the batch goes on.
 ///
@@ -624,18 +628,50 @@ pub fn run(job: &Job) -> Result<Summary> {
                 name: face.name.clone(),
             });
         }
-        let out = match cfg.direction {
-            Direction::Backward => warp::warp_backward(&img, &al.map, w, h, &job.warp)?,
-            Direction::Forward => warp::warp_forward(&img, &al.map, w, h, &job.warp)?,
+        let coverage = if cfg.direction == Direction::Backward && !job.write_aligned {
+            // Streamed: each band of rows goes into the composite as it is
+            // rendered, so no canvas of the face is written, zeroed or
+            // read back. Saving aligned images needs the whole canvas
+            // first (a face whose save fails stays out of the composite).
+            let warp = warp::Backward::new(&img, &al.map, w, h, &job.warp)?;
+            let mut covered = 0.0;
+            let mut bands =
+                |push: &mut dyn FnMut(&image::DynamicImage) -> Result<()>| -> Result<()> {
+                    for y0 in (0..h).step_by(BAND_ROWS as usize) {
+                        let band = warp.render_rows(y0..y0 + BAND_ROWS)?;
+                        covered += report::covered(&band);
+                        push(&band)?;
+                    }
+                    Ok(())
+                };
+            if job.composite.is_some() {
+                pool.with(|acc| {
+                    let mut adding = acc.start_image();
+                    bands(&mut |b| adding.push(b))?;
+                    adding.finish()
+                })?;
+            } else {
+                bands(&mut |_| Ok(()))?;
+            }
+            covered / (w as f64 * h as f64)
+        } else {
+            let out = match cfg.direction {
+                Direction::Backward => warp::warp_backward(&img, &al.map, w, h, &job.warp)?,
+                Direction::Forward => warp::warp_forward(&img, &al.map, w, h, &job.warp)?,
+            };
+            drop(img);
+            let coverage = report::coverage(&out);
+            if job.write_aligned {
+                let path = aligned_dir
+                    .join(output_stem(&face.name))
+                    .with_extension(ext);
+                image_io::save(&path, &out, job.jpeg_quality)?;
+            }
+            if job.composite.is_some() {
+                pool.add(&out)?;
+            }
+            coverage
         };
-        drop(img);
-        let coverage = report::coverage(&out);
-        if job.write_aligned {
-            let path = aligned_dir
-                .join(output_stem(&face.name))
-                .with_extension(ext);
-            image_io::save(&path, &out, job.jpeg_quality)?;
-        }
         if let Some(n) = &outlier_note {
             notes.push(n.clone());
         }
@@ -658,13 +694,6 @@ pub fn run(job: &Job) -> Result<Summary> {
                     .map(|p| [p.x.to_bits(), p.y.to_bits()])
                     .collect(),
             ),
-        })
-        .map(|d| (d, out))
-        .and_then(|(d, out)| {
-            if job.composite.is_some() && (outlier_note.is_none() || job.keep_outliers) {
-                pool.add(&out)?;
-            }
-            Ok(d)
         })
     };
 

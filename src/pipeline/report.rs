@@ -62,14 +62,20 @@ pub const HEADER: [&str; 6] = [
 /// Mean alpha of `img` over its whole canvas, 0..1 (1 for an image
 /// without alpha, which covers everything).
 pub fn coverage(img: &DynamicImage) -> f64 {
+    let n = img.width() as f64 * img.height() as f64;
+    if n == 0.0 {
+        return 0.0;
+    }
+    covered(img) / n
+}
+
+/// `Σ alpha` of `img` on the 0..1 scale: the pixels it covers, partly
+/// covered ones counted in part (every pixel for an image without alpha).
+pub fn covered(img: &DynamicImage) -> f64 {
     // Integer sums of alpha on the image's own scale: exact, no copy, and
     // in blocks the compiler vectorises (one f64 add per pixel was a
     // latency-bound chain that cost ~2 ms on a 1024² canvas).
-    fn mean<T: Copy + Into<u64>>(data: &[T], stride: usize, full: f64) -> f64 {
-        let n = data.len() / stride;
-        if n == 0 {
-            return 0.0;
-        }
+    fn sum<T: Copy + Into<u64>>(data: &[T], stride: usize, full: f64) -> f64 {
         // A block of 4096 pixels of 16-bit alpha sums below 2³² in u32.
         let s: u64 = data
             .chunks(4096 * stride)
@@ -81,24 +87,16 @@ pub fn coverage(img: &DynamicImage) -> f64 {
                 t as u64
             })
             .sum();
-        s as f64 / (n as f64 * full)
+        s as f64 / full
     }
     use DynamicImage as D;
     match img {
-        D::ImageLumaA8(b) => mean(b.as_raw(), 2, 255.0),
-        D::ImageRgba8(b) => mean(b.as_raw(), 4, 255.0),
-        D::ImageLumaA16(b) => mean(b.as_raw(), 2, 65535.0),
-        D::ImageRgba16(b) => mean(b.as_raw(), 4, 65535.0),
-        D::ImageRgba32F(b) => {
-            let a: f64 = b.as_raw().chunks_exact(4).map(|p| p[3] as f64).sum();
-            let n = b.as_raw().len() / 4;
-            if n == 0 {
-                0.0
-            } else {
-                a / n as f64
-            }
-        }
-        _ => 1.0,
+        D::ImageLumaA8(b) => sum(b.as_raw(), 2, 255.0),
+        D::ImageRgba8(b) => sum(b.as_raw(), 4, 255.0),
+        D::ImageLumaA16(b) => sum(b.as_raw(), 2, 65535.0),
+        D::ImageRgba16(b) => sum(b.as_raw(), 4, 65535.0),
+        D::ImageRgba32F(b) => b.as_raw().chunks_exact(4).map(|p| p[3] as f64).sum(),
+        other => other.width() as f64 * other.height() as f64,
     }
 }
 

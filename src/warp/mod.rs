@@ -89,9 +89,59 @@ pub fn warp_backward(
     height: u32,
     opts: &WarpOptions,
 ) -> Result<DynamicImage> {
-    check_sizes(src, width, height)?;
-    let field = MapField::new(map, width, height, opts)?;
-    render(src, Job::Backward(&field), opts.sampling, width, height)
+    Backward::new(src, map, width, height, opts)?.render()
+}
+
+/// A backward warp with its map prepared, which renders the whole canvas
+/// or any band of its rows: a caller that consumes the output band by band
+/// (the pipeline adding into a composite) never holds, writes or zeroes a
+/// whole canvas. Every band equals the same rows of [`render`](Self::render).
+pub struct Backward<'a> {
+    src: &'a DynamicImage,
+    field: MapField,
+    sampling: Sampling,
+    height: u32,
+}
+
+impl<'a> Backward<'a> {
+    /// Prepares the warp of `src` by `map` (output → source) onto a
+    /// `width × height` canvas, as [`warp_backward`] does, with the same
+    /// errors.
+    pub fn new(
+        src: &'a DynamicImage,
+        map: &Transform,
+        width: u32,
+        height: u32,
+        opts: &WarpOptions,
+    ) -> Result<Self> {
+        check_sizes(src, width, height)?;
+        Ok(Backward {
+            src,
+            field: MapField::new(map, width, height, opts)?,
+            sampling: opts.sampling,
+            height,
+        })
+    }
+
+    /// The whole canvas, its rows rendered in parallel.
+    pub fn render(&self) -> Result<DynamicImage> {
+        let job = Job::Backward(&self.field);
+        render(self.src, job, self.sampling, 0..self.height, true)
+    }
+
+    /// Output rows `rows` (clipped to the canvas) as an image of the
+    /// canvas width, rendered on the calling thread: bands are meant to be
+    /// consumed as they come, by a caller that runs images in parallel.
+    pub fn render_rows(&self, rows: std::ops::Range<u32>) -> Result<DynamicImage> {
+        let rows = rows.start.min(self.height)..rows.end.min(self.height);
+        render(
+            self.src,
+            Job::Backward(&self.field),
+            self.sampling,
+            rows,
+            false,
+        )
+    }
 }
 
 /// Forward warp: `map` goes from source to output; every source pixel is
@@ -111,7 +161,13 @@ pub fn warp_forward(
 ) -> Result<DynamicImage> {
     check_sizes(src, width, height)?;
     let field = MapField::new(map, src.width(), src.height(), opts)?;
-    render(src, Job::Forward(&field), opts.sampling, width, height)
+    render(
+        src,
+        Job::Forward(&field, width),
+        opts.sampling,
+        0..height,
+        true,
+    )
 }
 
 fn check_sizes(src: &DynamicImage, width: u32, height: u32) -> Result<()> {
@@ -134,59 +190,77 @@ fn check_sizes(src: &DynamicImage, width: u32, height: u32) -> Result<()> {
 #[derive(Clone, Copy)]
 enum Job<'a> {
     Backward(&'a MapField),
-    Forward(&'a MapField),
+    /// The field and the output width (splatting needs the whole canvas).
+    Forward(&'a MapField, u32),
 }
 
-/// Runs `job` on `src`, monomorphised on the source's channel type and count.
+impl Job<'_> {
+    fn width(&self) -> u32 {
+        match self {
+            Job::Backward(f) => f.width(),
+            Job::Forward(_, w) => *w,
+        }
+    }
+}
+
+/// Renders output rows `rows` of `job` on `src` (all rows in parallel when
+/// `parallel`), monomorphised on the source's channel type and count.
 fn render(
     src: &DynamicImage,
     job: Job<'_>,
     sampling: Sampling,
-    w: u32,
-    h: u32,
+    rows: std::ops::Range<u32>,
+    parallel: bool,
 ) -> Result<DynamicImage> {
     use DynamicImage as D;
-    let (sw, sh) = (src.width(), src.height());
+    let (w, h) = (job.width(), rows.end.saturating_sub(rows.start));
+    let r = Rows {
+        y0: rows.start,
+        h,
+        parallel,
+        job,
+        sampling,
+    };
     Ok(match src {
         D::ImageLuma8(b) => D::ImageLumaA8(buffer(
             w,
             h,
-            run::<u8, 1, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u8, 1, 2>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageLumaA8(b) => D::ImageLumaA8(buffer(
             w,
             h,
-            run::<u8, 2, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u8, 2, 2>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageRgb8(b) => D::ImageRgba8(buffer(
             w,
             h,
-            run::<u8, 3, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u8, 3, 4>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageRgba8(b) => D::ImageRgba8(buffer(
             w,
             h,
-            run::<u8, 4, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u8, 4, 4>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageLuma16(b) => D::ImageLumaA16(buffer(
             w,
             h,
-            run::<u16, 1, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u16, 1, 2>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageLumaA16(b) => D::ImageLumaA16(buffer(
             w,
             h,
-            run::<u16, 2, 2>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u16, 2, 2>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageRgb16(b) => D::ImageRgba16(buffer(
             w,
             h,
-            run::<u16, 3, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u16, 3, 4>(b.as_raw(), b.dimensions())?,
         )?),
         D::ImageRgba16(b) => D::ImageRgba16(buffer(
             w,
             h,
-            run::<u16, 4, 4>(b.as_raw(), sw, sh, job, sampling, w, h)?,
+            r.run::<u16, 4, 4>(b.as_raw(), b.dimensions())?,
         )?),
         other => {
             // Float (and future) colour types: through 16-bit RGBA.
@@ -194,39 +268,54 @@ fn render(
             D::ImageRgba16(buffer(
                 w,
                 h,
-                run::<u16, 4, 4>(c.as_raw(), sw, sh, job, sampling, w, h)?,
+                r.run::<u16, 4, 4>(c.as_raw(), c.dimensions())?,
             )?)
         }
     })
 }
 
-/// Allocates the output and runs the warp into it.
-fn run<T: Px, const C: usize, const CO: usize>(
-    data: &[T],
-    sw: u32,
-    sh: u32,
-    job: Job<'_>,
-    sampling: Sampling,
-    w: u32,
+/// One render request: `h` output rows from `y0`.
+struct Rows<'a> {
+    y0: u32,
     h: u32,
-) -> Result<Vec<T>> {
-    let (sw, sh) = (sw as usize, sh as usize);
-    let data = data
-        .get(..sw * sh * C)
-        .ok_or_else(|| Error::Invalid(format!("source buffer too short for {sw}×{sh}×{C}")))?;
-    let len = (w as usize)
-        .checked_mul(h as usize)
-        .and_then(|n| n.checked_mul(CO))
-        .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{h} is too large")))?;
-    let src = Src::<T, C>::new(data, sw, sh);
-    let mut out = vec![T::default(); len];
-    match job {
-        Job::Backward(field) => backward::warp::<T, C, CO>(&src, field, sampling, &mut out),
-        Job::Forward(field) => {
-            forward::warp::<T, C, CO>(&src, field, sampling, w as usize, &mut out)
+    parallel: bool,
+    job: Job<'a>,
+    sampling: Sampling,
+}
+
+impl Rows<'_> {
+    /// Allocates the rows and runs the warp into them.
+    fn run<T: Px, const C: usize, const CO: usize>(
+        &self,
+        data: &[T],
+        (sw, sh): (u32, u32),
+    ) -> Result<Vec<T>> {
+        let (sw, sh) = (sw as usize, sh as usize);
+        let data = data
+            .get(..sw * sh * C)
+            .ok_or_else(|| Error::Invalid(format!("source buffer too short for {sw}×{sh}×{C}")))?;
+        let w = self.job.width();
+        let len = (w as usize)
+            .checked_mul(self.h as usize)
+            .and_then(|n| n.checked_mul(CO))
+            .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{} is too large", self.h)))?;
+        let src = Src::<T, C>::new(data, sw, sh);
+        let mut out = vec![T::default(); len];
+        match self.job {
+            Job::Backward(field) => backward::warp::<T, C, CO>(
+                &src,
+                field,
+                self.sampling,
+                self.y0 as usize,
+                &mut out,
+                self.parallel,
+            ),
+            Job::Forward(field, _) => {
+                forward::warp::<T, C, CO>(&src, field, self.sampling, w as usize, &mut out)
+            }
         }
+        Ok(out)
     }
-    Ok(out)
 }
 
 fn buffer<P: Pixel>(
