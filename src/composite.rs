@@ -659,6 +659,7 @@ fn to_8bit(v: u16) -> u8 {
 /// the write that follows costs a copy-on-write fault and a TLB shootdown
 /// across the cores per page (measured: 2.4% of a similarity run, when the
 /// narrow sums were read before they were ever written).
+#[allow(clippy::slow_vector_initialization)] // `vec![0; n]` is the zeroed allocation
 fn written_zeros(n: usize) -> Vec<u32> {
     let mut v = Vec::with_capacity(n);
     v.resize(n, 0);
