@@ -75,26 +75,38 @@ pub fn covered(img: &DynamicImage) -> f64 {
     // Integer sums of alpha on the image's own scale: exact, no copy, and
     // in blocks the compiler vectorises (one f64 add per pixel was a
     // latency-bound chain that cost ~2 ms on a 1024² canvas).
-    fn sum<T: Copy + Into<u64>>(data: &[T], stride: usize, full: f64) -> f64 {
+    fn sum<T: Copy + Into<u64>, const S: usize>(data: &[T], full: f64) -> f64 {
         // A block of 4096 pixels of 16-bit alpha sums below 2³² in u32.
         let s: u64 = data
-            .chunks(4096 * stride)
+            .as_chunks::<S>()
+            .0
+            .chunks(4096)
             .map(|b| {
-                let t: u32 = b
-                    .chunks_exact(stride)
-                    .map(|p| Into::<u64>::into(p[stride - 1]) as u32)
-                    .sum();
-                t as u64
+                b.iter()
+                    .map(|p| Into::<u64>::into(p[S - 1]) as u32)
+                    .sum::<u32>() as u64
             })
             .sum();
         s as f64 / full
     }
     use DynamicImage as D;
     match img {
-        D::ImageLumaA8(b) => sum(b.as_raw(), 2, 255.0),
-        D::ImageRgba8(b) => sum(b.as_raw(), 4, 255.0),
-        D::ImageLumaA16(b) => sum(b.as_raw(), 2, 65535.0),
-        D::ImageRgba16(b) => sum(b.as_raw(), 4, 65535.0),
+        D::ImageLumaA8(b) => sum::<_, 2>(b.as_raw(), 255.0),
+        D::ImageRgba8(b) => {
+            // What the warp writes, per band in a pipeline run: alpha as the
+            // top byte of each pixel's little-endian word vectorises (the
+            // byte loop above is 2× slower here).
+            let s: u64 = b
+                .as_raw()
+                .as_chunks::<4>()
+                .0
+                .chunks(4096)
+                .map(|b| b.iter().map(|p| u32::from_le_bytes(*p) >> 24).sum::<u32>() as u64)
+                .sum();
+            s as f64 / 255.0
+        }
+        D::ImageLumaA16(b) => sum::<_, 2>(b.as_raw(), 65535.0),
+        D::ImageRgba16(b) => sum::<_, 4>(b.as_raw(), 65535.0),
         D::ImageRgba32F(b) => b.as_raw().chunks_exact(4).map(|p| p[3] as f64).sum(),
         other => other.width() as f64 * other.height() as f64,
     }
@@ -130,9 +142,12 @@ mod tests {
     fn coverage_is_the_exact_mean_alpha() {
         // 5000 pixels: more than one 4096-pixel block.
         let img = ImageBuffer::from_fn(100, 50, |x, _| {
-            Rgba([9, 9, 9, if x < 25 { 255 } else { 0 }])
+            Rgba([200, 9, 77, if x < 25 { 255 } else { 17 }])
         });
-        assert_eq!(coverage(&DynamicImage::ImageRgba8(img)), 0.25);
+        // (25·255 + 75·17) / (100·255)
+        assert_eq!(coverage(&DynamicImage::ImageRgba8(img)), 0.3);
+        let img = ImageBuffer::from_fn(100, 50, |x, _| LumaA([201u8, (x < 50) as u8 * 255]));
+        assert_eq!(coverage(&DynamicImage::ImageLumaA8(img)), 0.5);
         let img = ImageBuffer::from_fn(100, 50, |x, _| {
             LumaA([0u16, if x % 2 == 0 { 65535 } else { 0 }])
         });
