@@ -21,7 +21,10 @@
 //! and from an adaptive interpolation grid within
 //! [`WarpOptions::max_map_error`] for radial-basis maps and compositions.
 //! Rows (backward) or bands of rows (forward) are processed in parallel with
-//! rayon; results do not depend on the number of threads.
+//! rayon; results do not depend on the number of threads. A prepared
+//! [`Backward`] warp also renders any band of rows on the calling thread,
+//! for callers that consume the output as it comes (the pipeline adds each
+//! band into the composite, and never holds a whole canvas of a face).
 
 mod backward;
 pub mod fastmap;
