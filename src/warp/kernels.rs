@@ -218,32 +218,45 @@ fn accumulate_body(
     u: &mut [f64],
     v: &mut [f64],
 ) {
+    in_steps::<L>(px, py, u, v, |x4, y4, su, sv| match which {
+        None => {
+            for i in 0..a.len() {
+                term(b, a, i, x4, y4, su, sv);
+            }
+        }
+        Some(idx) => {
+            for &i in idx {
+                if (i as usize) < a.len() {
+                    term(b, a, i as usize, x4, y4, su, sv);
+                }
+            }
+        }
+    });
+}
+
+/// Runs `sums` on the points in steps of `S` and adds each step's sums
+/// into `u`, `v`: the loop all the implementations share. The last step
+/// repeats its last point; the extra lanes are dropped.
+#[inline(always)]
+fn in_steps<const S: usize>(
+    px: &[f64],
+    py: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+    mut sums: impl FnMut(&[f64; S], &[f64; S], &mut [f64; S], &mut [f64; S]),
+) {
     let n = px.len().min(py.len()).min(u.len()).min(v.len());
     let mut j = 0;
     while j < n {
-        let m = (n - j).min(L);
-        let (mut x4, mut y4) = ([0.0; L], [0.0; L]);
-        for k in 0..L {
-            // The tail repeats its last point; the extra lanes are dropped.
+        let m = (n - j).min(S);
+        let (mut xs, mut ys) = ([0.0; S], [0.0; S]);
+        for k in 0..S {
             let q = j + k.min(m - 1);
-            x4[k] = px[q];
-            y4[k] = py[q];
+            xs[k] = px[q];
+            ys[k] = py[q];
         }
-        let (mut su, mut sv) = ([0.0; L], [0.0; L]);
-        match which {
-            None => {
-                for i in 0..a.len() {
-                    term(b, a, i, &x4, &y4, &mut su, &mut sv);
-                }
-            }
-            Some(idx) => {
-                for &i in idx {
-                    if (i as usize) < a.len() {
-                        term(b, a, i as usize, &x4, &y4, &mut su, &mut sv);
-                    }
-                }
-            }
-        }
+        let (mut su, mut sv) = ([0.0; S], [0.0; S]);
+        sums(&xs, &ys, &mut su, &mut sv);
         for k in 0..m {
             u[j + k] += su[k];
             v[j + k] += sv[k];
@@ -430,43 +443,43 @@ mod avx2 {
         u: &mut [f64],
         v: &mut [f64],
     ) {
-        let n = px.len().min(py.len()).min(u.len()).min(v.len());
-        let mut j = 0;
-        while j < n {
-            let m = (n - j).min(2 * L);
-            let (mut x8, mut y8) = ([0.0; 2 * L], [0.0; 2 * L]);
-            for k in 0..2 * L {
-                // The tail repeats its last point; the extra lanes are dropped.
-                let q = j + k.min(m - 1);
-                x8[k] = px[q];
-                y8[k] = py[q];
-            }
-            let xa = _mm256_setr_pd(x8[0], x8[1], x8[2], x8[3]);
-            let xb = _mm256_setr_pd(x8[4], x8[5], x8[6], x8[7]);
-            let ya = _mm256_setr_pd(y8[0], y8[1], y8[2], y8[3]);
-            let yb = _mm256_setr_pd(y8[4], y8[5], y8[6], y8[7]);
-            let [ua, ub, va, vb] = match which {
-                None => terms4(b, a, 0..a.len(), [xa, xb, ya, yb]),
-                Some(idx) => terms4(
-                    b,
-                    a,
-                    idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
-                    [xa, xb, ya, yb],
-                ),
-            };
-            let (mut su, mut sv) = ([0.0; 2 * L], [0.0; 2 * L]);
-            // SAFETY: each store writes four f64 inside an eight-element array.
-            unsafe {
-                _mm256_storeu_pd(su.as_mut_ptr(), ua);
-                _mm256_storeu_pd(su.as_mut_ptr().add(L), ub);
-                _mm256_storeu_pd(sv.as_mut_ptr(), va);
-                _mm256_storeu_pd(sv.as_mut_ptr().add(L), vb);
-            }
-            for k in 0..m {
-                u[j + k] += su[k];
-                v[j + k] += sv[k];
-            }
-            j += m;
+        // The closure inherits this function's target features.
+        in_steps::<{ 2 * L }>(px, py, u, v, |x8, y8, su, sv| {
+            step(b, a, which, x8, y8, su, sv)
+        });
+    }
+
+    /// The sums of one step of eight points.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn step(
+        b: Batch,
+        a: &Anchors,
+        which: Option<&[u32]>,
+        x8: &[f64; 2 * L],
+        y8: &[f64; 2 * L],
+        su: &mut [f64; 2 * L],
+        sv: &mut [f64; 2 * L],
+    ) {
+        let xa = _mm256_setr_pd(x8[0], x8[1], x8[2], x8[3]);
+        let xb = _mm256_setr_pd(x8[4], x8[5], x8[6], x8[7]);
+        let ya = _mm256_setr_pd(y8[0], y8[1], y8[2], y8[3]);
+        let yb = _mm256_setr_pd(y8[4], y8[5], y8[6], y8[7]);
+        let [ua, ub, va, vb] = match which {
+            None => terms4(b, a, 0..a.len(), [xa, xb, ya, yb]),
+            Some(idx) => terms4(
+                b,
+                a,
+                idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
+                [xa, xb, ya, yb],
+            ),
+        };
+        // SAFETY: each store writes four f64 inside an eight-element array.
+        unsafe {
+            _mm256_storeu_pd(su.as_mut_ptr(), ua);
+            _mm256_storeu_pd(su.as_mut_ptr().add(L), ub);
+            _mm256_storeu_pd(sv.as_mut_ptr(), va);
+            _mm256_storeu_pd(sv.as_mut_ptr().add(L), vb);
         }
     }
 }
@@ -661,66 +674,52 @@ mod avx512 {
         // anchors each step's polynomial latency shows, and two
         // independent vectors are 7% faster than one.
         let many = which.map_or(a.len(), <[u32]>::len) >= 8;
+        // The closures inherit this function's target features.
         if many {
-            accumulate_v::<1>(b, a, which, px, py, u, v)
+            in_steps::<8>(px, py, u, v, |x, y, su, sv| {
+                step::<1, 8>(b, a, which, x, y, su, sv)
+            })
         } else {
-            accumulate_v::<2>(b, a, which, px, py, u, v)
+            in_steps::<16>(px, py, u, v, |x, y, su, sv| {
+                step::<2, 16>(b, a, which, x, y, su, sv)
+            })
         }
     }
 
-    /// [`accumulate`] with `V` vectors of eight points per anchor step.
+    /// The sums of one step of `S = 8·V` points, `V` vectors.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn accumulate_v<const V: usize>(
+    fn step<const V: usize, const S: usize>(
         b: Batch,
         a: &Anchors,
         which: Option<&[u32]>,
-        px: &[f64],
-        py: &[f64],
-        u: &mut [f64],
-        v: &mut [f64],
+        xs: &[f64; S],
+        ys: &[f64; S],
+        su: &mut [f64; S],
+        sv: &mut [f64; S],
     ) {
-        let n = px.len().min(py.len()).min(u.len()).min(v.len());
-        let step = 8 * V;
-        let mut j = 0;
-        while j < n {
-            let m = (n - j).min(step);
-            let (mut xs, mut ys) = ([0.0; 16], [0.0; 16]);
-            for k in 0..step {
-                // The tail repeats its last point; the extra lanes are dropped.
-                let q = j + k.min(m - 1);
-                xs[k] = px[q];
-                ys[k] = py[q];
+        const { assert!(S == 8 * V) };
+        // SAFETY: S = 8·V, so each load reads eight f64 inside the array.
+        let x: [__m512d; V] =
+            std::array::from_fn(|k| unsafe { _mm512_loadu_pd(xs.as_ptr().add(8 * k)) });
+        let y: [__m512d; V] =
+            std::array::from_fn(|k| unsafe { _mm512_loadu_pd(ys.as_ptr().add(8 * k)) });
+        let (tu, tv) = match which {
+            None => terms8(b, a, 0..a.len(), x, y),
+            Some(idx) => terms8(
+                b,
+                a,
+                idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
+                x,
+                y,
+            ),
+        };
+        for k in 0..V {
+            // SAFETY: as for the loads.
+            unsafe {
+                _mm512_storeu_pd(su.as_mut_ptr().add(8 * k), tu[k]);
+                _mm512_storeu_pd(sv.as_mut_ptr().add(8 * k), tv[k]);
             }
-            // SAFETY: V ≤ 2, so each load reads eight f64 inside a
-            // sixteen-element array.
-            let x: [__m512d; V] =
-                std::array::from_fn(|k| unsafe { _mm512_loadu_pd(xs.as_ptr().add(8 * k)) });
-            let y: [__m512d; V] =
-                std::array::from_fn(|k| unsafe { _mm512_loadu_pd(ys.as_ptr().add(8 * k)) });
-            let (tu, tv) = match which {
-                None => terms8(b, a, 0..a.len(), x, y),
-                Some(idx) => terms8(
-                    b,
-                    a,
-                    idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
-                    x,
-                    y,
-                ),
-            };
-            let (mut su, mut sv) = ([0.0; 16], [0.0; 16]);
-            for k in 0..V {
-                // SAFETY: as for the loads.
-                unsafe {
-                    _mm512_storeu_pd(su.as_mut_ptr().add(8 * k), tu[k]);
-                    _mm512_storeu_pd(sv.as_mut_ptr().add(8 * k), tv[k]);
-                }
-            }
-            for k in 0..m {
-                u[j + k] += su[k];
-                v[j + k] += sv[k];
-            }
-            j += m;
         }
     }
 
