@@ -3,9 +3,6 @@
 //! code that the compiler vectorises (AVX2 + FMA where the CPU has them,
 //! chosen at run time; the same code runs everywhere else).
 //!
-//! With AVX-512F the same loop runs sixteen points per step, and `ln`'s
-//! division becomes a reciprocal estimate refined by Newton's method.
-//!
 //! `ln` and `exp` are evaluated by the polynomial approximations of fdlibm
 //! (the classic `__ieee754_log` reduction with its `Lg1..Lg7` minimax
 //! polynomial; `exp` as `2^k · e^r` with `|r| ≤ ½ ln 2` and a degree-13
@@ -14,6 +11,11 @@
 //! in `[−708, 0]`); smaller ones give 0, as the kernels' limits do. The
 //! per-pixel reference [`super::fastmap::map_error`] compares against uses
 //! the standard library's `ln` / `exp`, not these.
+//!
+//! With AVX-512F the same loop runs eight or sixteen points per step, and
+//! `ln` is a table reduction instead (`getexp`, `getmant`, a 16-entry
+//! table, nine terms of `ln(1 + t)`): half of fdlibm's operations and no
+//! division, accurate to a few ulp of `max(1, |ln x|)`.
 
 use crate::transform::Kernel;
 
@@ -506,48 +508,92 @@ mod avx512 {
         _mm512_set1_epi64(v as i64)
     }
 
-    /// `ln x` as [`super::ln`].
+    /// `1/c_j`, rounded, for the sixteen mantissa intervals
+    /// `[1 + j/16, 1 + (j + 1)/16)` with centres `c_j = 1 + (j + ½)/16`.
+    const RCP: [f64; 16] = [
+        0.969_696_969_696_969_7,
+        0.914_285_714_285_714_3,
+        0.864_864_864_864_864_9,
+        0.820_512_820_512_820_5,
+        0.780_487_804_878_048_8,
+        0.744_186_046_511_627_9,
+        0.711_111_111_111_111_1,
+        0.680_851_063_829_787_2,
+        0.653_061_224_489_795_9,
+        0.627_450_980_392_156_9,
+        0.603_773_584_905_660_4,
+        0.581_818_181_818_181_8,
+        0.561_403_508_771_929_8,
+        0.542_372_881_355_932_2,
+        0.524_590_163_934_426_3,
+        0.507_936_507_936_507_9,
+    ];
+    /// `−ln RCP[j]` of the rounded values, correctly rounded (computed to
+    /// 50 digits).
+    const LN_C: [f64; 16] = [
+        0.030_771_658_666_753_66,
+        0.089_612_158_689_687_17,
+        0.145_182_009_844_497_83,
+        0.197_825_743_329_919_92,
+        0.247_836_163_904_581_2,
+        0.295_464_212_893_835_9,
+        0.340_926_586_970_593_2,
+        0.384_411_698_910_332_06,
+        0.426_084_395_310_900_14,
+        0.466_089_729_924_599_24,
+        0.504_556_010_752_395_3,
+        0.541_597_282_432_744_4,
+        0.577_315_365_034_823_6,
+        0.611_801_541_105_992_9,
+        0.645_137_961_373_584_7,
+        0.677_398_823_591_806_1,
+    ];
+
+    /// `ln x` by table reduction: `x = 2^e·m`, `m ∈ [1, 2)` (`getexp`,
+    /// `getmant`); the top four mantissa bits pick `c_j`, and
+    /// `ln x = e·ln 2 + ln c_j + ln(1 + t)` with `t = m/c_j − 1`,
+    /// `|t| ≤ 1/32`, where nine terms of the series leave `< 10⁻¹⁶`. About
+    /// half the operations of fdlibm's reduction ([`super::ln`]), and no
+    /// division. The error is a few ulp of `max(1, |ln x|)`: absolute near
+    /// `x = 1`, which is what the kernels need, since their terms are
+    /// `r²·ln r²` and `ln(r² + c²)`. `x` below the smallest normal, and
+    /// NaN, give 0.
     #[inline]
     #[target_feature(enable = "avx512f")]
     pub(super) fn ln8(x: __m512d) -> __m512d {
-        let b = _mm512_castpd_si512(x);
-        let mant = _mm512_and_si512(b, ci(MANT));
-        // Both sides are below 2^52, so the signed compare is exact.
-        let big = _mm512_cmpgt_epi64_mask(mant, ci(SQRT2_MANT - 1));
-        let e = _mm512_sub_pd(
-            _mm512_castsi512_pd(_mm512_or_si512(_mm512_srli_epi64::<52>(b), ci(TWO52_BITS))),
-            c(TWO52),
+        // SAFETY: 16 f64 in each table, read as two vectors of eight.
+        let (r_lo, r_hi, l_lo, l_hi) = unsafe {
+            (
+                _mm512_loadu_pd(RCP.as_ptr()),
+                _mm512_loadu_pd(RCP.as_ptr().add(8)),
+                _mm512_loadu_pd(LN_C.as_ptr()),
+                _mm512_loadu_pd(LN_C.as_ptr().add(8)),
+            )
+        };
+        let e = _mm512_getexp_pd(x);
+        let m = _mm512_getmant_pd::<_MM_MANT_NORM_1_2, _MM_MANT_SIGN_ZERO>(x);
+        // The permutes read the low four bits: mantissa bits 51..48.
+        let j = _mm512_srli_epi64::<48>(_mm512_castpd_si512(x));
+        let r = _mm512_permutex2var_pd(r_lo, j, r_hi);
+        let l = _mm512_permutex2var_pd(l_lo, j, l_hi);
+        let t = _mm512_fmsub_pd(m, r, c(1.0));
+        let mut p = c(1.0 / 9.0);
+        for q in [
+            -1.0 / 8.0,
+            1.0 / 7.0,
+            -1.0 / 6.0,
+            1.0 / 5.0,
+            -1.0 / 4.0,
+            1.0 / 3.0,
+            -1.0 / 2.0,
+            1.0,
+        ] {
+            p = _mm512_fmadd_pd(p, t, c(q));
+        }
+        let v = _mm512_add_pd(
+            _mm512_fmadd_pd(e, c(LN2_HI), l),
+            _mm512_fmadd_pd(e, c(LN2_LO), _mm512_mul_pd(p, t)),
         );
-        let dk = _mm512_sub_pd(e, _mm512_mask_blend_pd(big, c(1023.0), c(1022.0)));
-        let m = _mm512_castsi512_pd(_mm512_or_si512(
-            mant,
-            _mm512_mask_blend_epi64(big, ci(1023 << 52), ci(1022 << 52)),
-        ));
-        let f = _mm512_sub_pd(m, c(1.0));
-        // s = f / (2 + f): d lies in [1.7, 2.5], so the estimate is safe.
-        let d = _mm512_add_pd(c(2.0), f);
-        let r0 = _mm512_rcp14_pd(d);
-        let r1 = _mm512_mul_pd(r0, _mm512_fnmadd_pd(d, r0, c(2.0)));
-        let s0 = _mm512_mul_pd(f, r1);
-        let s = _mm512_fmadd_pd(r1, _mm512_fnmadd_pd(d, s0, f), s0);
-        let z = _mm512_mul_pd(s, s);
-        let w = _mm512_mul_pd(z, z);
-        let t1 = _mm512_mul_pd(
-            w,
-            _mm512_fmadd_pd(w, _mm512_fmadd_pd(w, c(LG6), c(LG4)), c(LG2)),
-        );
-        let t2 = _mm512_mul_pd(
-            z,
-            _mm512_fmadd_pd(
-                w,
-                _mm512_fmadd_pd(w, _mm512_fmadd_pd(w, c(LG7), c(LG5)), c(LG3)),
-                c(LG1),
-            ),
-        );
-        let r = _mm512_add_pd(t2, t1);
-        let hfsq = _mm512_mul_pd(c(0.5), _mm512_mul_pd(f, f));
-        let inner = _mm512_fmadd_pd(s, _mm512_add_pd(hfsq, r), _mm512_mul_pd(dk, c(LN2_LO)));
-        let v = _mm512_fmsub_pd(dk, c(LN2_HI), _mm512_sub_pd(_mm512_sub_pd(hfsq, inner), f));
         _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)), v)
     }
 
@@ -833,18 +879,25 @@ mod tests {
                 [1.0, 1.0 + 1e-9, 1.2, 1.414, 1.4143, 1.7, 1.999_999, 3.0].map(|t| x * t);
             // SAFETY: the CPU has AVX-512F (checked above).
             let got = unsafe { avx512::ln_array(v) };
-            for (g, w) in got.iter().zip(v) {
-                worst = worst.max(rel(*g, w.ln()));
+            for (g, w) in got.iter().zip(v.map(f64::ln)) {
+                // The table reduction is accurate to a few ulp of
+                // max(1, |ln x|): absolute near x = 1 (see `ln8`).
+                worst = worst.max((g - w).abs() / w.abs().max(1.0));
             }
             x *= 7.3;
         }
         assert!(
             worst < 4.0 * f64::EPSILON,
-            "ln: worst relative error {worst:e}"
+            "ln: worst error {worst:e} relative to max(1, |ln x|)"
         );
         // SAFETY: as above.
         let special = unsafe { avx512::ln_array([1.0, 0.0, f64::NAN, 1e-320, 1.0, 1.0, 1.0, 1.0]) };
-        assert_eq!(special, [0.0; 8]);
+        assert!(
+            special[0].abs() < 2.0 * f64::EPSILON,
+            "ln 1 = {:e}",
+            special[0]
+        );
+        assert_eq!(special[1..4], [0.0; 3]);
         let mut worst: f64 = 0.0;
         let mut x = 0.0;
         while x > -708.0 {
