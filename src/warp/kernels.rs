@@ -72,6 +72,59 @@ const LG6: f64 = 1.531_383_769_920_937_3e-1;
 const LG7: f64 = 1.479_819_860_511_658_6e-1;
 const LN2_HI: f64 = 6.931_471_803_691_238e-1;
 const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// `1/c_j`, rounded, for the sixteen mantissa intervals
+/// `[1 + j/16, 1 + (j + 1)/16)` with centres `c_j = 1 + (j + ½)/16`.
+const RCP: [f64; 16] = [
+    0.969_696_969_696_969_7,
+    0.914_285_714_285_714_3,
+    0.864_864_864_864_864_9,
+    0.820_512_820_512_820_5,
+    0.780_487_804_878_048_8,
+    0.744_186_046_511_627_9,
+    0.711_111_111_111_111_1,
+    0.680_851_063_829_787_2,
+    0.653_061_224_489_795_9,
+    0.627_450_980_392_156_9,
+    0.603_773_584_905_660_4,
+    0.581_818_181_818_181_8,
+    0.561_403_508_771_929_8,
+    0.542_372_881_355_932_2,
+    0.524_590_163_934_426_3,
+    0.507_936_507_936_507_9,
+];
+/// `−ln RCP[j]` of the rounded values, correctly rounded (computed to
+/// 50 digits).
+const LN_C: [f64; 16] = [
+    0.030_771_658_666_753_66,
+    0.089_612_158_689_687_17,
+    0.145_182_009_844_497_83,
+    0.197_825_743_329_919_92,
+    0.247_836_163_904_581_2,
+    0.295_464_212_893_835_9,
+    0.340_926_586_970_593_2,
+    0.384_411_698_910_332_06,
+    0.426_084_395_310_900_14,
+    0.466_089_729_924_599_24,
+    0.504_556_010_752_395_3,
+    0.541_597_282_432_744_4,
+    0.577_315_365_034_823_6,
+    0.611_801_541_105_992_9,
+    0.645_137_961_373_584_7,
+    0.677_398_823_591_806_1,
+];
+/// `ln(1 + t)/t = 1 − t/2 + t²/3 − … + t⁸/9`, highest term first, for
+/// the table reductions (`|t| ≤ 1/32`: the next term is below `10⁻¹⁶`).
+const LN1P: [f64; 9] = [
+    1.0 / 9.0,
+    -1.0 / 8.0,
+    1.0 / 7.0,
+    -1.0 / 6.0,
+    1.0 / 5.0,
+    -1.0 / 4.0,
+    1.0 / 3.0,
+    -1.0 / 2.0,
+    1.0,
+];
 /// Mantissa bits of √2: mantissas at or above it are halved (exponent + 1)
 /// so that the reduced argument lies in `[√½, √2)`.
 const SQRT2_MANT: u64 = 0x6_a09e_667f_3bcd;
@@ -286,45 +339,58 @@ mod avx2 {
         _mm256_set1_epi64x(v as i64)
     }
 
-    /// `ln x` as [`super::ln`].
+    /// `ln x` by the table reduction of [`super::avx512::ln8`], with the
+    /// exponent and mantissa taken from the bits and the table read by
+    /// gathers: no division.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn ln4(x: __m256d) -> __m256d {
         let b = _mm256_castpd_si256(x);
-        let mant = _mm256_and_si256(b, ci(MANT));
-        // Both sides are below 2^52, so the signed compare is exact.
-        let big = _mm256_cmpgt_epi64(mant, ci(SQRT2_MANT - 1));
+        // m ∈ [1, 2) and e (exact small integers; wrong only below the
+        // smallest normal, which the mask drops).
+        let m = _mm256_castsi256_pd(_mm256_or_si256(
+            _mm256_and_si256(b, ci(MANT)),
+            ci(1023 << 52),
+        ));
         let e = _mm256_sub_pd(
             _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<52>(b), ci(TWO52_BITS))),
-            c(TWO52),
+            c(TWO52 + 1023.0),
         );
-        let bigd = _mm256_castsi256_pd(big);
-        let dk = _mm256_sub_pd(e, _mm256_blendv_pd(c(1023.0), c(1022.0), bigd));
-        let m = _mm256_castsi256_pd(_mm256_or_si256(
-            mant,
-            _mm256_blendv_epi8(ci(1023 << 52), ci(1022 << 52), big),
-        ));
-        let f = _mm256_sub_pd(m, c(1.0));
-        let s = _mm256_div_pd(f, _mm256_add_pd(c(2.0), f));
-        let z = _mm256_mul_pd(s, s);
-        let w = _mm256_mul_pd(z, z);
-        let t1 = _mm256_mul_pd(
-            w,
-            _mm256_fmadd_pd(w, _mm256_fmadd_pd(w, c(LG6), c(LG4)), c(LG2)),
+        let j = _mm256_and_si256(_mm256_srli_epi64::<48>(b), ci(15));
+        // SAFETY: 0 ≤ j < 16, the tables' length.
+        let (r, l) = unsafe {
+            (
+                _mm256_i64gather_pd::<8>(RCP.as_ptr(), j),
+                _mm256_i64gather_pd::<8>(LN_C.as_ptr(), j),
+            )
+        };
+        let t = _mm256_fmsub_pd(m, r, c(1.0));
+        let mut p = c(LN1P[0]);
+        for q in &LN1P[1..] {
+            p = _mm256_fmadd_pd(p, t, c(*q));
+        }
+        let v = _mm256_add_pd(
+            _mm256_fmadd_pd(e, c(LN2_HI), l),
+            _mm256_fmadd_pd(e, c(LN2_LO), _mm256_mul_pd(p, t)),
         );
-        let t2 = _mm256_mul_pd(
-            z,
-            _mm256_fmadd_pd(
-                w,
-                _mm256_fmadd_pd(w, _mm256_fmadd_pd(w, c(LG7), c(LG5)), c(LG3)),
-                c(LG1),
-            ),
-        );
-        let r = _mm256_add_pd(t2, t1);
-        let hfsq = _mm256_mul_pd(c(0.5), _mm256_mul_pd(f, f));
-        let inner = _mm256_fmadd_pd(s, _mm256_add_pd(hfsq, r), _mm256_mul_pd(dk, c(LN2_LO)));
-        let v = _mm256_fmsub_pd(dk, c(LN2_HI), _mm256_sub_pd(_mm256_sub_pd(hfsq, inner), f));
         _mm256_and_pd(v, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)))
+    }
+
+    /// `ln` of eight values, for the tests.
+    #[cfg(test)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn ln_array(x: [f64; 8]) -> [f64; 8] {
+        let mut out = [0.0; 8];
+        for k in [0, 4] {
+            // SAFETY: four f64 in and out at k ≤ 4 of eight.
+            unsafe {
+                _mm256_storeu_pd(
+                    out.as_mut_ptr().add(k),
+                    ln4(_mm256_loadu_pd(x.as_ptr().add(k))),
+                )
+            };
+        }
+        out
     }
 
     /// `e^x` as [`super::exp_neg`].
@@ -508,47 +574,6 @@ mod avx512 {
         _mm512_set1_epi64(v as i64)
     }
 
-    /// `1/c_j`, rounded, for the sixteen mantissa intervals
-    /// `[1 + j/16, 1 + (j + 1)/16)` with centres `c_j = 1 + (j + ½)/16`.
-    const RCP: [f64; 16] = [
-        0.969_696_969_696_969_7,
-        0.914_285_714_285_714_3,
-        0.864_864_864_864_864_9,
-        0.820_512_820_512_820_5,
-        0.780_487_804_878_048_8,
-        0.744_186_046_511_627_9,
-        0.711_111_111_111_111_1,
-        0.680_851_063_829_787_2,
-        0.653_061_224_489_795_9,
-        0.627_450_980_392_156_9,
-        0.603_773_584_905_660_4,
-        0.581_818_181_818_181_8,
-        0.561_403_508_771_929_8,
-        0.542_372_881_355_932_2,
-        0.524_590_163_934_426_3,
-        0.507_936_507_936_507_9,
-    ];
-    /// `−ln RCP[j]` of the rounded values, correctly rounded (computed to
-    /// 50 digits).
-    const LN_C: [f64; 16] = [
-        0.030_771_658_666_753_66,
-        0.089_612_158_689_687_17,
-        0.145_182_009_844_497_83,
-        0.197_825_743_329_919_92,
-        0.247_836_163_904_581_2,
-        0.295_464_212_893_835_9,
-        0.340_926_586_970_593_2,
-        0.384_411_698_910_332_06,
-        0.426_084_395_310_900_14,
-        0.466_089_729_924_599_24,
-        0.504_556_010_752_395_3,
-        0.541_597_282_432_744_4,
-        0.577_315_365_034_823_6,
-        0.611_801_541_105_992_9,
-        0.645_137_961_373_584_7,
-        0.677_398_823_591_806_1,
-    ];
-
     /// `ln x` by table reduction: `x = 2^e·m`, `m ∈ [1, 2)` (`getexp`,
     /// `getmant`); the top four mantissa bits pick `c_j`, and
     /// `ln x = e·ln 2 + ln c_j + ln(1 + t)` with `t = m/c_j − 1`,
@@ -577,18 +602,9 @@ mod avx512 {
         let r = _mm512_permutex2var_pd(r_lo, j, r_hi);
         let l = _mm512_permutex2var_pd(l_lo, j, l_hi);
         let t = _mm512_fmsub_pd(m, r, c(1.0));
-        let mut p = c(1.0 / 9.0);
-        for q in [
-            -1.0 / 8.0,
-            1.0 / 7.0,
-            -1.0 / 6.0,
-            1.0 / 5.0,
-            -1.0 / 4.0,
-            1.0 / 3.0,
-            -1.0 / 2.0,
-            1.0,
-        ] {
-            p = _mm512_fmadd_pd(p, t, c(q));
+        let mut p = c(LN1P[0]);
+        for q in &LN1P[1..] {
+            p = _mm512_fmadd_pd(p, t, c(*q));
         }
         let v = _mm512_add_pd(
             _mm512_fmadd_pd(e, c(LN2_HI), l),
@@ -867,37 +883,55 @@ mod tests {
 
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn avx512_ln_and_exp_match_std_to_a_few_ulp() {
+    fn table_ln_matches_std_to_a_few_ulp_of_max_1_ln() {
+        type Ln = unsafe fn([f64; 8]) -> [f64; 8];
+        let mut imps: Vec<(&str, Ln)> = Vec::new();
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            imps.push(("avx2", avx2::ln_array));
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            imps.push(("avx512", avx512::ln_array));
+        }
+        if imps.is_empty() {
+            println!("skipped: this CPU has neither AVX2 + FMA nor AVX-512F");
+        }
+        for (name, ln) in imps {
+            let mut worst: f64 = 0.0;
+            let mut x = 1e-300;
+            while x < 1e300 {
+                let v: [f64; 8] =
+                    [1.0, 1.0 + 1e-9, 1.2, 1.414, 1.4143, 1.7, 1.999_999, 3.0].map(|t| x * t);
+                // SAFETY: the CPU has the features (checked above).
+                let got = unsafe { ln(v) };
+                for (g, w) in got.iter().zip(v.map(f64::ln)) {
+                    // Absolute near x = 1, relative far from it (see `ln8`).
+                    worst = worst.max((g - w).abs() / w.abs().max(1.0));
+                }
+                x *= 7.3;
+            }
+            assert!(
+                worst < 4.0 * f64::EPSILON,
+                "{name} ln: worst error {worst:e} relative to max(1, |ln x|)"
+            );
+            // SAFETY: as above.
+            let special = unsafe { ln([1.0, 0.0, f64::NAN, 1e-320, -1.0, 1.0, 1.0, 1.0]) };
+            assert!(
+                special[0].abs() < 2.0 * f64::EPSILON,
+                "{name}: ln 1 = {:e}",
+                special[0]
+            );
+            assert_eq!(special[1..5], [0.0; 4], "{name}");
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_exp_matches_std_to_a_few_ulp() {
         if !std::arch::is_x86_feature_detected!("avx512f") {
             println!("skipped: this CPU has no AVX-512F");
             return;
         }
-        let mut worst: f64 = 0.0;
-        let mut x = 1e-300;
-        while x < 1e300 {
-            let v: [f64; 8] =
-                [1.0, 1.0 + 1e-9, 1.2, 1.414, 1.4143, 1.7, 1.999_999, 3.0].map(|t| x * t);
-            // SAFETY: the CPU has AVX-512F (checked above).
-            let got = unsafe { avx512::ln_array(v) };
-            for (g, w) in got.iter().zip(v.map(f64::ln)) {
-                // The table reduction is accurate to a few ulp of
-                // max(1, |ln x|): absolute near x = 1 (see `ln8`).
-                worst = worst.max((g - w).abs() / w.abs().max(1.0));
-            }
-            x *= 7.3;
-        }
-        assert!(
-            worst < 4.0 * f64::EPSILON,
-            "ln: worst error {worst:e} relative to max(1, |ln x|)"
-        );
-        // SAFETY: as above.
-        let special = unsafe { avx512::ln_array([1.0, 0.0, f64::NAN, 1e-320, 1.0, 1.0, 1.0, 1.0]) };
-        assert!(
-            special[0].abs() < 2.0 * f64::EPSILON,
-            "ln 1 = {:e}",
-            special[0]
-        );
-        assert_eq!(special[1..4], [0.0; 3]);
         let mut worst: f64 = 0.0;
         let mut x = 0.0;
         while x > -708.0 {
