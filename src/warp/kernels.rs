@@ -339,12 +339,12 @@ mod avx2 {
         _mm256_set1_epi64x(v as i64)
     }
 
-    /// `ln x` by the table reduction of [`super::avx512::ln8`], with the
+    /// `½ ln x` by the table reduction of [`super::avx512::half_ln8`], with the
     /// exponent and mantissa taken from the bits and the table read by
     /// gathers: no division.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn ln4(x: __m256d) -> __m256d {
+    pub(super) fn half_ln4(x: __m256d) -> __m256d {
         let b = _mm256_castpd_si256(x);
         // m ∈ [1, 2) and e (exact small integers; wrong only below the
         // smallest normal, which the mask drops).
@@ -361,17 +361,18 @@ mod avx2 {
         let (r, l) = unsafe {
             (
                 _mm256_i64gather_pd::<8>(RCP.as_ptr(), j),
-                _mm256_i64gather_pd::<8>(LN_C.as_ptr(), j),
+                _mm256_mul_pd(_mm256_i64gather_pd::<8>(LN_C.as_ptr(), j), c(0.5)),
             )
         };
         let t = _mm256_fmsub_pd(m, r, c(1.0));
-        let mut p = c(LN1P[0]);
+        let mut p = c(0.5 * LN1P[0]);
         for q in &LN1P[1..] {
-            p = _mm256_fmadd_pd(p, t, c(*q));
+            p = _mm256_fmadd_pd(p, t, c(0.5 * q));
         }
+        // One rounding of e·ln 2 costs under 10⁻¹⁶ of the result here.
         let v = _mm256_add_pd(
-            _mm256_fmadd_pd(e, c(LN2_HI), l),
-            _mm256_fmadd_pd(e, c(LN2_LO), _mm256_mul_pd(p, t)),
+            _mm256_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l),
+            _mm256_mul_pd(p, t),
         );
         _mm256_and_pd(v, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)))
     }
@@ -384,10 +385,10 @@ mod avx2 {
         for k in [0, 4] {
             // SAFETY: four f64 in and out at k ≤ 4 of eight.
             unsafe {
-                _mm256_storeu_pd(
-                    out.as_mut_ptr().add(k),
-                    ln4(_mm256_loadu_pd(x.as_ptr().add(k))),
-                )
+                _mm256_storeu_pd(out.as_mut_ptr().add(k), {
+                    let v = half_ln4(_mm256_loadu_pd(x.as_ptr().add(k)));
+                    _mm256_add_pd(v, v)
+                })
             };
         }
         out
@@ -436,9 +437,9 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     fn g4(b: Batch, r2: __m256d, is2: f64) -> __m256d {
         match b {
-            Batch::ThinPlate => _mm256_mul_pd(_mm256_mul_pd(c(0.5), r2), ln4(r2)),
+            Batch::ThinPlate => _mm256_mul_pd(r2, half_ln4(r2)),
             Batch::Gaussian => exp4(_mm256_mul_pd(r2, c(-is2))),
-            Batch::ShiftedLog(c2) => _mm256_mul_pd(c(0.5), ln4(_mm256_add_pd(r2, c(c2)))),
+            Batch::ShiftedLog(c2) => half_ln4(_mm256_add_pd(r2, c(c2))),
             // Not reached: the caller takes the lane code for these.
             Batch::Scalar(_) => _mm256_setzero_pd(),
         }
@@ -574,7 +575,8 @@ mod avx512 {
         _mm512_set1_epi64(v as i64)
     }
 
-    /// `ln x` by table reduction: `x = 2^e·m`, `m ∈ [1, 2)` (`getexp`,
+    /// `½ ln x` (the kernels' form) by table reduction: `x = 2^e·m`,
+    /// `m ∈ [1, 2)` (`getexp`,
     /// `getmant`); the top four mantissa bits pick `c_j`, and
     /// `ln x = e·ln 2 + ln c_j + ln(1 + t)` with `t = m/c_j − 1`,
     /// `|t| ≤ 1/32`, where nine terms of the series leave `< 10⁻¹⁶`. About
@@ -585,14 +587,14 @@ mod avx512 {
     /// NaN, give 0.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    pub(super) fn ln8(x: __m512d) -> __m512d {
+    pub(super) fn half_ln8(x: __m512d) -> __m512d {
         // SAFETY: 16 f64 in each table, read as two vectors of eight.
         let (r_lo, r_hi, l_lo, l_hi) = unsafe {
             (
                 _mm512_loadu_pd(RCP.as_ptr()),
                 _mm512_loadu_pd(RCP.as_ptr().add(8)),
-                _mm512_loadu_pd(LN_C.as_ptr()),
-                _mm512_loadu_pd(LN_C.as_ptr().add(8)),
+                _mm512_mul_pd(_mm512_loadu_pd(LN_C.as_ptr()), c(0.5)),
+                _mm512_mul_pd(_mm512_loadu_pd(LN_C.as_ptr().add(8)), c(0.5)),
             )
         };
         let e = _mm512_getexp_pd(x);
@@ -602,13 +604,14 @@ mod avx512 {
         let r = _mm512_permutex2var_pd(r_lo, j, r_hi);
         let l = _mm512_permutex2var_pd(l_lo, j, l_hi);
         let t = _mm512_fmsub_pd(m, r, c(1.0));
-        let mut p = c(LN1P[0]);
+        let mut p = c(0.5 * LN1P[0]);
         for q in &LN1P[1..] {
-            p = _mm512_fmadd_pd(p, t, c(*q));
+            p = _mm512_fmadd_pd(p, t, c(0.5 * q));
         }
+        // One rounding of e·ln 2 costs under 10⁻¹⁶ of the result here.
         let v = _mm512_add_pd(
-            _mm512_fmadd_pd(e, c(LN2_HI), l),
-            _mm512_fmadd_pd(e, c(LN2_LO), _mm512_mul_pd(p, t)),
+            _mm512_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l),
+            _mm512_mul_pd(p, t),
         );
         _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)), v)
     }
@@ -656,9 +659,9 @@ mod avx512 {
     #[target_feature(enable = "avx512f")]
     fn g8(b: Batch, r2: __m512d, is2: f64) -> __m512d {
         match b {
-            Batch::ThinPlate => _mm512_mul_pd(_mm512_mul_pd(c(0.5), r2), ln8(r2)),
+            Batch::ThinPlate => _mm512_mul_pd(r2, half_ln8(r2)),
             Batch::Gaussian => exp8(_mm512_mul_pd(r2, c(-is2))),
-            Batch::ShiftedLog(c2) => _mm512_mul_pd(c(0.5), ln8(_mm512_add_pd(r2, c(c2)))),
+            Batch::ShiftedLog(c2) => half_ln8(_mm512_add_pd(r2, c(c2))),
             // Not reached: the caller takes the lane code for these.
             Batch::Scalar(_) => _mm512_setzero_pd(),
         }
@@ -785,13 +788,16 @@ mod avx512 {
         }
     }
 
-    /// `ln` of eight values, for the tests.
+    /// `ln` of eight values (twice `half_ln8`: exact), for the tests.
     #[cfg(test)]
     #[target_feature(enable = "avx512f")]
     pub(super) fn ln_array(x: [f64; 8]) -> [f64; 8] {
         let mut out = [0.0; 8];
         // SAFETY: eight f64 in and out.
-        unsafe { _mm512_storeu_pd(out.as_mut_ptr(), ln8(_mm512_loadu_pd(x.as_ptr()))) };
+        unsafe {
+            let v = half_ln8(_mm512_loadu_pd(x.as_ptr()));
+            _mm512_storeu_pd(out.as_mut_ptr(), _mm512_add_pd(v, v))
+        };
         out
     }
 
@@ -905,7 +911,7 @@ mod tests {
                 // SAFETY: the CPU has the features (checked above).
                 let got = unsafe { ln(v) };
                 for (g, w) in got.iter().zip(v.map(f64::ln)) {
-                    // Absolute near x = 1, relative far from it (see `ln8`).
+                    // Absolute near x = 1, relative far from it (see `half_ln8`).
                     worst = worst.max((g - w).abs() / w.abs().max(1.0));
                 }
                 x *= 7.3;
