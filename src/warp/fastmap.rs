@@ -450,6 +450,10 @@ pub struct FieldStats {
     /// Exact radial terms evaluated per field pass by the corrected tiles
     /// (pixels × near anchors), a measure of their per-pixel cost.
     pub near_terms: usize,
+    /// Tiles accepted without test points, because the error measured on
+    /// the tile around them, scaled by the grid's order, is well within
+    /// the bound.
+    pub untested_tiles: usize,
     /// Smallest cell side used, in px (0 when no grid is used).
     pub min_cell: usize,
     /// Largest error found at the test points, in px (an estimate of the
@@ -559,6 +563,7 @@ impl MapField {
                         (r % roots_x) * ROOT_TILE,
                         (r / roots_x) * ROOT_TILE,
                         ROOT_TILE,
+                        0.0,
                     );
                     (t, b.stats)
                 })
@@ -570,6 +575,7 @@ impl MapField {
                 stats.exact_tiles += s.exact_tiles;
                 stats.corrected_tiles += s.corrected_tiles;
                 stats.near_terms += s.near_terms;
+                stats.untested_tiles += s.untested_tiles;
                 if s.min_cell > 0 && (stats.min_cell == 0 || s.min_cell < stats.min_cell) {
                     stats.min_cell = s.min_cell;
                 }
@@ -887,6 +893,14 @@ struct Builder<'a> {
     stats: FieldStats,
 }
 
+/// How much a grid's error shrinks when its cells are halved: Catmull-Rom
+/// interpolation is third order (`h³`) where the map is smooth.
+const ORDER_GAIN: f64 = 8.0;
+
+/// A tile whose predicted error is below the target by this factor is
+/// accepted untested (see [`Builder::build`]).
+const ACCEPT_MARGIN: f64 = 2.0;
+
 /// Reach of the local correction, in tile sides (see [`near_anchors`]).
 const NEAR_DISTANCE: f64 = 2.0;
 
@@ -926,18 +940,30 @@ impl Builder<'_> {
             .collect()
     }
 
-    /// The error estimate of `leaf` from the exact values `want` at the
-    /// test points `pts`: the largest distance between them and `leaf`'s
-    /// interpolation plus its near terms over `pts[..split]` (the x pass),
-    /// plus the same over `pts[split..]` (the y pass); ∞ for NaN.
-    fn leaf_error(&self, leaf: &Leaf, pts: &[(i64, i64)], want: &[[f64; 2]], split: usize) -> f64 {
+    /// The error estimate of `leaf` (side `side`) from the exact values
+    /// `want` at the test points `pts`: the largest distance between them
+    /// and `leaf`'s interpolation plus its near terms over `pts[..split]`
+    /// (the x pass), plus the same over `pts[split..]` (the y pass); ∞ for
+    /// NaN. Also the same estimate over the test points in each quadrant
+    /// (the tiles a split would make, in [`Builder::split`]'s order).
+    fn leaf_error(
+        &self,
+        leaf: &Leaf,
+        side: usize,
+        pts: &[(i64, i64)],
+        want: &[[f64; 2]],
+        split: usize,
+    ) -> (f64, [f64; 4]) {
         let near = near_terms(self.rbf, &leaf.near, pts);
-        let mut err = [0.0f64; 2];
+        let (mx, my) = ((leaf.x0 + side / 2) as i64, (leaf.y0 + side / 2) as i64);
+        // Squared maxima per quadrant and pass.
+        let mut err = [[0.0f64; 2]; 4];
         for (k, (&(x, y), e)) in pts.iter().zip(want).enumerate() {
             let f = leaf_point(leaf, x as usize, y as usize);
             let (du, dv) = (e[0] - f[0] - near[k][0], e[1] - f[1] - near[k][1]);
             let d2 = du * du + dv * dv;
-            let pass = &mut err[usize::from(k >= split)];
+            let q = usize::from(x >= mx) + 2 * usize::from(y >= my);
+            let pass = &mut err[q][usize::from(k >= split)];
             // NaN (a map that overflows) counts as too large.
             *pass = if d2.is_nan() {
                 f64::INFINITY
@@ -945,10 +971,24 @@ impl Builder<'_> {
                 pass.max(d2)
             };
         }
-        err[0].sqrt() + err[1].sqrt()
+        let total = (0..2)
+            .map(|p| err.iter().map(|q| q[p]).fold(0.0, f64::max).sqrt())
+            .sum();
+        (total, err.map(|q| q[0].sqrt() + q[1].sqrt()))
     }
 
-    fn build(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
+    /// The tile at `(x0, y0)` of side `side`. `predicted` is the error its
+    /// plain grid is expected to have: the error its parent's grid had at
+    /// this quadrant's test points, divided by [`ORDER_GAIN`] (0 when
+    /// unknown). A tile with no anchor within reach ([`near_anchors`]),
+    /// where the map is smooth and the error follows the grid's order, is
+    /// accepted on that prediction, without test points, when it is below
+    /// the target by [`ACCEPT_MARGIN`]. Elsewhere the order does not hold
+    /// (near a thin-plate or small-`c` multiquadric anchor the error
+    /// shrinks more slowly): `tests/fastpath.rs` found 0.0146 px against
+    /// the 0.01 px bound on a synthetic multiquadric map when such tiles
+    /// were accepted too, with a margin of 2.
+    fn build(&mut self, x0: usize, y0: usize, side: usize, predicted: f64) -> Tile {
         if x0 >= self.w || y0 >= self.h {
             return Tile::Outside;
         }
@@ -958,7 +998,7 @@ impl Builder<'_> {
             return Tile::Exact;
         }
         if h as f64 > self.max_cell {
-            return self.split(x0, y0, side);
+            return self.split(x0, y0, side, [0.0; 4]);
         }
         // An anchor within a cell of the tile puts a kernel singularity
         // (thin-plate r² log r, power r^α) among the nodes, where the error peaks
@@ -974,15 +1014,18 @@ impl Builder<'_> {
         });
         // The anchors a local correction would take out of the grid, if
         // its per-pixel cost is within budget.
-        let near = self.rbf.and_then(|r| {
-            let near = near_anchors(r, x0, y0, side);
+        let near_all = self.rbf.map(|r| near_anchors(r, x0, y0, side));
+        // No anchor within reach: the map is smooth on the tile's scale,
+        // where the grid's error follows its order (see `predicted`).
+        let smooth = near_all.as_ref().is_some_and(Vec::is_empty);
+        let near = self.rbf.zip(near_all).and_then(|(r, near)| {
             let cost = side * side * near.len();
             (!near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len()).then_some(near)
         });
         // A singular tile that cannot be corrected is split whatever its
         // test points say: skip evaluating them (the tree is the same).
         if singular && near.is_none() {
-            return self.split(x0, y0, side);
+            return self.split(x0, y0, side, [0.0; 4]);
         }
         let ncx = (self.w - x0).min(side).div_ceil(h);
         let ncy = (self.h - y0).min(side).div_ceil(h);
@@ -996,6 +1039,17 @@ impl Builder<'_> {
             }
         }
         let nodes = self.eval_points(&node_pts);
+        if smooth && predicted > 0.0 && predicted * ACCEPT_MARGIN <= self.target {
+            self.stats.untested_tiles += 1;
+            let leaf = Leaf {
+                x0,
+                y0,
+                h,
+                nodes,
+                near: Vec::new(),
+            };
+            return self.accept(leaf, predicted, side);
+        }
         // Test points: the quarter points of every cell on the node lines,
         // clipped to this tile's pixels inside the canvas (the only ones it
         // serves). Catmull-Rom's error on a cubic, t(2t − 1)(t − 1),
@@ -1030,11 +1084,15 @@ impl Builder<'_> {
             nodes,
             near: Vec::new(),
         };
+        // The plain grid's error per quadrant predicts each child's plain
+        // grid (none where it was not tested).
+        let mut quads = [f64::INFINITY; 4];
         if !singular {
-            let err = self.leaf_error(&leaf, &test_pts, &want, split);
+            let (err, q) = self.leaf_error(&leaf, side, &test_pts, &want, split);
             if err <= self.target {
                 return self.accept(leaf, err, side);
             }
+            quads = q;
         }
         // Local correction: leave the anchors near the tile out of the grid
         // (their terms make the map rough there) and add them per pixel.
@@ -1051,22 +1109,24 @@ impl Builder<'_> {
                 near,
                 ..leaf
             };
-            let err = self.leaf_error(&corrected, &test_pts, &want, split);
+            let (err, _) = self.leaf_error(&corrected, side, &test_pts, &want, split);
             if err <= self.target {
                 return self.accept(corrected, err, side);
             }
         }
-        self.split(x0, y0, side)
+        let predicted = quads.map(|e| if e.is_finite() { e / ORDER_GAIN } else { 0.0 });
+        self.split(x0, y0, side, predicted)
     }
 
-    /// The tile as four quadrants of half the side.
-    fn split(&mut self, x0: usize, y0: usize, side: usize) -> Tile {
+    /// The tile as four quadrants of half the side, with their predicted
+    /// errors (see [`Builder::build`]).
+    fn split(&mut self, x0: usize, y0: usize, side: usize, predicted: [f64; 4]) -> Tile {
         let s = side / 2;
         Tile::Split(Box::new([
-            self.build(x0, y0, s),
-            self.build(x0 + s, y0, s),
-            self.build(x0, y0 + s, s),
-            self.build(x0 + s, y0 + s, s),
+            self.build(x0, y0, s, predicted[0]),
+            self.build(x0 + s, y0, s, predicted[1]),
+            self.build(x0, y0 + s, s, predicted[2]),
+            self.build(x0 + s, y0 + s, s, predicted[3]),
         ]))
     }
 
@@ -1413,6 +1473,39 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(map_error(&t, 301, 97, &ex), 0.0);
+    }
+
+    #[test]
+    fn smooth_tiles_accepted_from_their_parents_error_keep_the_bound() {
+        // Anchors in one corner: far from them the map is smooth, so the
+        // children of a tile that failed its test there can be accepted
+        // from its error per quadrant, untested.
+        let r = tps(
+            &[
+                (10.0, 12.0),
+                (70.0, 25.0),
+                (30.0, 80.0),
+                (85.0, 90.0),
+                (50.0, 50.0),
+            ],
+            &[
+                [0.6, -0.4],
+                [-0.5, 0.3],
+                [0.2, 0.5],
+                [0.1, -0.6],
+                [-0.4, 0.2],
+            ],
+        );
+        let t = Transform::Rbf(r);
+        let opts = WarpOptions {
+            max_map_error: 0.01,
+            ..Default::default()
+        };
+        let f = MapField::new(&t, 700, 600, &opts).unwrap();
+        let st = f.stats();
+        assert!(st.untested_tiles > 0, "{st:?}");
+        let e = map_error(&t, 700, 600, &opts);
+        assert!(e <= 0.01, "max error {e}, {st:?}");
     }
 
     #[test]
