@@ -41,32 +41,50 @@ use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
 use gauss_rows::GaussRows;
 use rayon::prelude::*;
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
 
-/// A multiply-rotate hasher for the memo's integer keys: the default
-/// SipHash cost a sizeable share of the build.
-#[derive(Default)]
-struct PointHasher(u64);
-
-impl Hasher for PointHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.write_u64(b as u64);
-        }
-    }
-    fn write_i64(&mut self, v: i64) {
-        self.write_u64(v as u64);
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x517c_c1b7_2722_0a95);
-    }
+/// Exact values at the points that a root tile's grids can share: the
+/// lattice of [`MIN_CELL`] px over the root tile and a halo of its largest
+/// cell. Cells are powers of two from multiples of [`ROOT_TILE`], so every
+/// node lies on the lattice, and so does every test point that a finer
+/// tile's node can meet; the other test points are never met twice and
+/// are not kept. A dense table: hashing the points cost 3–4% of a
+/// thin-plate warp.
+struct Memo {
+    /// The lattice point at index 0, in px.
+    x0: i64,
+    y0: i64,
+    /// Lattice points per side.
+    n: usize,
+    /// Row-major values; NaN where not yet evaluated (a map that overflows
+    /// to NaN is evaluated again, to the same value).
+    vals: Vec<[f64; 2]>,
 }
 
-type Memo = HashMap<(i64, i64), [f64; 2], BuildHasherDefault<PointHasher>>;
+/// The largest cell, the nodes' reach beyond a root tile.
+const HALO: usize = ROOT_TILE / CELLS;
+
+impl Memo {
+    fn new(x0: usize, y0: usize) -> Self {
+        let n = (ROOT_TILE + 2 * HALO) / MIN_CELL + 1;
+        Memo {
+            x0: x0 as i64 - HALO as i64,
+            y0: y0 as i64 - HALO as i64,
+            n,
+            vals: vec![[f64::NAN; 2]; n * n],
+        }
+    }
+
+    /// The slot of `(x, y)` when it is a lattice point of this root tile.
+    fn slot(&self, (x, y): (i64, i64)) -> Option<usize> {
+        let (dx, dy) = (x - self.x0, y - self.y0);
+        let m = MIN_CELL as i64;
+        if dx < 0 || dy < 0 || dx % m != 0 || dy % m != 0 {
+            return None;
+        }
+        let (i, j) = ((dx / m) as usize, (dy / m) as usize);
+        (i < self.n && j < self.n).then_some(j * self.n + i)
+    }
+}
 
 /// Side, in pixels, of the root tiles of the adaptive grid.
 pub const ROOT_TILE: usize = 256;
@@ -553,10 +571,7 @@ impl MapField {
                         h,
                         target,
                         max_cell,
-                        // About what a root tile of a face map evaluates
-                        // (2–6 thousand points): growing the table was ~2%
-                        // of a thin-plate run.
-                        memo: Memo::with_capacity_and_hasher(4096, Default::default()),
+                        memo: Memo::new((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE),
                         stats: FieldStats::default(),
                     };
                     let t = b.build(
@@ -913,31 +928,34 @@ impl Builder<'_> {
     /// Exact values at the integer points `pts`, from the memo or evaluated
     /// in batches.
     fn eval_points(&mut self, pts: &[(i64, i64)]) -> Vec<[f64; 2]> {
-        let mut missing: Vec<(i64, i64)> = pts
-            .iter()
-            .filter(|p| !self.memo.contains_key(p))
-            .copied()
-            .collect();
-        missing.sort_unstable();
-        missing.dedup();
+        let mut out = vec![[f64::NAN; 2]; pts.len()];
+        // (index in `pts`, memo slot) of the points to evaluate.
+        let mut missing: Vec<(usize, Option<usize>)> = Vec::with_capacity(pts.len());
+        for (k, &p) in pts.iter().enumerate() {
+            match self.memo.slot(p) {
+                Some(s) if !self.memo.vals[s][0].is_nan() => out[k] = self.memo.vals[s],
+                s => missing.push((k, s)),
+            }
+        }
         self.stats.exact_evaluations += missing.len();
         let (mut px, mut py) = ([0.0; BATCH], [0.0; BATCH]);
         let (mut u, mut v) = ([0.0; BATCH], [0.0; BATCH]);
         for chunk in missing.chunks(BATCH) {
             let n = chunk.len();
-            for (k, &(x, y)) in chunk.iter().enumerate() {
-                px[k] = x as f64;
-                py[k] = y as f64;
+            for (j, &(k, _)) in chunk.iter().enumerate() {
+                px[j] = pts[k].0 as f64;
+                py[j] = pts[k].1 as f64;
             }
             self.exact
                 .eval_batch(&px[..n], &py[..n], &mut u[..n], &mut v[..n]);
-            for (k, &p) in chunk.iter().enumerate() {
-                self.memo.insert(p, [u[k], v[k]]);
+            for (j, &(k, s)) in chunk.iter().enumerate() {
+                out[k] = [u[j], v[j]];
+                if let Some(s) = s {
+                    self.memo.vals[s] = out[k];
+                }
             }
         }
-        pts.iter()
-            .map(|p| self.memo.get(p).copied().unwrap_or([f64::NAN; 2]))
-            .collect()
+        out
     }
 
     /// The error estimate of `leaf` (side `side`) from the exact values
