@@ -49,29 +49,31 @@ use rayon::prelude::*;
 /// tile's node can meet; the other test points are never met twice and
 /// are not kept. A dense table: hashing the points cost 3–4% of a
 /// thin-plate warp.
+#[derive(Default)]
 struct Memo {
     /// The lattice point at index 0, in px.
     x0: i64,
     y0: i64,
     /// Lattice points per side.
     n: usize,
-    /// Row-major values; NaN where not yet evaluated (a map that overflows
-    /// to NaN is evaluated again, to the same value).
+    /// Row-major values, where `known`.
     vals: Vec<[f64; 2]>,
+    known: Vec<bool>,
 }
 
 /// The largest cell, the nodes' reach beyond a root tile.
 const HALO: usize = ROOT_TILE / CELLS;
 
 impl Memo {
-    fn new(x0: usize, y0: usize) -> Self {
-        let n = (ROOT_TILE + 2 * HALO) / MIN_CELL + 1;
-        Memo {
-            x0: x0 as i64 - HALO as i64,
-            y0: y0 as i64 - HALO as i64,
-            n,
-            vals: vec![[f64::NAN; 2]; n * n],
-        }
+    /// Empties the memo for the root tile at `(x0, y0)`: only the flags are
+    /// cleared, so that a reused memo costs no rewrite of its values.
+    fn reset(&mut self, x0: usize, y0: usize) {
+        self.n = (ROOT_TILE + 2 * HALO) / MIN_CELL + 1;
+        self.x0 = x0 as i64 - HALO as i64;
+        self.y0 = y0 as i64 - HALO as i64;
+        self.vals.resize(self.n * self.n, [0.0; 2]);
+        self.known.clear();
+        self.known.resize(self.n * self.n, false);
     }
 
     /// The slot of `(x, y)` when it is a lattice point of this root tile.
@@ -563,7 +565,10 @@ impl MapField {
             let max_cell = exact.max_cell();
             let built: Vec<(Tile, FieldStats)> = (0..roots_x * roots_y)
                 .into_par_iter()
-                .map(|r| {
+                // One memo per rayon job, reset per root tile.
+                .map_init(Memo::default, |memo, r| {
+                    let (x0, y0) = ((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE);
+                    memo.reset(x0, y0);
                     let mut b = Builder {
                         exact: &exact,
                         rbf: exact.single_rbf().filter(|_| exact.fast),
@@ -571,15 +576,10 @@ impl MapField {
                         h,
                         target,
                         max_cell,
-                        memo: Memo::new((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE),
+                        memo,
                         stats: FieldStats::default(),
                     };
-                    let t = b.build(
-                        (r % roots_x) * ROOT_TILE,
-                        (r / roots_x) * ROOT_TILE,
-                        ROOT_TILE,
-                        0.0,
-                    );
+                    let t = b.build(x0, y0, ROOT_TILE, 0.0);
                     (t, b.stats)
                 })
                 .collect();
@@ -904,7 +904,7 @@ struct Builder<'a> {
     target: f64,
     /// Cells larger than this (px) are split without testing (see [`Exact::max_cell`]).
     max_cell: f64,
-    memo: Memo,
+    memo: &'a mut Memo,
     stats: FieldStats,
 }
 
@@ -933,7 +933,7 @@ impl Builder<'_> {
         let mut missing: Vec<(usize, Option<usize>)> = Vec::with_capacity(pts.len());
         for (k, &p) in pts.iter().enumerate() {
             match self.memo.slot(p) {
-                Some(s) if !self.memo.vals[s][0].is_nan() => out[k] = self.memo.vals[s],
+                Some(s) if self.memo.known[s] => out[k] = self.memo.vals[s],
                 s => missing.push((k, s)),
             }
         }
@@ -952,6 +952,7 @@ impl Builder<'_> {
                 out[k] = [u[j], v[j]];
                 if let Some(s) = s {
                     self.memo.vals[s] = out[k];
+                    self.memo.known[s] = true;
                 }
             }
         }
