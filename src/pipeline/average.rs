@@ -147,8 +147,9 @@ pub fn average(
         .filter_map(|p| {
             let r = (|| -> Result<()> {
                 // A truncated JPEG decodes to grey without an error.
-                crate::pipeline::check_jpeg(p)?;
-                let (img, _) = image_io::load(p, &image_io::LoadOptions::default())?;
+                let bytes = image_io::read(p)?;
+                crate::pipeline::check_jpeg(p, &bytes)?;
+                let (img, _) = image_io::decode(p, &bytes, &image_io::LoadOptions::default())?;
                 if (img.width(), img.height()) != (w, h) {
                     return Err(Error::image(
                         p,

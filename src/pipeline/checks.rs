@@ -200,9 +200,7 @@ pub fn jpeg_incomplete(bytes: &[u8]) -> Option<String> {
     loop {
         // Markers are 0xFF (fill bytes allowed) then a code; skip stray
         // bytes between segments as decoders do.
-        while i < n && bytes[i] != 0xFF {
-            i += 1;
-        }
+        i = memchr::memchr(0xFF, &bytes[i.min(n)..]).map_or(n, |k| i + k);
         while i < n && bytes[i] == 0xFF {
             i += 1;
         }

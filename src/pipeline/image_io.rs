@@ -34,11 +34,28 @@ impl Default for LoadOptions {
     }
 }
 
-/// Decodes an image with size limits, applying its EXIF orientation unless
-/// told not to. Returns the image and whether an orientation was applied.
+/// Reads an image file whole (decoders read it whole anyway), so that it
+/// can be checked and decoded from one copy in memory.
+pub fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::image(path, format!("cannot open image: {e}")))
+}
+
+/// Reads and decodes an image with size limits, applying its EXIF
+/// orientation unless told not to. Returns the image and whether an
+/// orientation was applied.
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
-    let reader = ImageReader::open(path)
-        .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?
+    decode(path, &read(path)?, opts)
+}
+
+/// Decodes the image file `path` whose contents are `bytes`, as [`load`]
+/// does. The format is guessed from the contents, else taken from the
+/// extension.
+pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
+    let mut reader = ImageReader::new(std::io::Cursor::new(bytes));
+    if let Ok(f) = ImageFormat::from_path(path) {
+        reader.set_format(f);
+    }
+    let mut reader = reader
         .with_guessed_format()
         .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
     if reader.format().is_none() {
@@ -47,9 +64,14 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
             "not an image (unrecognised file format)",
         ));
     }
-    let (w, h) = reader
-        .into_dimensions()
+    let mut limits = image::Limits::default();
+    // Room for a 16-bit RGBA decode of the allowed size, plus slack.
+    limits.max_alloc = Some(opts.max_pixels.saturating_mul(8).saturating_add(1 << 26));
+    reader.limits(limits);
+    let mut decoder = reader
+        .into_decoder()
         .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
+    let (w, h) = decoder.dimensions();
     if (w as u64) * (h as u64) > opts.max_pixels {
         return Err(Error::image(
             path,
@@ -60,17 +82,6 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
             ),
         ));
     }
-    let mut reader = ImageReader::open(path)
-        .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
-    let mut limits = image::Limits::default();
-    // Room for a 16-bit RGBA decode of the allowed size, plus slack.
-    limits.max_alloc = Some(opts.max_pixels.saturating_mul(8).saturating_add(1 << 26));
-    reader.limits(limits);
-    let mut decoder = reader
-        .into_decoder()
-        .map_err(|e| Error::image(path, format!("cannot decode image: {e}")))?;
     let orientation = match opts.exif {
         Exif::Apply => decoder.orientation().ok(),
         Exif::Ignore => None,

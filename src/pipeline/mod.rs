@@ -557,8 +557,10 @@ pub fn run(job: &Job) -> Result<Summary> {
             .image
             .as_ref()
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
-        check_jpeg(image_path)?;
-        let (img, rotated) = image_io::load(image_path, &job.load)?;
+        let bytes = image_io::read(image_path)?;
+        check_jpeg(image_path, &bytes)?;
+        let (img, rotated) = image_io::decode(image_path, &bytes, &job.load)?;
+        drop(bytes);
         let mut notes = Vec::new();
         if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
             return Err(Error::parse(face.source.clone(), format!(
@@ -928,18 +930,8 @@ fn orientation_warning(
 
 /// Refuses a JPEG whose data stops before its end-of-image marker (see
 /// [`checks::jpeg_incomplete`]); other files are left to the decoder.
-pub(crate) fn check_jpeg(path: &Path) -> Result<()> {
-    use std::io::Read;
-    let Ok(mut f) = std::fs::File::open(path) else {
-        return Ok(());
-    };
-    let mut head = [0u8; 2];
-    if f.read_exact(&mut head).is_err() || head != [0xFF, 0xD8] {
-        return Ok(());
-    }
-    let mut bytes = head.to_vec();
-    f.read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
-    match checks::jpeg_incomplete(&bytes) {
+pub(crate) fn check_jpeg(path: &Path, bytes: &[u8]) -> Result<()> {
+    match checks::jpeg_incomplete(bytes) {
         Some(m) => Err(Error::image(path, m)),
         None => Ok(()),
     }
