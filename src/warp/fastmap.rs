@@ -15,8 +15,11 @@
 //! thin-plate or power anchor within a cell of it and no local correction,
 //! is split into four tiles of half
 //! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
-//! a tile is evaluated exactly per pixel. Exact values are memoised per root
-//! tile, so a refined tile reuses its parent's nodes.
+//! a tile is evaluated exactly per pixel. A child tile with no anchor
+//! within reach, where the map is smooth, is accepted without test points
+//! when its parent's error at its quadrant, divided by 8 (the grid is third
+//! order), is below a quarter of the bound. Exact values are memoised per
+//! root tile, so a refined tile reuses its parent's nodes.
 //! [`map_error`] measures the true maximum error over every pixel.
 //!
 //! Gaussian radial maps (a single radial step) are not interpolated: their

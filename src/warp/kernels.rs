@@ -12,10 +12,11 @@
 //! per-pixel reference [`super::fastmap::map_error`] compares against uses
 //! the standard library's `ln` / `exp`, not these.
 //!
-//! With AVX-512F the same loop runs eight or sixteen points per step, and
-//! `ln` is a table reduction instead (`getexp`, `getmant`, a 16-entry
-//! table, nine terms of `ln(1 + t)`): half of fdlibm's operations and no
-//! division, accurate to a few ulp of `max(1, |ln x|)`.
+//! With AVX-512F the same loop runs eight or sixteen points per step. The
+//! AVX2 and AVX-512 kernels take `ln` by a table reduction instead (the
+//! exponent, a 16-entry table of centres, nine terms of `ln(1 + t)`):
+//! about half of fdlibm's operations and no division, accurate to a few
+//! ulp of `max(1, |ln x|)`, which is what the kernels' `r² ln r²` needs.
 
 use crate::transform::Kernel;
 
