@@ -57,8 +57,6 @@ struct Memo {
     /// The lattice point at index 0, in px.
     x0: i64,
     y0: i64,
-    /// Lattice points per side.
-    n: usize,
     /// Row-major values, where `known`.
     vals: Vec<[f64; 2]>,
     known: Vec<bool>,
@@ -67,16 +65,18 @@ struct Memo {
 /// The largest cell, the nodes' reach beyond a root tile.
 const HALO: usize = ROOT_TILE / CELLS;
 
+/// Lattice points per side of a [`Memo`].
+const MEMO_SIDE: usize = (ROOT_TILE + 2 * HALO) / MIN_CELL + 1;
+
 impl Memo {
     /// Empties the memo for the root tile at `(x0, y0)`: only the flags are
     /// cleared, so that a reused memo costs no rewrite of its values.
     fn reset(&mut self, x0: usize, y0: usize) {
-        self.n = (ROOT_TILE + 2 * HALO) / MIN_CELL + 1;
         self.x0 = x0 as i64 - HALO as i64;
         self.y0 = y0 as i64 - HALO as i64;
-        self.vals.resize(self.n * self.n, [0.0; 2]);
+        self.vals.resize(MEMO_SIDE * MEMO_SIDE, [0.0; 2]);
         self.known.clear();
-        self.known.resize(self.n * self.n, false);
+        self.known.resize(MEMO_SIDE * MEMO_SIDE, false);
     }
 
     /// The slot of `(x, y)` when it is a lattice point of this root tile.
@@ -87,7 +87,7 @@ impl Memo {
             return None;
         }
         let (i, j) = ((dx / m) as usize, (dy / m) as usize);
-        (i < self.n && j < self.n).then_some(j * self.n + i)
+        (i < MEMO_SIDE && j < MEMO_SIDE).then_some(j * MEMO_SIDE + i)
     }
 }
 
