@@ -230,7 +230,7 @@ pub fn jpeg_incomplete(bytes: &[u8]) -> Option<String> {
             // Entropy-coded data runs to the next marker that is not a
             // stuffed 0xFF00 or a restart marker.
             loop {
-                let Some(k) = bytes[i..].iter().position(|&b| b == 0xFF) else {
+                let Some(k) = memchr::memchr(0xFF, &bytes[i..]) else {
                     return cut(i, "inside the compressed image data");
                 };
                 i += k;
