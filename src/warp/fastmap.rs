@@ -12,10 +12,13 @@
 //! error peaks, one interpolation pass at a time); a tile whose estimate
 //! there (the x pass's largest error plus the y pass's) exceeds half the
 //! bound (a safety factor for the points in between), or that has a
-//! thin-plate or power anchor within a cell of it and no local correction,
+//! thin-plate or power anchor within two cells of it and no local correction,
 //! is split into four tiles of half
 //! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
-//! a tile is evaluated exactly per pixel. A child tile with no anchor
+//! a tile is evaluated exactly per pixel. A tile of 4 px cells that fails
+//! with the local correction tries a wider one first (more anchors taken
+//! out of the grid, up to half of them), which is still cheaper per pixel
+//! than the exact map. A child tile with no anchor
 //! within reach, where the map is smooth, is accepted without test points
 //! when its parent's error at its quadrant, divided by 8 (the grid is third
 //! order), is below a quarter of the bound. Exact values are memoised per
@@ -922,6 +925,9 @@ const ACCEPT_MARGIN: f64 = 2.0;
 /// Reach of the local correction, in tile sides (see [`near_anchors`]).
 const NEAR_DISTANCE: f64 = 2.0;
 
+/// Widest reach of the local correction of the smallest tiles.
+const MAX_NEAR_DISTANCE: f64 = 8.0;
+
 /// Largest cost of a corrected tile, in exact radial terms per field pass
 /// per anchor of the map: about what one more level of refinement costs
 /// (four tiles of nodes and test points, each a full evaluation).
@@ -1022,21 +1028,27 @@ impl Builder<'_> {
         if h as f64 > self.max_cell {
             return self.split(x0, y0, side, [0.0; 4]);
         }
-        // An anchor within a cell of the tile puts a kernel singularity
-        // (thin-plate r² log r, power r^α) among the nodes, where the error peaks
-        // within a pixel or two of the anchor, off the test points (on
-        // London maps: 2× their largest error, on a node line). Such tiles
-        // are accepted only with local correction, which takes the
+        // An anchor within two cells of the tile puts a kernel singularity
+        // (thin-plate r² log r, power r^α) among the nodes of its stencil,
+        // which reaches a cell beyond the tile. Within a cell, the error
+        // peaks within a pixel or two of the anchor, off the test points
+        // (on London maps: 2× their largest error, on a node line); in the
+        // next cell, it peaks between the node rows, where only the sum of
+        // the two passes is tested (a synthetic cluster: 3.4× the
+        // estimate, `tiles_beside_a_dense_cluster_keep_the_bound`). Such
+        // tiles are accepted only with local correction, which takes the
         // singular terms out of the grid.
         let singular = self.rbf.is_some_and(|r| {
             matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
                 && r.anchors
                     .iter()
-                    .any(|a| tile_distance2(a, x0, y0, side) <= (h * h) as f64)
+                    .any(|a| tile_distance2(a, x0, y0, side) <= (4 * h * h) as f64)
         });
         // The anchors a local correction would take out of the grid, if
         // its per-pixel cost is within budget.
-        let near_all = self.rbf.map(|r| near_anchors(r, x0, y0, side));
+        let near_all = self
+            .rbf
+            .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE));
         // No anchor within reach: the map is smooth on the tile's scale,
         // where the grid's error follows its order (see `predicted`).
         let smooth = near_all.as_ref().is_some_and(Vec::is_empty);
@@ -1118,22 +1130,43 @@ impl Builder<'_> {
         }
         // Local correction: leave the anchors near the tile out of the grid
         // (their terms make the map rough there) and add them per pixel.
-        if let Some(near) = near {
-            let at_nodes = near_terms(self.rbf, &near, &node_pts);
-            let nodes = leaf
-                .nodes
-                .iter()
-                .zip(&at_nodes)
-                .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
-                .collect();
-            let corrected = Leaf {
-                nodes,
-                near,
-                ..leaf
-            };
-            let (err, _) = self.leaf_error(&corrected, side, &test_pts, &want, split);
-            if err <= self.target {
-                return self.accept(corrected, err, side);
+        if let Some(mut near) = near {
+            let mut reach = NEAR_DISTANCE;
+            loop {
+                let at_nodes = near_terms(self.rbf, &near, &node_pts);
+                let nodes = leaf
+                    .nodes
+                    .iter()
+                    .zip(&at_nodes)
+                    .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
+                    .collect();
+                let corrected = Leaf {
+                    nodes,
+                    near,
+                    x0,
+                    y0,
+                    h,
+                };
+                let (err, _) = self.leaf_error(&corrected, side, &test_pts, &want, split);
+                if err <= self.target {
+                    return self.accept(corrected, err, side);
+                }
+                // The smallest tiles would be evaluated exactly when split.
+                // A wider correction costs less per pixel while it takes at
+                // most half the anchors (on the London 182-anchor map it
+                // left no tile exact).
+                reach *= 2.0;
+                let Some(r) = self
+                    .rbf
+                    .filter(|_| h == MIN_CELL && reach <= MAX_NEAR_DISTANCE)
+                else {
+                    break;
+                };
+                let wider = near_anchors(r, x0, y0, side, reach);
+                if 2 * wider.len() > r.anchors.len() {
+                    break;
+                }
+                near = wider;
             }
         }
         let predicted = quads.map(|e| if e.is_finite() { e / ORDER_GAIN } else { 0.0 });
@@ -1167,17 +1200,14 @@ impl Builder<'_> {
     }
 }
 
-/// The anchors of `r` within [`NEAR_DISTANCE`] tile sides of the tile at
-/// `(x0, y0)` (side `side`): beyond that an anchor is at least eight cells
-/// from every pixel of the tile, where its term is smooth on the grid's
-/// scale. (Measured on the London maps: 0.5 and 1 side left more tiles
-/// exact, 2 sides gave the fastest thin-plate fields.)
-fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize) -> Vec<u32> {
-    near_anchors_within(r, x0, y0, side, NEAR_DISTANCE * side as f64)
-}
-
-/// The anchors of `r` within `d` px of the tile at `(x0, y0)` (side `side`).
-fn near_anchors_within(r: &RbfEval, x0: usize, y0: usize, side: usize, d: f64) -> Vec<u32> {
+/// The anchors of `r` within `reach` tile sides of the tile at `(x0, y0)`
+/// (side `side`). At [`NEAR_DISTANCE`], the first reach tried, an anchor
+/// beyond it is at least eight cells from every pixel of the tile, where
+/// its term is smooth on the grid's scale. (Measured on the London maps:
+/// 0.5 and 1 side left more tiles exact, 2 sides gave the fastest
+/// thin-plate fields.)
+fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize, reach: f64) -> Vec<u32> {
+    let d = reach * side as f64;
     r.anchors
         .iter()
         .enumerate()
@@ -1562,6 +1592,91 @@ mod tests {
         let g = MapField::new(&c, 311, 190, &opts).unwrap();
         assert!(matches!(g.kind, Kind::Grid { .. }));
         assert!(map_error(&c, 311, 190, &opts) <= 0.01);
+    }
+
+    /// A thin-plate fit through square clusters of anchors (`(n, offset)`:
+    /// `n × n` anchors 10 px apart from `offset`, jittered by ±2 px), each
+    /// moved by up to ±`shift`/2 px at random. Close anchors pulled apart
+    /// give large, alternating weights, as the close contour points of the
+    /// 189-point template do.
+    fn clustered_tps(clusters: &[(usize, f64)], shift: f64) -> Transform {
+        use crate::transform::{PerAnchor, RbfParams, Units};
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let (mut src, mut dst) = (Vec::new(), Vec::new());
+        for &(n, o) in clusters {
+            for j in 0..n {
+                for i in 0..n {
+                    let p = Point::new(
+                        o + 10.0 * i as f64 + 4.0 * rnd(),
+                        o + 10.0 * j as f64 + 4.0 * rnd(),
+                    );
+                    src.push(p);
+                    dst.push(Point::new(p.x + shift * rnd(), p.y + shift * rnd()));
+                }
+            }
+        }
+        let params = RbfParams {
+            kernel: Kernel::ThinPlate,
+            sigma: PerAnchor::Global(1.0),
+            lambda: PerAnchor::Global(0.0),
+            units: Units::Raw,
+        };
+        Transform::Rbf(RbfMap::fit(&src, &dst, &params).unwrap())
+    }
+
+    #[test]
+    fn tiles_beside_a_dense_cluster_keep_the_bound() {
+        // A tile whose stencil's margin nodes reach within a few px of the
+        // cluster passed its test points at 0.0043 px but erred 0.0145 px
+        // between node rows, when only anchors within one cell of the tile
+        // itself counted as singular.
+        let t = clustered_tps(&[(8, 90.0)], 1.0);
+        let opts = WarpOptions::default();
+        let e = map_error(&t, 256, 256, &opts);
+        assert!(e <= opts.max_map_error, "max error {e}");
+    }
+
+    #[test]
+    fn small_tiles_take_a_wider_correction_before_going_exact() {
+        // Two clusters: a smallest tile in one fails with the first reach
+        // of the correction, and the wider reach takes fewer than half of
+        // the anchors, so it is corrected instead of evaluated exactly.
+        let t = clustered_tps(&[(8, 40.0), (9, 150.0)], 6.0);
+        let Transform::Rbf(map) = &t else {
+            unreachable!()
+        };
+        let r = RbfEval::new(map).unwrap();
+        let opts = WarpOptions::default();
+        let f = MapField::new(&t, 256, 256, &opts).unwrap();
+        let Kind::Grid { roots, .. } = &f.kind else {
+            panic!("not a grid")
+        };
+        // Corrected leaves whose near anchors go beyond the first reach.
+        fn widened(r: &RbfEval, t: &Tile, x0: usize, y0: usize, side: usize) -> usize {
+            match t {
+                Tile::Split(q) => {
+                    let h = side / 2;
+                    (0..4)
+                        .map(|i| widened(r, &q[i], x0 + (i % 2) * h, y0 + (i / 2) * h, h))
+                        .sum()
+                }
+                Tile::Grid(l) => {
+                    let first = near_anchors(r, x0, y0, side, NEAR_DISTANCE).len();
+                    usize::from(l.near.len() > first)
+                }
+                _ => 0,
+            }
+        }
+        let n = widened(&r, &roots[0], 0, 0, ROOT_TILE);
+        assert!(n > 0, "no tile took a wider correction");
+        let e = map_error(&t, 256, 256, &opts);
+        assert!(e <= opts.max_map_error, "max error {e}");
     }
 
     #[test]
