@@ -329,6 +329,14 @@ impl Coords for Points<'_> {
     fn at(&self, i: usize) -> (f64, f64) {
         (self.xs[i], self.ys[i])
     }
+    /// Two 64-byte copies with one bounds check each: the default's eight
+    /// checked pairs cost about 7 instructions per pixel.
+    #[inline(always)]
+    fn at8(&self, i: usize) -> ([f64; 8], [f64; 8]) {
+        let x: [f64; 8] = self.xs[i..i + 8].try_into().expect("8 values");
+        let y: [f64; 8] = self.ys[i..i + 8].try_into().expect("8 values");
+        (x, y)
+    }
 }
 
 /// Coordinates along a line: `start + i·step`, not a running sum, so that
