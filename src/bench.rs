@@ -329,7 +329,9 @@ pub fn run(opts: &Options) -> Result<Report> {
         .ok_or_else(|| Error::Invalid(format!("{}: no image", face0.name)))?;
     let load = image_io::LoadOptions::default();
     if opts.wants("decode") {
-        let t = time_ms(runs, 1, || image_io::load(&path0, &load).map(|_| ()))?;
+        let t = time_ms(runs, 1, || {
+            image_io::load(&path0, &load).map(|(img, _)| image_io::recycle(img))
+        })?;
         rows.push(row(
             "decode",
             format!("decode one JPEG ({}, 1 thread)", face0.name),
@@ -425,9 +427,9 @@ pub fn run(opts: &Options) -> Result<Report> {
                     runs,
                 ),
                 Box::new(move || {
-                    paths
-                        .par_iter()
-                        .try_for_each(|p| image_io::load(p, &load).map(|_| ()))
+                    paths.par_iter().try_for_each(|p| {
+                        image_io::load(p, &load).map(|(img, _)| image_io::recycle(img))
+                    })
                 }),
                 paths.len(),
             )];

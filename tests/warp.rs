@@ -626,6 +626,49 @@ fn bands_of_rows_equal_the_whole_warp() {
     }
 }
 
+#[test]
+fn bands_rendered_into_old_buffers_equal_fresh_ones() {
+    // A recycled band holds another warp's pixels; every sampler must
+    // overwrite all of them. Also a previous band of another size, of the
+    // other bit depth, and of another warp's shorter last band.
+    let (w, h) = (97, 61);
+    let tps = Transform::Rbf(face_like_tps(20, 97.0, 120.0, 9));
+    let aff = affine(similarity(1.1, 0.2, 5.0, -3.0));
+    let other = affine(similarity(0.5, -0.7, 40.0, 30.0));
+    for sampling in [Sampling::Nearest, Sampling::Bilinear, Sampling::Bicubic] {
+        let opts = WarpOptions {
+            sampling,
+            ..WarpOptions::default()
+        };
+        let types = all_types(120, 120);
+        for (i, src) in types.iter().enumerate() {
+            let dirty = Backward::new(src, &other, w, h, &opts).unwrap();
+            let wrong_depth = Backward::new(&types[(i + 4) % types.len()], &other, w, h, &opts)
+                .unwrap()
+                .render_rows(0..16)
+                .unwrap();
+            for t in [&tps, &aff] {
+                let warp = Backward::new(src, t, w, h, &opts).unwrap();
+                let whole = warp.render().unwrap();
+                let previous = [
+                    dirty.render_rows(0..16).unwrap(),
+                    dirty.render_rows(50..61).unwrap(),
+                    dirty.render().unwrap(),
+                    wrong_depth.clone(),
+                ];
+                for prev in previous {
+                    let band = warp.render_rows_reusing(16..32, Some(prev)).unwrap();
+                    assert!(
+                        band == whole.crop_imm(0, 16, w, 16),
+                        "{:?} {sampling:?}",
+                        src.color()
+                    );
+                }
+            }
+        }
+    }
+}
+
 // -------------------------------------------------------------- forward
 
 #[test]

@@ -156,7 +156,9 @@ pub fn average(
                         format!("is {}x{}, the others are {w}x{h}: aligned images must share one canvas", img.width(), img.height()),
                     ));
                 }
-                pool.add(&img).map_err(|e| Error::image(p, e.to_string()))
+                pool.add(&img).map_err(|e| Error::image(p, e.to_string()))?;
+                image_io::recycle(img);
+                Ok(())
             })();
             pb.inc(1);
             r.err().map(|e| (p.clone(), e))

@@ -3,7 +3,8 @@
 
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic_with;
-use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader};
+use image::{DynamicImage, ImageBuffer, ImageDecoder, ImageFormat, ImageReader, ImageResult};
+use std::cell::RefCell;
 use std::path::Path;
 
 /// How EXIF orientation tags are treated.
@@ -86,7 +87,8 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         Exif::Apply => decoder.orientation().ok(),
         Exif::Ignore => None,
     };
-    let mut img = DynamicImage::from_decoder(decoder)
+    let spare = SPARE.with(|s| s.borrow_mut().take());
+    let mut img = read_into(decoder, spare)
         .map_err(|e| Error::image(path, format!("cannot decode image: {e}")))?;
     let mut applied = false;
     if let Some(o) = orientation {
@@ -96,6 +98,58 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         }
     }
     Ok((img, applied))
+}
+
+thread_local! {
+    /// An image handed back by [`recycle`], whose buffer the next decode on
+    /// this thread overwrites.
+    static SPARE: RefCell<Option<DynamicImage>> = const { RefCell::new(None) };
+}
+
+/// Hands back a decoded image that is no longer needed: the next [`decode`]
+/// on this thread decodes into its buffer instead of allocating and zeroing
+/// a new one (5.5 MB for a 1350² RGB photograph, 1–3% of a similarity run).
+pub fn recycle(img: DynamicImage) {
+    SPARE.with(|s| *s.borrow_mut() = Some(img));
+}
+
+/// Decodes 8-bit images into the buffer of `spare` when there is one
+/// (the decoder overwrites every byte); other types as the `image` crate
+/// does.
+fn read_into(decoder: impl ImageDecoder, spare: Option<DynamicImage>) -> ImageResult<DynamicImage> {
+    use image::ColorType as C;
+    use DynamicImage as D;
+    let (w, h) = decoder.dimensions();
+    let color = decoder.color_type();
+    if !matches!(color, C::L8 | C::La8 | C::Rgb8 | C::Rgba8) {
+        return D::from_decoder(decoder);
+    }
+    let mut buf = match spare {
+        Some(D::ImageLuma8(b)) => b.into_raw(),
+        Some(D::ImageLumaA8(b)) => b.into_raw(),
+        Some(D::ImageRgb8(b)) => b.into_raw(),
+        Some(D::ImageRgba8(b)) => b.into_raw(),
+        _ => Vec::new(),
+    };
+    let n = usize::try_from(decoder.total_bytes()).map_err(|_| {
+        image::ImageError::Limits(image::error::LimitError::from_kind(
+            image::error::LimitErrorKind::InsufficientMemory,
+        ))
+    })?;
+    // Only a growing buffer is written (zeroed) here.
+    buf.resize(n, 0);
+    decoder.read_image(&mut buf)?;
+    let img = match color {
+        C::L8 => ImageBuffer::from_raw(w, h, buf).map(D::ImageLuma8),
+        C::La8 => ImageBuffer::from_raw(w, h, buf).map(D::ImageLumaA8),
+        C::Rgb8 => ImageBuffer::from_raw(w, h, buf).map(D::ImageRgb8),
+        _ => ImageBuffer::from_raw(w, h, buf).map(D::ImageRgba8),
+    };
+    img.ok_or_else(|| {
+        image::ImageError::Parameter(image::error::ParameterError::from_kind(
+            image::error::ParameterErrorKind::DimensionMismatch,
+        ))
+    })
 }
 
 /// Saves an image atomically, in the format its extension names (PNG
@@ -134,4 +188,44 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
         };
         r.map_err(std::io::Error::other)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{Rgb, RgbImage};
+
+    /// A JPEG of `w × h` with a gradient in blue `b`, encoded in memory.
+    fn jpeg(w: u32, h: u32, b: u8) -> Vec<u8> {
+        let img = RgbImage::from_fn(w, h, |x, y| Rgb([(x * 7) as u8, (y * 5) as u8, b]));
+        let mut bytes = Vec::new();
+        DynamicImage::ImageRgb8(img)
+            .write_to(&mut std::io::Cursor::new(&mut bytes), ImageFormat::Jpeg)
+            .unwrap();
+        bytes
+    }
+
+    #[test]
+    fn decoding_into_a_recycled_image_equals_a_fresh_decode() {
+        let path = Path::new("face.jpg");
+        let opts = LoadOptions::default();
+        let bytes = jpeg(37, 29, 90);
+        let (fresh, _) = decode(path, &bytes, &opts).unwrap();
+        // Spares of the same size with other pixels, larger, smaller, and
+        // of other types: each is overwritten or replaced.
+        let spare = |w, h| decode(path, &jpeg(w, h, 200), &opts).unwrap().0;
+        let spares = [
+            spare(37, 29),
+            spare(80, 60),
+            spare(5, 4),
+            DynamicImage::new_rgba16(37, 29),
+            DynamicImage::new_luma8(37, 29),
+        ];
+        for spare in spares {
+            let what = format!("{:?} {}x{}", spare.color(), spare.width(), spare.height());
+            recycle(spare);
+            let (img, _) = decode(path, &bytes, &opts).unwrap();
+            assert!(img == fresh, "after a spare {what}");
+        }
+    }
 }

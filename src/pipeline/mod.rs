@@ -639,10 +639,13 @@ pub fn run(job: &Job) -> Result<Summary> {
             let mut covered = 0.0;
             let mut bands =
                 |push: &mut dyn FnMut(&image::DynamicImage) -> Result<()>| -> Result<()> {
+                    // One band buffer per face, overwritten band by band.
+                    let mut band = None;
                     for y0 in (0..h).step_by(BAND_ROWS as usize) {
-                        let band = warp.render_rows(y0..y0 + BAND_ROWS)?;
-                        covered += report::covered(&band);
-                        push(&band)?;
+                        let b = warp.render_rows_reusing(y0..y0 + BAND_ROWS, band.take())?;
+                        covered += report::covered(&b);
+                        push(&b)?;
+                        band = Some(b);
                     }
                     Ok(())
                 };
@@ -655,13 +658,15 @@ pub fn run(job: &Job) -> Result<Summary> {
             } else {
                 bands(&mut |_| Ok(()))?;
             }
+            drop(warp);
+            image_io::recycle(img);
             covered / (w as f64 * h as f64)
         } else {
             let out = match cfg.direction {
                 Direction::Backward => warp::warp_backward(&img, &al.map, w, h, &job.warp)?,
                 Direction::Forward => warp::warp_forward(&img, &al.map, w, h, &job.warp)?,
             };
-            drop(img);
+            image_io::recycle(img);
             let coverage = report::coverage(&out);
             if job.write_aligned {
                 let path = aligned_dir

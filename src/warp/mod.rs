@@ -129,13 +129,25 @@ impl<'a> Backward<'a> {
     /// The whole canvas, its rows rendered in parallel.
     pub fn render(&self) -> Result<DynamicImage> {
         let job = Job::Backward(&self.field);
-        render(self.src, job, self.sampling, 0..self.height, true)
+        render(self.src, job, self.sampling, 0..self.height, true, None)
     }
 
     /// Output rows `rows` (clipped to the canvas) as an image of the
     /// canvas width, rendered on the calling thread: bands are meant to be
     /// consumed as they come, by a caller that runs images in parallel.
     pub fn render_rows(&self, rows: std::ops::Range<u32>) -> Result<DynamicImage> {
+        self.render_rows_reusing(rows, None)
+    }
+
+    /// [`render_rows`](Self::render_rows) into the buffer of `previous`, a
+    /// band this warp returned before (any other image is dropped): every
+    /// pixel of a backward warp is written, so a recycled buffer is
+    /// neither freed nor zeroed again. Same result as `render_rows`.
+    pub fn render_rows_reusing(
+        &self,
+        rows: std::ops::Range<u32>,
+        previous: Option<DynamicImage>,
+    ) -> Result<DynamicImage> {
         let rows = rows.start.min(self.height)..rows.end.min(self.height);
         render(
             self.src,
@@ -143,6 +155,7 @@ impl<'a> Backward<'a> {
             self.sampling,
             rows,
             false,
+            previous,
         )
     }
 }
@@ -170,6 +183,7 @@ pub fn warp_forward(
         opts.sampling,
         0..height,
         true,
+        None,
     )
 }
 
@@ -207,16 +221,28 @@ impl Job<'_> {
 }
 
 /// Renders output rows `rows` of `job` on `src` (all rows in parallel when
-/// `parallel`), monomorphised on the source's channel type and count.
+/// `parallel`), monomorphised on the source's channel type and count, into
+/// the buffer of `previous` when it has the output's subpixel type (only
+/// for backward jobs, which write every pixel).
 fn render(
     src: &DynamicImage,
     job: Job<'_>,
     sampling: Sampling,
     rows: std::ops::Range<u32>,
     parallel: bool,
+    previous: Option<DynamicImage>,
 ) -> Result<DynamicImage> {
     use DynamicImage as D;
     let (w, h) = (job.width(), rows.end.saturating_sub(rows.start));
+    let previous = previous.filter(|_| matches!(job, Job::Backward(_)));
+    let (mut u8s, mut u16s) = (Vec::new(), Vec::new());
+    match previous {
+        Some(D::ImageLumaA8(b)) => u8s = b.into_raw(),
+        Some(D::ImageRgba8(b)) => u8s = b.into_raw(),
+        Some(D::ImageLumaA16(b)) => u16s = b.into_raw(),
+        Some(D::ImageRgba16(b)) => u16s = b.into_raw(),
+        _ => {}
+    }
     let r = Rows {
         y0: rows.start,
         h,
@@ -228,42 +254,42 @@ fn render(
         D::ImageLuma8(b) => D::ImageLumaA8(buffer(
             w,
             h,
-            r.run::<u8, 1, 2>(b.as_raw(), b.dimensions())?,
+            r.run::<u8, 1, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
         )?),
         D::ImageLumaA8(b) => D::ImageLumaA8(buffer(
             w,
             h,
-            r.run::<u8, 2, 2>(b.as_raw(), b.dimensions())?,
+            r.run::<u8, 2, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
         )?),
         D::ImageRgb8(b) => D::ImageRgba8(buffer(
             w,
             h,
-            r.run::<u8, 3, 4>(b.as_raw(), b.dimensions())?,
+            r.run::<u8, 3, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
         )?),
         D::ImageRgba8(b) => D::ImageRgba8(buffer(
             w,
             h,
-            r.run::<u8, 4, 4>(b.as_raw(), b.dimensions())?,
+            r.run::<u8, 4, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
         )?),
         D::ImageLuma16(b) => D::ImageLumaA16(buffer(
             w,
             h,
-            r.run::<u16, 1, 2>(b.as_raw(), b.dimensions())?,
+            r.run::<u16, 1, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
         )?),
         D::ImageLumaA16(b) => D::ImageLumaA16(buffer(
             w,
             h,
-            r.run::<u16, 2, 2>(b.as_raw(), b.dimensions())?,
+            r.run::<u16, 2, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
         )?),
         D::ImageRgb16(b) => D::ImageRgba16(buffer(
             w,
             h,
-            r.run::<u16, 3, 4>(b.as_raw(), b.dimensions())?,
+            r.run::<u16, 3, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
         )?),
         D::ImageRgba16(b) => D::ImageRgba16(buffer(
             w,
             h,
-            r.run::<u16, 4, 4>(b.as_raw(), b.dimensions())?,
+            r.run::<u16, 4, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
         )?),
         other => {
             // Float (and future) colour types: through 16-bit RGBA.
@@ -271,7 +297,7 @@ fn render(
             D::ImageRgba16(buffer(
                 w,
                 h,
-                r.run::<u16, 4, 4>(c.as_raw(), c.dimensions())?,
+                r.run::<u16, 4, 4>(c.as_raw(), c.dimensions(), std::mem::take(&mut u16s))?,
             )?)
         }
     })
@@ -287,11 +313,13 @@ struct Rows<'a> {
 }
 
 impl Rows<'_> {
-    /// Allocates the rows and runs the warp into them.
+    /// Runs the warp into `out`, resized to the rows (reused as it is when
+    /// it has their size: a backward warp overwrites every value).
     fn run<T: Px, const C: usize, const CO: usize>(
         &self,
         data: &[T],
         (sw, sh): (u32, u32),
+        mut out: Vec<T>,
     ) -> Result<Vec<T>> {
         let (sw, sh) = (sw as usize, sh as usize);
         let data = data
@@ -303,7 +331,10 @@ impl Rows<'_> {
             .and_then(|n| n.checked_mul(CO))
             .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{} is too large", self.h)))?;
         let src = Src::<T, C>::new(data, sw, sh);
-        let mut out = vec![T::default(); len];
+        if out.len() != len || matches!(self.job, Job::Forward(..)) {
+            out.clear();
+            out.resize(len, T::default());
+        }
         match self.job {
             Job::Backward(field) => backward::warp::<T, C, CO>(
                 &src,
