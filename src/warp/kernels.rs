@@ -162,6 +162,25 @@ pub(crate) fn ln(x: [f64; L]) -> [f64; L] {
     out
 }
 
+/// Taylor coefficients of `e^r`, `1/13!` down to `1/0!`, for Horner's
+/// scheme in [`exp_neg`] and its vector twins.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+    1.0,
+    1.0,
+];
+
 /// `e^x` for `x ≤ 0`; 0 below −708 (where `e^x < 3·10⁻³⁰⁸`) and for NaN.
 #[inline(always)]
 pub(crate) fn exp_neg(x: [f64; L]) -> [f64; L] {
@@ -177,20 +196,10 @@ pub(crate) fn exp_neg(x: [f64; L]) -> [f64; L] {
         let k = (t.to_bits() & MANT) as i64 - (1 << 51);
         let r = (xl - kf * LN2_HI) - kf * LN2_LO;
         // e^r, |r| ≤ 0.347: Taylor to r¹³ (remainder < 4·10⁻¹⁸).
-        let mut p = 1.0 / 6_227_020_800.0;
-        p = p * r + 1.0 / 479_001_600.0;
-        p = p * r + 1.0 / 39_916_800.0;
-        p = p * r + 1.0 / 3_628_800.0;
-        p = p * r + 1.0 / 362_880.0;
-        p = p * r + 1.0 / 40_320.0;
-        p = p * r + 1.0 / 5_040.0;
-        p = p * r + 1.0 / 720.0;
-        p = p * r + 1.0 / 120.0;
-        p = p * r + 1.0 / 24.0;
-        p = p * r + 1.0 / 6.0;
-        p = p * r + 0.5;
-        p = p * r + 1.0;
-        p = p * r + 1.0;
+        let mut p = EXP_TAYLOR[0];
+        for &q in &EXP_TAYLOR[1..] {
+            p = p * r + q;
+        }
         let scale = f64::from_bits(((k + 1023) as u64) << 52);
         out[l] = if x[l] >= -708.0 { p * scale } else { 0.0 };
     }
@@ -409,22 +418,8 @@ mod avx2 {
             ci(1 << 51),
         );
         let r = _mm256_fnmadd_pd(kf, c(LN2_LO), _mm256_fnmadd_pd(kf, c(LN2_HI), xl));
-        let mut p = c(1.0 / 6_227_020_800.0);
-        for q in [
-            1.0 / 479_001_600.0,
-            1.0 / 39_916_800.0,
-            1.0 / 3_628_800.0,
-            1.0 / 362_880.0,
-            1.0 / 40_320.0,
-            1.0 / 5_040.0,
-            1.0 / 720.0,
-            1.0 / 120.0,
-            1.0 / 24.0,
-            1.0 / 6.0,
-            0.5,
-            1.0,
-            1.0,
-        ] {
+        let mut p = c(EXP_TAYLOR[0]);
+        for &q in &EXP_TAYLOR[1..] {
             p = _mm256_fmadd_pd(p, r, c(q));
         }
         let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, ci(1023))));
@@ -630,22 +625,8 @@ mod avx512 {
             ci(1 << 51),
         );
         let r = _mm512_fnmadd_pd(kf, c(LN2_LO), _mm512_fnmadd_pd(kf, c(LN2_HI), xl));
-        let mut p = c(1.0 / 6_227_020_800.0);
-        for q in [
-            1.0 / 479_001_600.0,
-            1.0 / 39_916_800.0,
-            1.0 / 3_628_800.0,
-            1.0 / 362_880.0,
-            1.0 / 40_320.0,
-            1.0 / 5_040.0,
-            1.0 / 720.0,
-            1.0 / 120.0,
-            1.0 / 24.0,
-            1.0 / 6.0,
-            0.5,
-            1.0,
-            1.0,
-        ] {
+        let mut p = c(EXP_TAYLOR[0]);
+        for &q in &EXP_TAYLOR[1..] {
             p = _mm512_fmadd_pd(p, r, c(q));
         }
         let scale = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_add_epi64(k, ci(1023))));

@@ -250,56 +250,26 @@ fn render(
         job,
         sampling,
     };
+    // One arm per source type: (output variant, subpixel, C, CO, buffer).
+    macro_rules! warp_into {
+        ($out:ident, $t:ty, $c:literal, $co:literal, $img:expr, $buf:ident) => {{
+            let img = $img;
+            let v =
+                r.run::<$t, $c, $co>(img.as_raw(), img.dimensions(), std::mem::take(&mut $buf))?;
+            D::$out(buffer(w, h, v)?)
+        }};
+    }
     Ok(match src {
-        D::ImageLuma8(b) => D::ImageLumaA8(buffer(
-            w,
-            h,
-            r.run::<u8, 1, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
-        )?),
-        D::ImageLumaA8(b) => D::ImageLumaA8(buffer(
-            w,
-            h,
-            r.run::<u8, 2, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
-        )?),
-        D::ImageRgb8(b) => D::ImageRgba8(buffer(
-            w,
-            h,
-            r.run::<u8, 3, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
-        )?),
-        D::ImageRgba8(b) => D::ImageRgba8(buffer(
-            w,
-            h,
-            r.run::<u8, 4, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u8s))?,
-        )?),
-        D::ImageLuma16(b) => D::ImageLumaA16(buffer(
-            w,
-            h,
-            r.run::<u16, 1, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
-        )?),
-        D::ImageLumaA16(b) => D::ImageLumaA16(buffer(
-            w,
-            h,
-            r.run::<u16, 2, 2>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
-        )?),
-        D::ImageRgb16(b) => D::ImageRgba16(buffer(
-            w,
-            h,
-            r.run::<u16, 3, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
-        )?),
-        D::ImageRgba16(b) => D::ImageRgba16(buffer(
-            w,
-            h,
-            r.run::<u16, 4, 4>(b.as_raw(), b.dimensions(), std::mem::take(&mut u16s))?,
-        )?),
-        other => {
-            // Float (and future) colour types: through 16-bit RGBA.
-            let c = other.to_rgba16();
-            D::ImageRgba16(buffer(
-                w,
-                h,
-                r.run::<u16, 4, 4>(c.as_raw(), c.dimensions(), std::mem::take(&mut u16s))?,
-            )?)
-        }
+        D::ImageLuma8(b) => warp_into!(ImageLumaA8, u8, 1, 2, b, u8s),
+        D::ImageLumaA8(b) => warp_into!(ImageLumaA8, u8, 2, 2, b, u8s),
+        D::ImageRgb8(b) => warp_into!(ImageRgba8, u8, 3, 4, b, u8s),
+        D::ImageRgba8(b) => warp_into!(ImageRgba8, u8, 4, 4, b, u8s),
+        D::ImageLuma16(b) => warp_into!(ImageLumaA16, u16, 1, 2, b, u16s),
+        D::ImageLumaA16(b) => warp_into!(ImageLumaA16, u16, 2, 2, b, u16s),
+        D::ImageRgb16(b) => warp_into!(ImageRgba16, u16, 3, 4, b, u16s),
+        D::ImageRgba16(b) => warp_into!(ImageRgba16, u16, 4, 4, b, u16s),
+        // Float (and future) colour types: through 16-bit RGBA.
+        other => warp_into!(ImageRgba16, u16, 4, 4, &other.to_rgba16(), u16s),
     })
 }
 
