@@ -108,7 +108,8 @@ thread_local! {
 
 /// Hands back a decoded image that is no longer needed: the next [`decode`]
 /// on this thread decodes into its buffer instead of allocating and zeroing
-/// a new one (5.5 MB for a 1350² RGB photograph, 1–3% of a similarity run).
+/// a new one (5.5 MB for a 1350² RGB photograph; the zeroing was about 1%
+/// of a similarity run's profile).
 pub fn recycle(img: DynamicImage) {
     SPARE.with(|s| *s.borrow_mut() = Some(img));
 }

@@ -139,10 +139,11 @@ impl<'a> Backward<'a> {
         self.render_rows_reusing(rows, None)
     }
 
-    /// [`render_rows`](Self::render_rows) into the buffer of `previous`, a
-    /// band this warp returned before (any other image is dropped): every
-    /// pixel of a backward warp is written, so a recycled buffer is
-    /// neither freed nor zeroed again. Same result as `render_rows`.
+    /// [`render_rows`](Self::render_rows) into the buffer of `previous`
+    /// (typically the band rendered before), which is overwritten: a
+    /// backward warp writes every pixel, so a recycled buffer is neither
+    /// freed nor zeroed again. An image of another subpixel type than the
+    /// output's is dropped. Same result as `render_rows`.
     pub fn render_rows_reusing(
         &self,
         rows: std::ops::Range<u32>,
