@@ -146,10 +146,8 @@ pub fn average(
         .par_iter()
         .filter_map(|p| {
             let r = (|| -> Result<()> {
-                // A truncated JPEG decodes to grey without an error.
-                let bytes = image_io::read(p)?;
-                crate::pipeline::check_jpeg(p, &bytes)?;
-                let (img, _) = image_io::decode(p, &bytes, &image_io::LoadOptions::default())?;
+                let (img, _) =
+                    crate::pipeline::load_checked(p, &image_io::LoadOptions::default())?;
                 if (img.width(), img.height()) != (w, h) {
                     return Err(Error::image(
                         p,

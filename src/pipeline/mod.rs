@@ -557,10 +557,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             .image
             .as_ref()
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
-        let bytes = image_io::read(image_path)?;
-        check_jpeg(image_path, &bytes)?;
-        let (img, rotated) = image_io::decode(image_path, &bytes, &job.load)?;
-        drop(bytes);
+        let (img, rotated) = load_checked(image_path, &job.load)?;
         let mut notes = Vec::new();
         if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
             return Err(Error::parse(face.source.clone(), format!(
@@ -933,13 +930,19 @@ fn orientation_warning(
     ))
 }
 
-/// Refuses a JPEG whose data stops before its end-of-image marker (see
-/// [`checks::jpeg_incomplete`]); other files are left to the decoder.
-pub(crate) fn check_jpeg(path: &Path, bytes: &[u8]) -> Result<()> {
-    match checks::jpeg_incomplete(bytes) {
-        Some(m) => Err(Error::image(path, m)),
-        None => Ok(()),
+/// Reads and decodes an input image (see [`image_io::decode`]) from one
+/// read of its file, refusing a JPEG whose data stops before its
+/// end-of-image marker (see [`checks::jpeg_incomplete`]): the decoder
+/// would fill the missing part with grey without an error.
+pub(crate) fn load_checked(
+    path: &Path,
+    opts: &image_io::LoadOptions,
+) -> Result<(image::DynamicImage, bool)> {
+    let bytes = image_io::read(path)?;
+    if let Some(m) = checks::jpeg_incomplete(&bytes) {
+        return Err(Error::image(path, m));
     }
+    image_io::decode(path, &bytes, opts)
 }
 
 /// Writes the mean of the aligned landmarks beside the composite, in the
