@@ -1,7 +1,7 @@
 //! The `facenorm` binary: `map` against every oracle vector, `convert`,
 //! exit codes and messages.
 
-mod common;
+use crate::common;
 
 use serde_json::Value;
 use std::path::Path;

@@ -1,7 +1,7 @@
 //! `facenorm compare` on the London set and on the synthetic set, and the
 //! piecewise-affine map on real landmarks.
 
-mod common;
+use crate::common;
 
 use facenorm::compare::{self, parse_modes, CompareJob, HeldOut};
 use facenorm::composite::Background;

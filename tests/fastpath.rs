@@ -13,7 +13,7 @@
 //! this test found 0.0115 px where the grid's own estimate said 0.005: the
 //! estimate is only trusted because this test keeps checking it.)
 
-mod common;
+use crate::common;
 
 use facenorm::bench::pipeline_map;
 use facenorm::landmarks::{self, Face, ReadOptions};

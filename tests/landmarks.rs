@@ -1,7 +1,7 @@
 //! Landmark readers on the real data in `../shared/data/faces/`, and every
 //! validation rule on broken copies written to a temporary folder.
 
-mod common;
+use crate::common;
 
 use facenorm::landmarks::{
     read_path, read_shape, write_faces, CsvLayout, Format, LandmarkSet, Point, ReadOptions,

@@ -1,7 +1,7 @@
 //! Round trips: what `convert` and `write_faces` write reads back to the
 //! same points, bit for bit, through every layout.
 
-mod common;
+use crate::common;
 
 use facenorm::landmarks::{
     convert, read_path, read_shape, write_faces, write_shape, CsvLayout, Face, Format, Point,

@@ -2,7 +2,7 @@
 //! against facenorm's transforms. Unknown files or fields fail the test, so a
 //! new vector cannot be skipped silently.
 
-mod common;
+use crate::common;
 
 use facenorm::transform::{Affine2, Kernel, PerAnchor, RbfMap, RbfParams, Units};
 use facenorm::{Error, Point};

@@ -1,7 +1,7 @@
 //! The pipeline on real faces (../shared/data/faces) and on the synthetic
 //! set in data/: alignment residuals, mode ordering, composites.
 
-mod common;
+use crate::common;
 
 use facenorm::landmarks::{read_path, ReadOptions};
 use facenorm::pipeline::{self, align_face, on_canvas, AlignConfig, Job, Status, TemplateSpec};

@@ -4,7 +4,7 @@
 //! never make `facenorm` panic. Every run goes through the binary, so exit
 //! codes and messages are checked as a user sees them.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::ffi::OsString;

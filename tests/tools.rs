@@ -1,7 +1,7 @@
 //! The paper's warping tools: one-image warps, λ animations, Figure 1,
 //! and the commands that expose them.
 
-mod common;
+use crate::common;
 
 use facenorm::landmarks::Point;
 use facenorm::tools::animate::{frames, Sweep};

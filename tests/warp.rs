@@ -4,7 +4,7 @@
 //! thin-plate solve of our own, or with random weights) and checked against
 //! an evaluator written here from those fields, independent of the library's.
 
-mod common;
+use crate::common;
 
 use facenorm::composite::{Accumulator, Background};
 use facenorm::transform::{Affine2, Kernel, RbfMap, Transform};

@@ -35,7 +35,6 @@ pub fn oracle() -> Option<PathBuf> {
 }
 
 /// Returns early from a test when `../shared` is absent (outside CI).
-#[macro_export]
 macro_rules! require {
     ($e:expr) => {
         match $e {
