@@ -8,10 +8,11 @@
 //!
 //! The error is controlled, not assumed. The canvas is cut into root tiles of
 //! [`ROOT_TILE`] px, each with a grid of 4 × 4 cells. The exact map is also
-//! evaluated at the quarter points of every cell edge (where Catmull-Rom's
-//! error peaks, one interpolation pass at a time); a tile whose estimate
-//! there (the x pass's largest error plus the y pass's) exceeds half the
-//! bound (a safety factor for the points in between), or that has a
+//! evaluated at one quarter point of every cell edge, the first and the
+//! third in turn (where Catmull-Rom's error peaks, one interpolation pass at
+//! a time); a tile whose estimate there (the x pass's largest error plus the
+//! y pass's) exceeds 0.3 of the bound (a safety factor for the points in
+//! between), or that has a
 //! thin-plate or power anchor within two cells of it and no local correction,
 //! is split into four tiles of half
 //! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
@@ -104,8 +105,15 @@ const NODES: usize = CELLS + 3;
 /// tile that would need smaller cells is evaluated exactly.
 const MIN_CELL: usize = 4;
 /// Fraction of the bound that the test points may reach: the error between
-/// test points can be somewhat larger than at them.
-const SAFETY: f64 = 0.5;
+/// test points can be larger than at them. With both quarter points of
+/// every cell and 0.5, the largest true errors of `tests/fastpath.rs` were
+/// 0.0085 px; with one point per cell and 0.3 they are 0.0062 px, from
+/// 25% fewer exact evaluations on the 182-anchor map (seventh session).
+const SAFETY: f64 = 0.3;
+
+/// A smooth tile is accepted untested when its predicted error is below
+/// this fraction of the bound (see [`Builder::build`]).
+const UNTESTED_SHARE: f64 = 0.25;
 
 /// A 2×3 affine matrix, `[u, v] = m · [x, y, 1]`.
 type Aff = [[f64; 3]; 2];
@@ -581,6 +589,7 @@ impl MapField {
                         w,
                         h,
                         target,
+                        untested: bound * UNTESTED_SHARE,
                         max_cell,
                         memo,
                         stats: FieldStats::default(),
@@ -908,6 +917,8 @@ struct Builder<'a> {
     w: usize,
     h: usize,
     target: f64,
+    /// [`UNTESTED_SHARE`] of the bound.
+    untested: f64,
     /// Cells larger than this (px) are split without testing (see [`Exact::max_cell`]).
     max_cell: f64,
     memo: &'a mut Memo,
@@ -917,10 +928,6 @@ struct Builder<'a> {
 /// How much a grid's error shrinks when its cells are halved: Catmull-Rom
 /// interpolation is third order (`h³`) where the map is smooth.
 const ORDER_GAIN: f64 = 8.0;
-
-/// A tile whose predicted error is below the target by this factor is
-/// accepted untested (see [`Builder::build`]).
-const ACCEPT_MARGIN: f64 = 2.0;
 
 /// Reach of the local correction, in tile sides (see [`near_anchors`]).
 const NEAR_DISTANCE: f64 = 2.0;
@@ -1011,11 +1018,11 @@ impl Builder<'_> {
     /// unknown). A tile with no anchor within reach ([`near_anchors`]),
     /// where the map is smooth and the error follows the grid's order, is
     /// accepted on that prediction, without test points, when it is below
-    /// the target by [`ACCEPT_MARGIN`]. Elsewhere the order does not hold
+    /// [`UNTESTED_SHARE`] of the bound. Elsewhere the order does not hold
     /// (near a thin-plate or small-`c` multiquadric anchor the error
     /// shrinks more slowly): `tests/fastpath.rs` found 0.0146 px against
     /// the 0.01 px bound on a synthetic multiquadric map when such tiles
-    /// were accepted too, with a margin of 2.
+    /// were accepted too, at the same share.
     fn build(&mut self, x0: usize, y0: usize, side: usize, predicted: f64) -> Tile {
         if x0 >= self.w || y0 >= self.h {
             return Tile::Outside;
@@ -1073,7 +1080,7 @@ impl Builder<'_> {
             }
         }
         let nodes = self.eval_points(&node_pts);
-        if smooth && predicted > 0.0 && predicted * ACCEPT_MARGIN <= self.target {
+        if smooth && predicted > 0.0 && predicted <= self.untested {
             self.stats.untested_tiles += 1;
             let leaf = Leaf {
                 x0,
@@ -1084,19 +1091,23 @@ impl Builder<'_> {
             };
             return self.accept(leaf, predicted, side);
         }
-        // Test points: the quarter points of every cell on the node lines,
+        // Test points: one quarter point of every cell on the node lines,
         // clipped to this tile's pixels inside the canvas (the only ones it
         // serves). Catmull-Rom's error on a cubic, t(2t − 1)(t − 1),
         // vanishes at the nodes and at the cell midpoint and peaks at
         // t ≈ 0.21 and 0.79, so the quarter points (97% of that peak) see it
-        // and midpoints would not. On a node row the interpolation in y is
-        // exact, so the points there measure the error of the x pass alone,
-        // and those on node columns the y pass alone; inside a cell the two
-        // add up, and may cancel at the cell's own quarter points (on London
-        // maps the interior quarter points saw half the true maximum). The
-        // estimate is the sum of the two passes' maxima. A quarter point
-        // beyond the tile's last pixel is pulled back onto it, so that a
-        // sliver of a tile at the canvas edge is tested too.
+        // and midpoints would not. The two peaks are equal and opposite on
+        // a cubic; where higher terms make them differ, neighbouring cells
+        // test the other one (¼ in even cells, ¾ in odd ones), and the
+        // stricter [`SAFETY`] covers the rest. On a node row the
+        // interpolation in y is exact, so the points there measure the
+        // error of the x pass alone, and those on node columns the y pass
+        // alone; inside a cell the two add up, and may cancel at the cell's
+        // own quarter points (on London maps the interior quarter points saw
+        // half the true maximum). The estimate is the sum of the two passes'
+        // maxima. A quarter point beyond the tile's last pixel is pulled
+        // back onto it, so that a sliver of a tile at the canvas edge is
+        // tested too.
         let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
         let qy = quarter_points(y0, h, ncy, yend);
         let qx = quarter_points(x0, h, ncx, xend);
@@ -1251,19 +1262,18 @@ fn near_terms(rbf: Option<&RbfEval>, near: &[u32], pts: &[(i64, i64)]) -> Vec<[f
     out
 }
 
-/// The quarter points `start + k·h + h/4` and `start + k·h + 3h/4` of `n`
-/// cells, those at or past `end` replaced by one point at `end − 1`.
+/// One quarter point per cell of `n` cells: `start + k·h + h/4` for even
+/// `k`, `start + k·h + 3h/4` for odd `k`; one at or past `end` is replaced
+/// by a point at `end − 1`, the last.
 fn quarter_points(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
-    let mut v = Vec::with_capacity(2 * n);
+    let mut v = Vec::with_capacity(n);
     for k in 0..n {
-        for off in [h / 4, 3 * h / 4] {
-            let p = start + k * h + off;
-            if p >= end {
-                v.push(end - 1);
-                return v;
-            }
-            v.push(p);
+        let p = start + k * h + if k % 2 == 0 { h / 4 } else { 3 * h / 4 };
+        if p >= end {
+            v.push(end - 1);
+            break;
         }
+        v.push(p);
     }
     v
 }
@@ -1677,6 +1687,33 @@ mod tests {
         assert!(n > 0, "no tile took a wider correction");
         let e = map_error(&t, 256, 256, &opts);
         assert!(e <= opts.max_map_error, "max error {e}");
+    }
+
+    #[test]
+    fn clusters_of_every_size_and_spread_keep_the_bound() {
+        // Single and paired clusters of 16 to 100 anchors across the canvas,
+        // from nearly rigid to strongly bent: the test points' estimate is
+        // trusted only because maps like these keep it honest.
+        let opts = WarpOptions::default();
+        let mut worst = (0.0f64, String::new());
+        for n in [4usize, 6, 8, 10] {
+            let mut cases: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
+            for o in [20.0, 63.0, 90.0, 128.0, 170.0] {
+                for shift in [1.0, 3.0, 6.0, 12.0] {
+                    cases.push((vec![(n, o)], shift));
+                }
+            }
+            for shift in [2.0, 6.0] {
+                cases.push((vec![(n, 40.0), (n, 150.0)], shift));
+            }
+            for (clusters, shift) in cases {
+                let e = map_error(&clustered_tps(&clusters, shift), 256, 256, &opts);
+                if e > worst.0 {
+                    worst = (e, format!("{clusters:?}, shift {shift}"));
+                }
+            }
+        }
+        assert!(worst.0 <= opts.max_map_error, "max error {worst:?}");
     }
 
     #[test]
