@@ -588,6 +588,18 @@ fn composite_depth_8_and_16() {
     assert!(matches!(e, facenorm::Error::Invalid(_)), "{e}");
     assert!(e.to_string().contains("--depth 16"), "{e}");
     assert!(!out.path().join("report.csv").exists());
+    // Nor into a format facenorm does not write (OpenEXR, or none at all).
+    for name in ["c.exr", "c.xyz", "composite"] {
+        let out = tempfile::tempdir().unwrap();
+        let mut j = similarity_job(out.path());
+        j.composite = Some(out.path().join(name));
+        let e = pipeline::run(&j).unwrap_err();
+        assert!(
+            e.to_string().contains("saved by its extension"),
+            "{name}: {e}"
+        );
+        assert!(!out.path().join("report.csv").exists(), "{name}");
+    }
 }
 
 #[test]

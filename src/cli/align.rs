@@ -139,7 +139,7 @@ pub struct AlignArgs {
 pub struct RunArgs {
     #[command(flatten)]
     pub common: PipelineArgs,
-    /// Composite output [default: OUT/composite.png].
+    /// Composite output, by extension: .png or .tif (16-bit unless --depth 8), .jpg, .webp or .bmp [default: OUT/composite.png].
     #[arg(long, value_name = "PATH")]
     pub composite: Option<PathBuf>,
     /// Also write the aligned images, as `align` does.

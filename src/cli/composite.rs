@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 pub struct CompositeArgs {
     /// Folder of aligned images (PNG with alpha = coverage; searched recursively).
     dir: PathBuf,
-    /// Composite output (.png, 16-bit unless --depth 8, or .jpg).
+    /// Composite output, by extension: .png or .tif (16-bit unless --depth 8), .jpg, .webp or .bmp.
     #[arg(long)]
     out: PathBuf,
     /// Background where nothing covers: mean, black, white, grey, #rrggbb, r,g,b.

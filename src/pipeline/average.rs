@@ -25,13 +25,9 @@ pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
                 .file_name()
                 .and_then(|n| n.to_str())
                 .is_some_and(|n| n.starts_with('.'));
-            let ext = p
-                .extension()
-                .and_then(|e| e.to_str())
-                .map(|e| e.to_ascii_lowercase());
             !hidden
                 && matches!(
-                    ext.as_deref(),
+                    extension(p).as_deref(),
                     Some("png" | "tif" | "tiff" | "webp" | "jpg" | "jpeg")
                 )
         })
@@ -62,20 +58,33 @@ impl std::str::FromStr for Depth {
     }
 }
 
+/// The lower-case extension of `path`, if any.
+fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+}
+
 /// Whether a file of this extension can hold 16 bits per channel.
 fn holds_16_bits(path: &Path) -> bool {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    matches!(ext.as_deref(), Some("png" | "tif" | "tiff"))
+    matches!(extension(path).as_deref(), Some("png" | "tif" | "tiff"))
 }
 
 /// The depth of a composite saved to `path`: `asked`, or by default 16 bits
-/// where the format holds them (PNG, TIFF) and 8 elsewhere (JPEG). Fails
-/// with [`Error::Invalid`] when 16 bits are asked of a format that cannot
-/// hold them, before any work is done.
+/// where the format holds them (PNG, TIFF) and 8 elsewhere (JPEG, WebP,
+/// BMP). Fails with [`Error::Invalid`], before any work is done, when the
+/// extension names no format a composite can be saved in, or when 16 bits
+/// are asked of a format that cannot hold them.
 pub fn composite_depth(path: &Path, asked: Option<Depth>) -> Result<Depth> {
+    if !matches!(
+        extension(path).as_deref(),
+        Some("png" | "tif" | "tiff" | "jpg" | "jpeg" | "webp" | "bmp")
+    ) {
+        return Err(Error::Invalid(format!(
+            "{}: a composite is saved by its extension as .png, .tif, .jpg, .webp or .bmp",
+            path.display()
+        )));
+    }
     match (asked, holds_16_bits(path)) {
         (Some(Depth::Sixteen), false) => Err(Error::Invalid(format!(
             "{}: this format holds 8 bits per channel; --depth 16 needs a .png or .tif composite",
