@@ -65,27 +65,23 @@ fn extension(path: &Path) -> Option<String> {
         .map(|e| e.to_ascii_lowercase())
 }
 
-/// Whether a file of this extension can hold 16 bits per channel.
-fn holds_16_bits(path: &Path) -> bool {
-    matches!(extension(path).as_deref(), Some("png" | "tif" | "tiff"))
-}
-
 /// The depth of a composite saved to `path`: `asked`, or by default 16 bits
 /// where the format holds them (PNG, TIFF) and 8 elsewhere (JPEG, WebP,
 /// BMP). Fails with [`Error::Invalid`], before any work is done, when the
 /// extension names no format a composite can be saved in, or when 16 bits
 /// are asked of a format that cannot hold them.
 pub fn composite_depth(path: &Path, asked: Option<Depth>) -> Result<Depth> {
-    if !matches!(
-        extension(path).as_deref(),
-        Some("png" | "tif" | "tiff" | "jpg" | "jpeg" | "webp" | "bmp")
-    ) {
-        return Err(Error::Invalid(format!(
-            "{}: a composite is saved by its extension as .png, .tif, .jpg, .webp or .bmp",
-            path.display()
-        )));
-    }
-    match (asked, holds_16_bits(path)) {
+    let holds_16_bits = match extension(path).as_deref() {
+        Some("png" | "tif" | "tiff") => true,
+        Some("jpg" | "jpeg" | "webp" | "bmp") => false,
+        _ => {
+            return Err(Error::Invalid(format!(
+                "{}: a composite is saved by its extension as .png, .tif, .jpg, .webp or .bmp",
+                path.display()
+            )))
+        }
+    };
+    match (asked, holds_16_bits) {
         (Some(Depth::Sixteen), false) => Err(Error::Invalid(format!(
             "{}: this format holds 8 bits per channel; --depth 16 needs a .png or .tif composite",
             path.display()
