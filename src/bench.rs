@@ -49,6 +49,13 @@ impl Options {
     fn wants(&self, key: &str) -> bool {
         self.only.is_empty() || self.only.iter().any(|p| key.starts_with(p.as_str()))
     }
+
+    /// Whether any wanted row lies in the group `group` (`--only
+    /// pipeline.tps189` wants the pipeline group, and with it the
+    /// decode-only row that its ratios divide by).
+    fn wants_group(&self, group: &str) -> bool {
+        self.wants(group) || self.only.iter().any(|p| p.starts_with(group))
+    }
 }
 
 impl Options {
@@ -411,7 +418,7 @@ pub fn run(opts: &Options) -> Result<Report> {
     rows.extend(tasks.into_iter().map(|(r, _, _)| r));
 
     let mut images = 0;
-    if opts.pipeline && opts.wants("pipeline") {
+    if opts.pipeline && opts.wants_group("pipeline") {
         let n = opts.images.unwrap_or(usize::MAX).min(dlib.len());
         images = n;
         let paths: Vec<PathBuf> = dlib[..n].iter().filter_map(|f| f.image.clone()).collect();
@@ -730,6 +737,19 @@ mod tests {
         assert_eq!(median_min_max(&mut [3.0, 1.0, 2.0]), [2.0, 1.0, 3.0]);
         assert_eq!(median_min_max(&mut [4.0, 1.0, 2.0, 3.0]), [2.5, 1.0, 4.0]);
         assert_eq!(median_min_max(&mut []), [0.0; 3]);
+    }
+
+    #[test]
+    fn only_picks_rows_and_their_groups() {
+        let mut o = Options::full(PathBuf::from("faces"));
+        assert!(o.wants("pipeline.tps189") && o.wants_group("pipeline"));
+        o.only = vec!["pipeline.tps189".into(), "warp.tps".into()];
+        assert!(o.wants("pipeline.tps189") && !o.wants("pipeline.tps68"));
+        assert!(o.wants("warp.tps68") && o.wants("warp.tps189") && !o.wants("warp.similarity"));
+        assert!(o.wants_group("pipeline") && o.wants_group("warp"));
+        assert!(!o.wants_group("decode") && !o.wants("decode"));
+        o.only = vec!["pipeline".into()];
+        assert!(o.wants_group("pipeline") && o.wants("pipeline.similarity"));
     }
 
     #[test]
