@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
 use crate::transform::{
-    self, inverse, merge_coincident, Model, PerAnchor, RbfMap, Transform, Units,
+    self, inverse, merge_coincident, Model, PerAnchor, SystemCache, Transform, Units,
 };
 use crate::warp::Direction;
 
@@ -138,6 +138,18 @@ fn remap_per_anchor(p: &PerAnchor, groups_first: &[usize]) -> PerAnchor {
 /// landmarks are carried into the output frame by inverting the map
 /// (exactly for affine maps, by Newton for radial ones).
 pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Result<Alignment> {
+    align_face_cached(face, template, cfg, &SystemCache::default())
+}
+
+/// [`align_face`], taking radial-basis factorisations from `cache` and
+/// leaving new ones there: a batch aligned backward to one template
+/// factorises its system once. Same result as [`align_face`].
+pub fn align_face_cached(
+    face: &Shape,
+    template: &Template,
+    cfg: &AlignConfig,
+    cache: &SystemCache,
+) -> Result<Alignment> {
     let in_scheme = template.to_scheme(face)?;
     let tsel = cfg.selection.apply(&template.shape)?;
     let fsel = cfg.selection.apply(&in_scheme)?;
@@ -184,7 +196,7 @@ pub fn align_face(face: &Shape, template: &Template, cfg: &AlignConfig) -> Resul
             let mut p = params.clone();
             p.lambda = remap_per_anchor(&params.lambda, &firsts);
             p.sigma = remap_per_anchor(&params.sigma, &firsts);
-            let (map, report) = RbfMap::fit_report(&m.src, &m.dst, &p)?;
+            let (map, report) = cache.fit_report(&m.src, &m.dst, &p)?;
             rcond = Some(report.rcond);
             Transform::Rbf(map)
         }

@@ -13,7 +13,7 @@ pub mod image_io;
 pub mod progress;
 pub mod report;
 
-pub use align::{align_face, on_canvas, AlignConfig, Alignment};
+pub use align::{align_face, align_face_cached, on_canvas, AlignConfig, Alignment};
 pub use image_io::{Exif, LoadOptions};
 pub use report::{Row, Status};
 
@@ -21,6 +21,7 @@ use crate::composite::{Accumulator, Background, Pool};
 use crate::error::{Error, Result};
 use crate::landmarks::{self, Face, Format, LandmarkSet, ReadOptions, Shape};
 use crate::template::{self, MeanPlacement, Template};
+use crate::transform::SystemCache;
 use crate::warp::{self, Direction, WarpOptions};
 use std::collections::HashSet;
 use std::path::{Component, Path, PathBuf};
@@ -552,6 +553,9 @@ pub fn run(job: &Job) -> Result<Summary> {
     let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
 
     let pool = Pool::new(w, h, 3);
+    // Backward radial-basis fits share the template's anchors: one
+    // factorisation serves every face.
+    let systems = SystemCache::default();
     let process = |face: &Face, outlier_note: Option<String>| -> Result<Done> {
         let image_path = face
             .image
@@ -590,7 +594,7 @@ pub fn run(job: &Job) -> Result<Summary> {
                 ));
             }
         }
-        let al = align_face(&face.shape, &template, &cfg)?;
+        let al = align_face_cached(&face.shape, &template, &cfg, &systems)?;
         notes.extend(al.notes.iter().cloned());
         if let Some(rc) = al.rcond {
             if rc < checks::RCOND_WARN {

@@ -15,7 +15,8 @@ pub use affine::Affine2;
 pub use kernel::Kernel;
 pub use piecewise::PiecewiseAffine;
 pub use rbf::{
-    merge_coincident, FitReport, Merged, PerAnchor, RbfMap, RbfParams, Units, RCOND_MIN,
+    merge_coincident, FitReport, Merged, PerAnchor, RbfMap, RbfParams, RbfSystem, SystemCache,
+    Units, RCOND_MIN,
 };
 
 use crate::error::Result;

@@ -8,7 +8,7 @@ use super::affine::{spread, Spread};
 use super::{Affine2, Kernel};
 use crate::error::{Error, Result};
 use crate::landmarks::Point;
-use nalgebra::{DMatrix, Matrix2};
+use nalgebra::{DMatrix, Dyn, FullPivLU, Matrix2};
 
 /// A parameter given once for all anchors or once per anchor.
 #[derive(Debug, Clone, PartialEq)]
@@ -135,176 +135,8 @@ impl RbfMap {
         dst: &[Point],
         params: &RbfParams,
     ) -> Result<(Self, FitReport)> {
-        let n = src.len();
-        if dst.len() != n {
-            return Err(Error::Degenerate(format!(
-                "radial-basis map needs one target per anchor: got {n} anchors and {} targets",
-                dst.len()
-            )));
-        }
-        if n < 3 {
-            return Err(Error::Degenerate(format!(
-                "radial-basis map needs at least 3 anchors, got {n}"
-            )));
-        }
-        for (name, pts) in [("anchor", src), ("target", dst)] {
-            if let Some(i) = pts
-                .iter()
-                .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-            {
-                return Err(Error::Degenerate(format!(
-                    "{name} {i} is not finite: ({}, {})",
-                    pts[i].x, pts[i].y
-                )));
-            }
-        }
-        let (kernel, sigma, lambda) = resolve_params(params, n)?;
-        check_coincident(src)?;
-        match spread(src) {
-            Spread::General => {}
-            Spread::Coincident(m) => {
-                // Unreachable after check_coincident, kept for a clear message.
-                return Err(Error::Degenerate(format!(
-                    "all {n} anchors coincide at ({:.2}, {:.2})",
-                    m.x, m.y
-                )));
-            }
-            Spread::Collinear((i, j)) => {
-                return Err(Error::Degenerate(format!(
-                    "all {n} anchors are collinear (on the line through anchors {i} ({:.2}, {:.2}) and {j} ({:.2}, {:.2})); a radial-basis map needs anchors spanning the plane",
-                    src[i].x, src[i].y, src[j].x, src[j].y
-                )));
-            }
-        }
-
-        let sig = |j: usize| if sigma.is_empty() { 0.0 } else { sigma[j] };
-        let m = n + 3;
-        let mut a = DMatrix::<f64>::zeros(m, m);
-        let mut gmax = 0.0_f64;
-        for i in 0..n {
-            for j in 0..n {
-                let r2 = (src[i] - src[j]).norm_squared();
-                let mut g = kernel.eval_r2(r2, sig(j));
-                if i == j {
-                    g += lambda[i];
-                }
-                a[(i, j)] = g;
-                gmax = gmax.max(g.abs());
-            }
-        }
-        if !gmax.is_finite() {
-            return Err(Error::Singular(format!(
-                "the {} kernel overflows on these anchors (largest entry {gmax:e})",
-                kernel.name()
-            )));
-        }
-        let gscale = if gmax > 0.0 { gmax } else { 1.0 };
-        let centre = super::affine::mean(src);
-        let pscale =
-            (src.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n as f64).sqrt();
-        for i in 0..n {
-            for j in 0..n {
-                a[(i, j)] /= gscale;
-            }
-            let row = [
-                1.0,
-                (src[i].x - centre.x) / pscale,
-                (src[i].y - centre.y) / pscale,
-            ];
-            for (k, v) in row.into_iter().enumerate() {
-                a[(i, n + k)] = v;
-                a[(n + k, i)] = v;
-            }
-        }
-        let mut b = DMatrix::<f64>::zeros(m, 2);
-        for (i, d) in dst.iter().enumerate() {
-            b[(i, 0)] = d.x;
-            b[(i, 1)] = d.y;
-        }
-
-        // Full-pivot LU: both coordinates share the factorisation. (Not
-        // nalgebra's SVD: with eps = f64::EPSILON its 0.35 implementation
-        // returned a wrong decomposition of a harmless 12×12 system here.)
-        let lu = a.clone().full_piv_lu();
-        let inv = lu
-            .try_inverse()
-            .ok_or_else(|| singular_msg(kernel, src, 0.0))?;
-        // Exact 1-norm reciprocal condition number: the system is small
-        // (N+3 ≤ a few hundred), so the explicit inverse is cheap.
-        let rcond = 1.0 / (norm1(&a) * norm1(&inv));
-        if rcond.is_nan() || rcond < RCOND_MIN {
-            return Err(singular_msg(kernel, src, rcond));
-        }
-        let mut x = lu
-            .solve(&b)
-            .ok_or_else(|| singular_msg(kernel, src, rcond))?;
-        // One step of iterative refinement, then an a-posteriori residual check
-        // so that a factorisation gone wrong can never pass silently.
-        let r = &b - &a * &x;
-        if let Some(dx) = lu.solve(&r) {
-            x += dx;
-        }
-        let r = &b - &a * &x;
-        let rel = r.amax() / (a.amax() * x.amax() + b.amax()).max(f64::MIN_POSITIVE);
-        if rel.is_nan() || rel > 1e-10 || x.iter().any(|v| !v.is_finite()) {
-            return Err(Error::Singular(format!(
-                "radial-basis solve is inaccurate: relative residual {rel:.3e} (reciprocal condition number {rcond:.3e})"
-            )));
-        }
-
-        let weights: Vec<[f64; 2]> = (0..n)
-            .map(|i| [x[(i, 0)] / gscale, x[(i, 1)] / gscale])
-            .collect();
-        let mut affine = [[0.0; 3]; 2];
-        for (k, row) in affine.iter_mut().enumerate() {
-            // Undo the centring and scaling of the polynomial columns.
-            let (c0, c1, c2) = (x[(n, k)], x[(n + 1, k)] / pscale, x[(n + 2, k)] / pscale);
-            *row = [c0 - c1 * centre.x - c2 * centre.y, c1, c2];
-        }
-        if weights
-            .iter()
-            .flatten()
-            .chain(affine.iter().flatten())
-            .any(|v| !v.is_finite())
-        {
-            return Err(Error::Singular(format!(
-                "radial-basis solve gave a non-finite solution (reciprocal condition number {rcond:.3e})"
-            )));
-        }
-        let map = RbfMap {
-            kernel,
-            centres: src.to_vec(),
-            sigma,
-            weights,
-            affine,
-        };
-        // Finite coefficients can still overflow when summed: targets near
-        // f64::MAX (found by fuzzing) gave T(anchor) = -inf. O(N²), the
-        // same as building the system.
-        for (i, p) in src.iter().enumerate() {
-            let ((q, j), r) = (map.apply_with_jacobian(*p), map.apply(*p));
-            let finite = [q.x, q.y, r.x, r.y]
-                .iter()
-                .chain(j.iter())
-                .all(|v| v.is_finite());
-            if !finite {
-                let big = dst
-                    .iter()
-                    .map(|d| d.x.abs().max(d.y.abs()))
-                    .fold(0.0, f64::max);
-                return Err(Error::Degenerate(format!(
-                    "the radial-basis map overflows at anchor {i} ({:.2}, {:.2}): coordinates too large (largest target coordinate {big:e})",
-                    p.x, p.y
-                )));
-            }
-        }
-        Ok((
-            map,
-            FitReport {
-                rcond,
-                lambda_raw: lambda,
-            },
-        ))
+        check_points(src, dst)?;
+        RbfSystem::new(src, params)?.solve(dst)
     }
 
     /// Number of anchors.
@@ -424,6 +256,319 @@ impl RbfMap {
             }
         }
         Some(8.0 * std::f64::consts::PI * e)
+    }
+}
+
+/// Fails unless there is one finite target per finite anchor and at least
+/// three of them (the checks of [`RbfMap::fit_report`] that come first).
+fn check_points(src: &[Point], dst: &[Point]) -> Result<()> {
+    let n = src.len();
+    if dst.len() != n {
+        return Err(Error::Degenerate(format!(
+            "radial-basis map needs one target per anchor: got {n} anchors and {} targets",
+            dst.len()
+        )));
+    }
+    if n < 3 {
+        return Err(Error::Degenerate(format!(
+            "radial-basis map needs at least 3 anchors, got {n}"
+        )));
+    }
+    for (name, pts) in [("anchor", src), ("target", dst)] {
+        if let Some(i) = pts
+            .iter()
+            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(Error::Degenerate(format!(
+                "{name} {i} is not finite: ({}, {})",
+                pts[i].x, pts[i].y
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The factorised system of a radial-basis fit: everything that depends on
+/// the anchors and parameters, none of it on the targets. Faces aligned
+/// backward to one template share their anchors, so [`SystemCache`]
+/// factorises once per template and every face only solves (the
+/// factorisation and explicit inverse were 10% of a 189-point pipeline's
+/// CPU time). Solving gives exactly [`RbfMap::fit_report`]'s result.
+#[derive(Debug)]
+pub struct RbfSystem {
+    params: RbfParams,
+    kernel: Kernel,
+    centres: Vec<Point>,
+    sigma: Vec<f64>,
+    lambda: Vec<f64>,
+    /// The equilibrated system matrix and its factorisation.
+    a: DMatrix<f64>,
+    lu: FullPivLU<f64, Dyn, Dyn>,
+    rcond: f64,
+    /// The G block's divisor and the polynomial columns' centre and scale.
+    gscale: f64,
+    centre: Point,
+    pscale: f64,
+}
+
+impl RbfSystem {
+    /// Checks the anchors `src` and `params`, builds the system matrix
+    /// and factorises it, with the errors of [`RbfMap::fit_report`] that
+    /// do not concern the targets.
+    pub fn new(src: &[Point], params: &RbfParams) -> Result<Self> {
+        let n = src.len();
+        if n < 3 {
+            return Err(Error::Degenerate(format!(
+                "radial-basis map needs at least 3 anchors, got {n}"
+            )));
+        }
+        if let Some(i) = src
+            .iter()
+            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(Error::Degenerate(format!(
+                "anchor {i} is not finite: ({}, {})",
+                src[i].x, src[i].y
+            )));
+        }
+        let (kernel, sigma, lambda) = resolve_params(params, n)?;
+        check_coincident(src)?;
+        match spread(src) {
+            Spread::General => {}
+            Spread::Coincident(m) => {
+                // Unreachable after check_coincident, kept for a clear message.
+                return Err(Error::Degenerate(format!(
+                    "all {n} anchors coincide at ({:.2}, {:.2})",
+                    m.x, m.y
+                )));
+            }
+            Spread::Collinear((i, j)) => {
+                return Err(Error::Degenerate(format!(
+                    "all {n} anchors are collinear (on the line through anchors {i} ({:.2}, {:.2}) and {j} ({:.2}, {:.2})); a radial-basis map needs anchors spanning the plane",
+                    src[i].x, src[i].y, src[j].x, src[j].y
+                )));
+            }
+        }
+
+        let sig = |j: usize| if sigma.is_empty() { 0.0 } else { sigma[j] };
+        let m = n + 3;
+        let mut a = DMatrix::<f64>::zeros(m, m);
+        let mut gmax = 0.0_f64;
+        for i in 0..n {
+            for j in 0..n {
+                let r2 = (src[i] - src[j]).norm_squared();
+                let mut g = kernel.eval_r2(r2, sig(j));
+                if i == j {
+                    g += lambda[i];
+                }
+                a[(i, j)] = g;
+                gmax = gmax.max(g.abs());
+            }
+        }
+        if !gmax.is_finite() {
+            return Err(Error::Singular(format!(
+                "the {} kernel overflows on these anchors (largest entry {gmax:e})",
+                kernel.name()
+            )));
+        }
+        let gscale = if gmax > 0.0 { gmax } else { 1.0 };
+        let centre = super::affine::mean(src);
+        let pscale =
+            (src.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n as f64).sqrt();
+        for i in 0..n {
+            for j in 0..n {
+                a[(i, j)] /= gscale;
+            }
+            let row = [
+                1.0,
+                (src[i].x - centre.x) / pscale,
+                (src[i].y - centre.y) / pscale,
+            ];
+            for (k, v) in row.into_iter().enumerate() {
+                a[(i, n + k)] = v;
+                a[(n + k, i)] = v;
+            }
+        }
+
+        // Full-pivot LU: both coordinates share the factorisation. (Not
+        // nalgebra's SVD: with eps = f64::EPSILON its 0.35 implementation
+        // returned a wrong decomposition of a harmless 12×12 system here.)
+        let lu = a.clone().full_piv_lu();
+        let inv = lu
+            .try_inverse()
+            .ok_or_else(|| singular_msg(kernel, src, 0.0))?;
+        // Exact 1-norm reciprocal condition number: the system is small
+        // (N+3 ≤ a few hundred), so the explicit inverse is cheap.
+        let rcond = 1.0 / (norm1(&a) * norm1(&inv));
+        if rcond.is_nan() || rcond < RCOND_MIN {
+            return Err(singular_msg(kernel, src, rcond));
+        }
+        Ok(RbfSystem {
+            params: params.clone(),
+            kernel,
+            centres: src.to_vec(),
+            sigma,
+            lambda,
+            a,
+            lu,
+            rcond,
+            gscale,
+            centre,
+            pscale,
+        })
+    }
+
+    /// Whether this is the system of anchors `src` under `params` (exactly:
+    /// the same coordinates, bit for bit, and the same parameters).
+    pub fn is_for(&self, src: &[Point], params: &RbfParams) -> bool {
+        self.centres == src && self.params == *params
+    }
+
+    /// The map sending the anchors to `dst` (one target per anchor), with
+    /// its report: one solve, one step of iterative refinement and the
+    /// residual and overflow checks of [`RbfMap::fit_report`].
+    pub fn solve(&self, dst: &[Point]) -> Result<(RbfMap, FitReport)> {
+        check_points(&self.centres, dst)?;
+        let (n, kernel, src, rcond) = (
+            self.centres.len(),
+            self.kernel,
+            &self.centres[..],
+            self.rcond,
+        );
+        let (a, lu, gscale, centre, pscale) =
+            (&self.a, &self.lu, self.gscale, self.centre, self.pscale);
+        let mut b = DMatrix::<f64>::zeros(n + 3, 2);
+        for (i, d) in dst.iter().enumerate() {
+            b[(i, 0)] = d.x;
+            b[(i, 1)] = d.y;
+        }
+        let mut x = lu
+            .solve(&b)
+            .ok_or_else(|| singular_msg(kernel, src, rcond))?;
+        // One step of iterative refinement, then an a-posteriori residual check
+        // so that a factorisation gone wrong can never pass silently.
+        let r = &b - a * &x;
+        if let Some(dx) = lu.solve(&r) {
+            x += dx;
+        }
+        let r = &b - a * &x;
+        let rel = r.amax() / (a.amax() * x.amax() + b.amax()).max(f64::MIN_POSITIVE);
+        if rel.is_nan() || rel > 1e-10 || x.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Singular(format!(
+                "radial-basis solve is inaccurate: relative residual {rel:.3e} (reciprocal condition number {rcond:.3e})"
+            )));
+        }
+        let weights: Vec<[f64; 2]> = (0..n)
+            .map(|i| [x[(i, 0)] / gscale, x[(i, 1)] / gscale])
+            .collect();
+        let mut affine = [[0.0; 3]; 2];
+        for (k, row) in affine.iter_mut().enumerate() {
+            // Undo the centring and scaling of the polynomial columns.
+            let (c0, c1, c2) = (x[(n, k)], x[(n + 1, k)] / pscale, x[(n + 2, k)] / pscale);
+            *row = [c0 - c1 * centre.x - c2 * centre.y, c1, c2];
+        }
+        if weights
+            .iter()
+            .flatten()
+            .chain(affine.iter().flatten())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Error::Singular(format!(
+                "radial-basis solve gave a non-finite solution (reciprocal condition number {rcond:.3e})"
+            )));
+        }
+        let map = RbfMap {
+            kernel,
+            centres: src.to_vec(),
+            sigma: self.sigma.clone(),
+            weights,
+            affine,
+        };
+        // Finite coefficients can still overflow when summed: targets near
+        // f64::MAX (found by fuzzing) gave T(anchor) = -inf. O(N²), the
+        // same as building the system.
+        for (i, p) in src.iter().enumerate() {
+            let ((q, j), r) = (map.apply_with_jacobian(*p), map.apply(*p));
+            let finite = [q.x, q.y, r.x, r.y]
+                .iter()
+                .chain(j.iter())
+                .all(|v| v.is_finite());
+            if !finite {
+                let big = dst
+                    .iter()
+                    .map(|d| d.x.abs().max(d.y.abs()))
+                    .fold(0.0, f64::max);
+                return Err(Error::Degenerate(format!(
+                    "the radial-basis map overflows at anchor {i} ({:.2}, {:.2}): coordinates too large (largest target coordinate {big:e})",
+                    p.x, p.y
+                )));
+            }
+        }
+        Ok((
+            map,
+            FitReport {
+                rcond,
+                lambda_raw: self.lambda.clone(),
+            },
+        ))
+    }
+}
+
+/// The factorised systems of recent fits, for reuse by fits with the same
+/// anchors and parameters (a batch aligned backward to one template). It
+/// holds at most [`SystemCache::CAPACITY`] systems, dropping the oldest, so
+/// that fits whose anchors change every time (forward mapping) do not pile
+/// up matrices. Shared between threads; a system is factorised outside the
+/// lock, so two threads may both factorise the first one.
+#[derive(Debug, Default)]
+pub struct SystemCache {
+    systems: std::sync::Mutex<std::collections::VecDeque<std::sync::Arc<RbfSystem>>>,
+}
+
+impl SystemCache {
+    /// Systems kept at most.
+    pub const CAPACITY: usize = 4;
+
+    /// [`RbfMap::fit_report`], with the factorisation taken from the cache
+    /// when one for `src` and `params` is there. Same result, same errors.
+    pub fn fit_report(
+        &self,
+        src: &[Point],
+        dst: &[Point],
+        params: &RbfParams,
+    ) -> Result<(RbfMap, FitReport)> {
+        check_points(src, dst)?;
+        self.system(src, params)?.solve(dst)
+    }
+
+    /// The system of `src` under `params`, factorised now unless cached.
+    /// Failures are not cached.
+    pub fn system(&self, src: &[Point], params: &RbfParams) -> Result<std::sync::Arc<RbfSystem>> {
+        // A thread that panicked while holding the lock left the list whole
+        // (pushes and pops only): keep using it.
+        let lock = || self.systems.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(s) = lock().iter().find(|s| s.is_for(src, params)) {
+            return Ok(s.clone());
+        }
+        let s = std::sync::Arc::new(RbfSystem::new(src, params)?);
+        let mut list = lock();
+        if !list.iter().any(|t| t.is_for(src, params)) {
+            if list.len() == Self::CAPACITY {
+                list.pop_front();
+            }
+            list.push_back(s.clone());
+        }
+        Ok(s)
+    }
+
+    /// Number of systems held.
+    pub fn len(&self) -> usize {
+        self.systems.lock().map_or(0, |l| l.len())
+    }
+
+    /// Whether no system is held.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
@@ -652,6 +797,48 @@ mod tests {
         }
         assert!(rep.rcond > RCOND_MIN && rep.rcond <= 1.0, "{}", rep.rcond);
         assert_eq!(m.len(), 16);
+    }
+
+    #[test]
+    fn cached_systems_give_the_fit_and_are_shared_by_anchors_and_params() {
+        let (s, d) = grid();
+        let cache = SystemCache::default();
+        // Several target sets on the same anchors: one factorisation, and
+        // exactly the result of a fresh fit for each.
+        for k in 0..3 {
+            let dk: Vec<Point> = d
+                .iter()
+                .map(|p| Point::new(p.x + k as f64 * 1.5, p.y - 0.3 * k as f64 * p.x / 100.0))
+                .collect();
+            let fresh = RbfMap::fit_report(&s, &dk, &tps(0.0)).unwrap();
+            assert_eq!(cache.fit_report(&s, &dk, &tps(0.0)).unwrap(), fresh);
+        }
+        assert_eq!(cache.len(), 1);
+        // Other parameters or moved anchors are other systems.
+        let reg = cache.fit_report(&s, &d, &tps(0.5)).unwrap();
+        assert_eq!(reg, RbfMap::fit_report(&s, &d, &tps(0.5)).unwrap());
+        let mut moved = s.clone();
+        moved[3].x += 1e-9;
+        cache.fit_report(&moved, &d, &tps(0.0)).unwrap();
+        assert_eq!(cache.len(), 3);
+        // The cache is bounded, and failures are not kept.
+        for i in 0..SystemCache::CAPACITY {
+            let mut t = s.clone();
+            t[0].y += i as f64 + 1.0;
+            cache.fit_report(&t, &d, &tps(0.0)).unwrap();
+        }
+        assert_eq!(cache.len(), SystemCache::CAPACITY);
+        let mut dup = s.clone();
+        dup[1] = dup[0];
+        assert!(cache.fit_report(&dup, &d, &tps(0.0)).is_err());
+        // The target checks come first, as in a fresh fit.
+        let e = cache.fit_report(&s, &d[..5], &tps(0.0)).unwrap_err();
+        assert!(e.to_string().contains("one target per anchor"), "{e}");
+        let mut bad = d.clone();
+        bad[2].x = f64::NAN;
+        let e = cache.fit_report(&s, &bad, &tps(0.0)).unwrap_err();
+        assert!(e.to_string().contains("target 2 is not finite"), "{e}");
+        assert_eq!(cache.len(), SystemCache::CAPACITY);
     }
 
     #[test]
