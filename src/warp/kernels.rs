@@ -113,17 +113,20 @@ const LN_C: [f64; 16] = [
     0.645_137_961_373_584_7,
     0.677_398_823_591_806_1,
 ];
-/// `ln(1 + t)/t = 1 − t/2 + t²/3 − … + t⁸/9`, highest term first, for
-/// the table reductions (`|t| ≤ 1/32`: the next term is below `10⁻¹⁶`).
-const LN1P: [f64; 9] = [
-    1.0 / 9.0,
-    -1.0 / 8.0,
-    1.0 / 7.0,
-    -1.0 / 6.0,
-    1.0 / 5.0,
-    -1.0 / 4.0,
-    1.0 / 3.0,
-    -1.0 / 2.0,
+/// `ln(1 + t)/t` on `|t| ≤ 1/32` (the table reductions' range), highest
+/// term first: the degree-6 Chebyshev fit (mpmath `chebyfit`, 40 digits).
+/// `t·p(t)` is within 1.9·10⁻¹⁵ of `ln(1 + t)` there, against 10⁻¹⁶ for
+/// the nine-term Taylor series it replaces, at two multiply-adds fewer
+/// per kernel term (about a tenth of a thin-plate term's operations). The
+/// maps need far less: a kernel term `r²·½ ln r²` of 10² px then errs by
+/// 10⁻¹³ px.
+const LN1P: [f64; 7] = [
+    0.143_047_219_833_598_33,
+    -0.166_880_498_516_709_75,
+    0.199_999_907_161_159_04,
+    -0.249_999_895_559_318_54,
+    0.333_333_333_344_667_3,
+    -0.500_000_000_012_750_4,
     1.0,
 ];
 /// Mantissa bits of √2: mantissas at or above it are halved (exponent + 1)
@@ -355,6 +358,16 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn half_ln4(x: __m256d) -> __m256d {
+        _mm256_and_pd(
+            half_ln4_normal(x),
+            _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)),
+        )
+    }
+
+    /// [`half_ln4`] without its mask: only for normal positive `x`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn half_ln4_normal(x: __m256d) -> __m256d {
         let b = _mm256_castpd_si256(x);
         // m ∈ [1, 2) and e (exact small integers; wrong only below the
         // smallest normal, which the mask drops).
@@ -380,11 +393,10 @@ mod avx2 {
             p = _mm256_fmadd_pd(p, t, c(0.5 * q));
         }
         // One rounding of e·ln 2 costs under 10⁻¹⁶ of the result here.
-        let v = _mm256_add_pd(
+        _mm256_add_pd(
             _mm256_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l),
             _mm256_mul_pd(p, t),
-        );
-        _mm256_and_pd(v, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)))
+        )
     }
 
     /// `ln` of eight values, for the tests.
@@ -433,7 +445,10 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     fn g4(b: Batch, r2: __m256d, is2: f64) -> __m256d {
         match b {
-            Batch::ThinPlate => _mm256_mul_pd(r2, half_ln4(r2)),
+            // As for AVX-512: clamped, not masked.
+            Batch::ThinPlate => {
+                _mm256_mul_pd(r2, half_ln4_normal(_mm256_max_pd(r2, c(f64::MIN_POSITIVE))))
+            }
             Batch::Gaussian => exp4(_mm256_mul_pd(r2, c(-is2))),
             Batch::ShiftedLog(c2) => half_ln4(_mm256_add_pd(r2, c(c2))),
             // Not reached: the caller takes the lane code for these.
@@ -575,15 +590,27 @@ mod avx512 {
     /// `m ∈ [1, 2)` (`getexp`,
     /// `getmant`); the top four mantissa bits pick `c_j`, and
     /// `ln x = e·ln 2 + ln c_j + ln(1 + t)` with `t = m/c_j − 1`,
-    /// `|t| ≤ 1/32`, where nine terms of the series leave `< 10⁻¹⁶`. About
-    /// half the operations of fdlibm's reduction ([`super::ln`]), and no
-    /// division. The error is a few ulp of `max(1, |ln x|)`: absolute near
+    /// `|t| ≤ 1/32`, where the seven-term fit [`LN1P`] errs by under
+    /// `2·10⁻¹⁵`. About half the operations of fdlibm's reduction
+    /// ([`super::ln`]), and no division. The error is about ten ulp of
+    /// `max(1, |ln x|)`: absolute near
     /// `x = 1`, which is what the kernels need, since their terms are
     /// `r²·ln r²` and `ln(r² + c²)`. `x` below the smallest normal, and
     /// NaN, give 0.
     #[inline]
     #[target_feature(enable = "avx512f")]
     pub(super) fn half_ln8(x: __m512d) -> __m512d {
+        _mm512_maskz_mov_pd(
+            _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)),
+            half_ln8_normal(x),
+        )
+    }
+
+    /// [`half_ln8`] without its mask: only for normal positive `x` (the
+    /// thin-plate kernel clamps `r²` instead, one operation fewer).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn half_ln8_normal(x: __m512d) -> __m512d {
         // SAFETY: 16 f64 in each table, read as two vectors of eight.
         let (r_lo, r_hi, l_lo, l_hi) = unsafe {
             (
@@ -605,11 +632,10 @@ mod avx512 {
             p = _mm512_fmadd_pd(p, t, c(0.5 * q));
         }
         // One rounding of e·ln 2 costs under 10⁻¹⁶ of the result here.
-        let v = _mm512_add_pd(
+        _mm512_add_pd(
             _mm512_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l),
             _mm512_mul_pd(p, t),
-        );
-        _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)), v)
+        )
     }
 
     /// `e^x` as [`super::exp_neg`].
@@ -641,7 +667,10 @@ mod avx512 {
     #[target_feature(enable = "avx512f")]
     fn g8(b: Batch, r2: __m512d, is2: f64) -> __m512d {
         match b {
-            Batch::ThinPlate => _mm512_mul_pd(r2, half_ln8(r2)),
+            // r² = 0 gives 0 · ½ ln(MIN_POSITIVE) = 0; NaN stays NaN.
+            Batch::ThinPlate => {
+                _mm512_mul_pd(r2, half_ln8_normal(_mm512_max_pd(r2, c(f64::MIN_POSITIVE))))
+            }
             Batch::Gaussian => exp8(_mm512_mul_pd(r2, c(-is2))),
             Batch::ShiftedLog(c2) => half_ln8(_mm512_add_pd(r2, c(c2))),
             // Not reached: the caller takes the lane code for these.
@@ -871,7 +900,7 @@ mod tests {
 
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn table_ln_matches_std_to_a_few_ulp_of_max_1_ln() {
+    fn table_ln_matches_std_to_ten_ulp_of_max_1_ln() {
         type Ln = unsafe fn([f64; 8]) -> [f64; 8];
         let mut imps: Vec<(&str, Ln)> = Vec::new();
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
@@ -898,8 +927,9 @@ mod tests {
                 }
                 x *= 7.3;
             }
+            // The fit's 1.9·10⁻¹⁵ (8.6 ε) and the last roundings.
             assert!(
-                worst < 4.0 * f64::EPSILON,
+                worst < 12.0 * f64::EPSILON,
                 "{name} ln: worst error {worst:e} relative to max(1, |ln x|)"
             );
             // SAFETY: as above.
