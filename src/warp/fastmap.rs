@@ -812,29 +812,39 @@ fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4
         unsafe { leaf_row_avx2(leaf, y, xs, ys, wt) };
         return;
     }
-    leaf_row_body(leaf, y, xs, ys, wt);
+    leaf_row_body::<false>(leaf, y, xs, ys, wt);
 }
 
 /// [`leaf_row_body`] compiled for AVX-512F (eight pixels per vector).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn leaf_row_avx512(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
-    leaf_row_body(leaf, y, xs, ys, wt);
+    leaf_row_body::<true>(leaf, y, xs, ys, wt);
 }
 
 /// [`leaf_row_body`] compiled for AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
-    leaf_row_body(leaf, y, xs, ys, wt);
+    leaf_row_body::<true>(leaf, y, xs, ys, wt);
 }
 
 /// The arithmetic of [`leaf_row`], written for the vectoriser: the x pass
 /// evaluates each cell's cubic `p(t) = c0 + t·(c1 + t·(c2 + t·c3))` at
 /// `t = i/h` (three multiply-adds per pixel and coordinate, no weight
 /// table), the same polynomial as the Catmull-Rom weights within rounding.
+/// With `FMA` (callers compiled for it) each step is one fused
+/// multiply-add: the compiler does not contract `a·b + c` by itself, and
+/// separate multiplies and adds made this loop twice as long.
 #[inline(always)]
-fn leaf_row_body(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
+fn leaf_row_body<const FMA: bool>(
+    leaf: &Leaf,
+    y: usize,
+    xs: &mut [f64],
+    ys: &mut [f64],
+    wt: &[[f64; 4]],
+) {
+    let madd = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
     let h = leaf.h;
     let ry = y - leaf.y0;
     let wy = wt[ry % h];
@@ -847,10 +857,13 @@ fn leaf_row_body(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f
             rows[2 * NODES + k],
             rows[3 * NODES + k],
         );
-        *c = [
-            wy[0] * a[0] + wy[1] * b[0] + wy[2] * cc[0] + wy[3] * d[0],
-            wy[0] * a[1] + wy[1] * b[1] + wy[2] * cc[1] + wy[3] * d[1],
-        ];
+        *c = [0, 1].map(|q| {
+            madd(
+                wy[3],
+                d[q],
+                madd(wy[2], cc[q], madd(wy[1], b[q], wy[0] * a[q])),
+            )
+        });
     }
     let inv = 1.0 / h as f64;
     for (k, (cx, cy)) in xs.chunks_mut(h).zip(ys.chunks_mut(h)).enumerate() {
@@ -859,8 +872,8 @@ fn leaf_row_body(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f
         let pv = cubic(a[1], b[1], c[1], d[1]);
         for (i, (ox, oy)) in cx.iter_mut().zip(cy.iter_mut()).enumerate() {
             let t = i as f64 * inv;
-            *ox = pu[0] + t * (pu[1] + t * (pu[2] + t * pu[3]));
-            *oy = pv[0] + t * (pv[1] + t * (pv[2] + t * pv[3]));
+            *ox = madd(t, madd(t, madd(t, pu[3], pu[2]), pu[1]), pu[0]);
+            *oy = madd(t, madd(t, madd(t, pv[3], pv[2]), pv[1]), pv[0]);
         }
     }
 }
