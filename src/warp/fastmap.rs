@@ -208,7 +208,7 @@ impl RbfEval {
     }
 
     /// The map at the points `(px[j], py[j])` into `(u[j], v[j])`, with the
-    /// batched kernels (equal to [`RbfEval::eval`] within a few ulp per term).
+    /// batched kernels (equal to [`RbfEval::eval`] within about ten ulp per term).
     fn eval_batch(&self, px: &[f64], py: &[f64], u: &mut [f64], v: &mut [f64]) {
         let a = &self.affine;
         for (((&x, &y), ou), ov) in px.iter().zip(py).zip(u.iter_mut()).zip(v.iter_mut()) {
@@ -295,14 +295,14 @@ enum Step {
 #[derive(Debug, Clone)]
 struct Exact {
     steps: Vec<Step>,
-    /// Use the batched kernels (a few ulp per term from the standard
+    /// Use the batched kernels (about ten ulp per term from the standard
     /// library's `ln`/`exp`); off for error bounds so small that this
     /// rounding could matter, and for exact mode, which is bit-exact.
     fast: bool,
 }
 
 /// Smallest error bound for which the batched kernels are used: their
-/// rounding (a few ulp of `Σ|w_i g_i|`) stays many orders below it.
+/// rounding (about ten ulp of `Σ|w_i g_i|`) stays many orders below it.
 const FAST_KERNEL_MIN_BOUND: f64 = 1e-6;
 
 impl Exact {

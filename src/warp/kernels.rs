@@ -14,9 +14,9 @@
 //!
 //! With AVX-512F the same loop runs eight or sixteen points per step. The
 //! AVX2 and AVX-512 kernels take `ln` by a table reduction instead (the
-//! exponent, a 16-entry table of centres, nine terms of `ln(1 + t)`):
-//! about half of fdlibm's operations and no division, accurate to a few
-//! ulp of `max(1, |ln x|)`, which is what the kernels' `r² ln r²` needs.
+//! exponent, a 16-entry table of centres, a seven-term fit of `ln(1 + t)`):
+//! about half of fdlibm's operations and no division, accurate to about
+//! ten ulp of `max(1, |ln x|)`, far more than the kernels' `r² ln r²` needs.
 
 use crate::transform::Kernel;
 
