@@ -283,18 +283,23 @@ pub(crate) fn check_pairs(src: &[Point], dst: &[Point], min: usize, what: &str) 
             src.len()
         )));
     }
-    for (name, pts) in [("source", src), ("target", dst)] {
-        if let Some(i) = pts
-            .iter()
-            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
-            return Err(Error::Degenerate(format!(
-                "{name} point {i} is not finite: ({}, {})",
-                pts[i].x, pts[i].y
-            )));
-        }
+    check_finite(src, "source point")?;
+    check_finite(dst, "target point")
+}
+
+/// Fails on the first point of `pts` (called `name` in the message) that
+/// is not finite.
+pub(crate) fn check_finite(pts: &[Point], name: &str) -> Result<()> {
+    match pts
+        .iter()
+        .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        Some(i) => Err(Error::Degenerate(format!(
+            "{name} {i} is not finite: ({}, {})",
+            pts[i].x, pts[i].y
+        ))),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Thin QR factorisation `X P = Q R` of the centred n×2 coordinates `X`,

@@ -4,7 +4,7 @@
 //! coordinates by full-pivot LU, with an exact condition number and a
 //! residual check; see [`RbfMap::fit_report`].
 
-use super::affine::{spread, Spread};
+use super::affine::{check_finite, spread, Spread};
 use super::{Affine2, Kernel};
 use crate::error::{Error, Result};
 use crate::landmarks::Point;
@@ -262,30 +262,26 @@ impl RbfMap {
 /// Fails unless there is one finite target per finite anchor and at least
 /// three of them (the checks of [`RbfMap::fit_report`] that come first).
 fn check_points(src: &[Point], dst: &[Point]) -> Result<()> {
-    let n = src.len();
-    if dst.len() != n {
+    if dst.len() != src.len() {
         return Err(Error::Degenerate(format!(
-            "radial-basis map needs one target per anchor: got {n} anchors and {} targets",
+            "radial-basis map needs one target per anchor: got {} anchors and {} targets",
+            src.len(),
             dst.len()
         )));
     }
+    check_anchors(src)?;
+    check_finite(dst, "target")
+}
+
+/// Fails unless there are at least three anchors, all finite.
+fn check_anchors(src: &[Point]) -> Result<()> {
+    let n = src.len();
     if n < 3 {
         return Err(Error::Degenerate(format!(
             "radial-basis map needs at least 3 anchors, got {n}"
         )));
     }
-    for (name, pts) in [("anchor", src), ("target", dst)] {
-        if let Some(i) = pts
-            .iter()
-            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
-            return Err(Error::Degenerate(format!(
-                "{name} {i} is not finite: ({}, {})",
-                pts[i].x, pts[i].y
-            )));
-        }
-    }
-    Ok(())
+    check_finite(src, "anchor")
 }
 
 /// The factorised system of a radial-basis fit: everything that depends on
@@ -316,21 +312,8 @@ impl RbfSystem {
     /// and factorises it, with the errors of [`RbfMap::fit_report`] that
     /// do not concern the targets.
     pub fn new(src: &[Point], params: &RbfParams) -> Result<Self> {
+        check_anchors(src)?;
         let n = src.len();
-        if n < 3 {
-            return Err(Error::Degenerate(format!(
-                "radial-basis map needs at least 3 anchors, got {n}"
-            )));
-        }
-        if let Some(i) = src
-            .iter()
-            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
-            return Err(Error::Degenerate(format!(
-                "anchor {i} is not finite: ({}, {})",
-                src[i].x, src[i].y
-            )));
-        }
         let (kernel, sigma, lambda) = resolve_params(params, n)?;
         check_coincident(src)?;
         match spread(src) {
