@@ -59,6 +59,12 @@ pub struct Accumulator {
     /// are never touched (a zeroed allocation costs no memory), which keeps
     /// an accumulator of 8-bit images at one narrow canvas of sums.
     wide_used: bool,
+    /// An RGBA8 image held back from the narrow sums (canvas size; empty
+    /// until an image is held), so that it and the next one go in with
+    /// one pass over the sums (see [`ImageBands`]).
+    held: Vec<u8>,
+    /// Whether `held` is a complete image: counted, not yet summed.
+    held_full: bool,
     count: usize,
 }
 
@@ -157,20 +163,42 @@ impl Pool {
 
 /// One image being added to an [`Accumulator`] band by band (from
 /// [`Accumulator::start_image`]): [`push`](Self::push) its bands of rows
-/// top to bottom, then [`finish`](Self::finish) counts it. Sums are added
-/// as bands come, so an image left unfinished is partly in them: push
-/// only bands that are ready.
+/// top to bottom, then [`finish`](Self::finish) counts it. Push only
+/// bands that are ready: an image left unfinished is partly in the sums.
+///
+/// RGBA8 images (what the warp writes) added to a colour composite go in
+/// pairs: the first is held back whole, and the second's bands are added
+/// together with the held rows, so that each pass over the narrow sums (16
+/// bytes per pixel, read and written) serves two images; the held copy
+/// costs 4 bytes per pixel written and read once. Readers of the sums add
+/// a held image first, so the sums are the same either way.
 #[derive(Debug)]
 pub struct ImageBands<'a> {
     acc: &'a mut Accumulator,
     next_row: u32,
     narrow: bool,
+    mode: BandMode,
+}
+
+/// How the bands of an image are added (decided by its first band).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BandMode {
+    /// No band yet.
+    Unknown,
+    /// Added alone (not RGBA8, or not a colour composite).
+    Alone,
+    /// Copied into the accumulator's held image.
+    Hold,
+    /// Added together with the held image's same rows.
+    Pair,
+    /// Finished or dropped: nothing more to do.
+    Settled,
 }
 
 impl ImageBands<'_> {
     /// Adds the next rows of the image: `band` has the canvas width and
-    /// at most the rows left. Fails with [`Error::Invalid`] otherwise,
-    /// adding nothing.
+    /// at most the rows left, and the pixel type of the image's first
+    /// band. Fails with [`Error::Invalid`] otherwise, adding nothing.
     pub fn push(&mut self, band: &DynamicImage) -> Result<()> {
         let (w, h) = (self.acc.width, self.acc.height);
         if band.width() != w || band.height() > h - self.next_row {
@@ -181,25 +209,85 @@ impl ImageBands<'_> {
                 self.next_row
             )));
         }
-        self.narrow |= self.acc.add_band(self.next_row, band);
+        let rgba = match band {
+            DynamicImage::ImageRgba8(b) if self.acc.channels == 3 => Some(b.as_raw()),
+            _ => None,
+        };
+        let mode = match (self.mode, rgba.is_some()) {
+            (BandMode::Unknown, true) if self.acc.held_full => BandMode::Pair,
+            (BandMode::Unknown, true) => BandMode::Hold,
+            (BandMode::Unknown, false) => {
+                self.acc.flush_held();
+                BandMode::Alone
+            }
+            (BandMode::Alone, false) => BandMode::Alone,
+            (m, true) if m != BandMode::Alone => m,
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "the band from row {} is not of the pixel type of the image's first band",
+                    self.next_row
+                )))
+            }
+        };
+        self.mode = mode;
+        let (y0, rows) = (self.next_row as usize, band.height() as usize);
+        match (mode, rgba) {
+            (BandMode::Hold, Some(px)) => {
+                let held = self.acc.held_rows(y0, rows);
+                held.copy_from_slice(&px[..held.len()]);
+            }
+            (BandMode::Pair, Some(px)) => self.acc.add_pair(y0, rows, px),
+            _ => self.narrow |= self.acc.add_band(self.next_row, band),
+        }
         self.next_row += band.height();
         Ok(())
     }
 
     /// Counts the image. Fails with [`Error::Invalid`] when its bands did
     /// not reach the canvas's last row (the rows pushed stay in the sums).
-    pub fn finish(self) -> Result<()> {
-        if self.narrow {
-            self.acc.narrow_count += 1;
-        }
+    pub fn finish(mut self) -> Result<()> {
+        let (rows, h) = (self.next_row, self.acc.height);
+        self.settle();
         self.acc.count += 1;
-        if self.next_row != self.acc.height {
+        if rows != h {
             return Err(Error::Invalid(format!(
-                "an image added in bands stopped at row {} of {}",
-                self.next_row, self.acc.height
+                "an image added in bands stopped at row {rows} of {h}"
             )));
         }
         Ok(())
+    }
+
+    /// Puts what was pushed where it belongs, once: a complete image to be
+    /// paired stays held; anything else is in the narrow sums, counted
+    /// there (against their overflow), with a held image this one was
+    /// paired with complete.
+    fn settle(&mut self) {
+        let (rows, h) = (self.next_row as usize, self.acc.height as usize);
+        let acc = &mut *self.acc;
+        match self.mode {
+            BandMode::Hold if rows == h => acc.held_full = true,
+            BandMode::Hold => {
+                acc.add_held(0..rows);
+                acc.narrow_count += 1;
+            }
+            BandMode::Pair => {
+                // The held image's rows this one did not reach, alone.
+                acc.add_held(rows..h);
+                acc.held_full = false;
+                acc.narrow_count += 2;
+            }
+            BandMode::Alone if self.narrow => acc.narrow_count += 1,
+            BandMode::Alone | BandMode::Unknown | BandMode::Settled => {}
+        }
+        self.mode = BandMode::Settled;
+    }
+}
+
+/// An image dropped unfinished (its producer failed) stays partly in the
+/// sums, uncounted, and never leaves a held image half paired.
+impl Drop for ImageBands<'_> {
+    fn drop(&mut self) {
+        self.settle();
     }
 }
 
@@ -236,6 +324,8 @@ impl Accumulator {
             cov: vec![0; n],
             narrow: Vec::new(),
             narrow_count: 0,
+            held: Vec::new(),
+            held_full: false,
             wide_used: false,
             count: 0,
         })
@@ -294,14 +384,70 @@ impl Accumulator {
     /// as the warp renders it). The sums are those of [`add`](Self::add)
     /// with the whole image.
     pub fn start_image(&mut self) -> ImageBands<'_> {
-        if self.narrow_count == NARROW_MAX {
+        // Room for a pair (the held image and this one).
+        if self.narrow_count + 2 > NARROW_MAX {
             self.fold();
         }
         ImageBands {
             acc: self,
             next_row: 0,
             narrow: false,
+            mode: BandMode::Unknown,
         }
+    }
+
+    /// The narrow sums, made on first use.
+    fn narrow_sums(&mut self) -> &mut [u32] {
+        if self.narrow.is_empty() {
+            let lanes = self.channels + 1;
+            self.narrow = written_zeros(self.width as usize * self.height as usize * lanes);
+        }
+        &mut self.narrow
+    }
+
+    /// Rows `y0..y0 + rows` of the held image (made on first use).
+    fn held_rows(&mut self, y0: usize, rows: usize) -> &mut [u8] {
+        let w = self.width as usize;
+        if self.held.is_empty() {
+            self.held = vec![0; w * self.height as usize * 4];
+        }
+        &mut self.held[y0 * w * 4..(y0 + rows) * w * 4]
+    }
+
+    /// Adds the RGBA8 rows `px` (from row `y0`, `rows` of them) and the held
+    /// image's same rows into the narrow sums, in one pass.
+    fn add_pair(&mut self, y0: usize, rows: usize, px: &[u8]) {
+        let w = self.width as usize;
+        let held = std::mem::take(&mut self.held);
+        let narrow = &mut self.narrow_sums()[y0 * w * 4..(y0 + rows) * w * 4];
+        add_rows_pair(narrow, &held[y0 * w * 4..(y0 + rows) * w * 4], px, w);
+        self.held = held;
+    }
+
+    /// Adds the held image's rows `rows` alone into the narrow sums.
+    fn add_held(&mut self, rows: std::ops::Range<usize>) {
+        if rows.is_empty() {
+            return;
+        }
+        let w = self.width as usize;
+        let held = std::mem::take(&mut self.held);
+        let narrow = &mut self.narrow_sums()[rows.start * w * 4..];
+        add_rows_narrow::<4, 3, 4>(narrow, &held[rows.start * w * 4..rows.end * w * 4], w);
+        self.held = held;
+    }
+
+    /// Adds a complete held image, if any, into the narrow sums (folding
+    /// them first when they are full).
+    fn flush_held(&mut self) {
+        if !self.held_full {
+            return;
+        }
+        if self.narrow_count == NARROW_MAX {
+            self.fold_narrow();
+        }
+        self.add_held(0..self.height as usize);
+        self.narrow_count += 1;
+        self.held_full = false;
     }
 
     /// Adds the rows of `band` from canvas row `y0`; returns whether they
@@ -346,20 +492,24 @@ impl Accumulator {
     fn add_narrow<const C: usize>(&mut self, y0: u32, data: &[u8]) -> bool {
         let w = self.width as usize;
         let lanes = self.channels + 1;
-        if self.narrow.is_empty() {
-            self.narrow = written_zeros(w * self.height as usize * lanes);
-        }
-        let narrow = &mut self.narrow[y0 as usize * w * lanes..];
-        match self.channels {
+        let channels = self.channels;
+        let narrow = &mut self.narrow_sums()[y0 as usize * w * lanes..];
+        match channels {
             1 => add_rows_narrow::<C, 1, 2>(narrow, data, w),
             _ => add_rows_narrow::<C, 3, 4>(narrow, data, w),
         }
         true
     }
 
+    /// Adds a held image, then moves the narrow sums into the wide ones.
+    fn fold(&mut self) {
+        self.flush_held();
+        self.fold_narrow();
+    }
+
     /// Moves the narrow sums into the wide ones (exactly: each narrow lane
     /// times 257², or 257 for coverage, is its 16-bit-scale sum).
-    fn fold(&mut self) {
+    fn fold_narrow(&mut self) {
         if self.narrow_count == 0 {
             return;
         }
@@ -377,12 +527,13 @@ impl Accumulator {
     pub fn settle(&mut self) {
         self.fold();
         self.narrow = Vec::new();
+        self.held = Vec::new();
     }
 
     /// `self` with every narrow sum folded in (a copy only when some are
     /// pending).
     fn folded(&self) -> Cow<'_, Accumulator> {
-        if self.narrow_count == 0 {
+        if self.narrow_count == 0 && !self.held_full {
             Cow::Borrowed(self)
         } else {
             let mut a = self.clone();
@@ -394,13 +545,14 @@ impl Accumulator {
     /// Adds the sums of `other` (same canvas and channels) into `self`, so
     /// that workers can each fill one accumulator. Fails with
     /// [`Error::Invalid`] when the canvases or channels differ.
-    pub fn merge(&mut self, other: Accumulator) -> Result<()> {
+    pub fn merge(&mut self, mut other: Accumulator) -> Result<()> {
         if (other.width, other.height, other.channels) != (self.width, self.height, self.channels) {
             return Err(Error::Invalid(format!(
                 "cannot merge a {}×{}×{} composite into a {}×{}×{} one",
                 other.width, other.height, other.channels, self.width, self.height, self.channels
             )));
         }
+        other.flush_held();
         if other.wide_used {
             self.wide_used = true;
             self.sums
@@ -439,6 +591,10 @@ impl Accumulator {
     /// Writes the exact sums (for checkpoints that `--resume` reads back):
     /// a magic tag, the canvas, the count, then every sum as little-endian u64.
     pub fn write_to(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        if self.held_full {
+            // Rare (a checkpoint between the two images of a pair): a copy.
+            return self.folded().write_to(w);
+        }
         w.write_all(ACC_MAGIC)?;
         for v in [
             self.width as u64,
@@ -729,9 +885,37 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
         });
 }
 
+/// [`add_rows_narrow`] of two RGBA8 images `a` and `b` at once (rows of
+/// `w` pixels into four-lane sums): one pass over the sums for both.
+fn add_rows_pair(narrow: &mut [u32], a: &[u8], b: &[u8], w: usize) {
+    for ((s, ra), rb) in narrow
+        .chunks_mut(w * 4)
+        .zip(a.chunks(w * 4))
+        .zip(b.chunks(w * 4))
+    {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::add_rgba_rows2(s, ra, rb) };
+            continue;
+        }
+        for ((sp, pa), pb) in s
+            .chunks_exact_mut(4)
+            .zip(ra.chunks_exact(4))
+            .zip(rb.chunks_exact(4))
+        {
+            let (aa, ab) = (pa[3] as u32, pb[3] as u32);
+            for k in 0..3 {
+                sp[k] += pa[k] as u32 * aa + pb[k] as u32 * ab;
+            }
+            sp[3] += aa + ab;
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    //! The narrow addition of an RGBA8 row with AVX2, four pixels per step.
+    //! The narrow addition of RGBA8 rows with AVX2, four pixels per step.
     use std::arch::x86_64::*;
 
     /// `sums[4p..4p + 4] += [r·a, g·a, b·a, a]` for every pixel `p` of the
@@ -770,6 +954,59 @@ mod avx2 {
                 sums[4 * p + k] += px[4 * p + k] as u32 * a;
             }
             sums[4 * p + 3] += a;
+        }
+    }
+
+    /// [`add_rgba_row`] of two rows `pa` and `pb` at once: each sum lane is
+    /// loaded and stored once for both.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn add_rgba_rows2(sums: &mut [u32], pa: &[u8], pb: &[u8]) {
+        let n = (sums.len() / 4).min(pa.len() / 4).min(pb.len() / 4);
+        let spread = _mm256_setr_epi8(
+            6, 7, 6, 7, 6, 7, -128, -128, 14, 15, 14, 15, 14, 15, -128, -128, 6, 7, 6, 7, 6, 7,
+            -128, -128, 14, 15, 14, 15, 14, 15, -128, -128,
+        );
+        let one = _mm256_setr_epi16(0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1);
+        let sp = sums.as_mut_ptr();
+        // [r·a, g·a, b·a, a] of four pixels, as 16-bit lanes.
+        let products = |p: *const u8| {
+            // SAFETY: the caller passes 16 readable bytes.
+            let v = _mm256_cvtepu8_epi16(unsafe { _mm_loadu_si128(p.cast()) });
+            _mm256_mullo_epi16(v, _mm256_or_si256(_mm256_shuffle_epi8(v, spread), one))
+        };
+        let mut i = 0;
+        while i + 4 <= n {
+            // SAFETY: i + 4 ≤ n, so 16 bytes of each row at 4i and 16 lanes
+            // of `sums` at 4i are in bounds.
+            unsafe {
+                let (a, b) = (
+                    products(pa.as_ptr().add(4 * i)),
+                    products(pb.as_ptr().add(4 * i)),
+                );
+                let lo = _mm256_add_epi32(
+                    _mm256_cvtepu16_epi32(_mm256_castsi256_si128(a)),
+                    _mm256_cvtepu16_epi32(_mm256_castsi256_si128(b)),
+                );
+                let hi = _mm256_add_epi32(
+                    _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(a)),
+                    _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(b)),
+                );
+                let s0 = sp.add(4 * i).cast::<__m256i>();
+                let s1 = sp.add(4 * i + 8).cast::<__m256i>();
+                _mm256_storeu_si256(s0, _mm256_add_epi32(_mm256_loadu_si256(s0), lo));
+                _mm256_storeu_si256(s1, _mm256_add_epi32(_mm256_loadu_si256(s1), hi));
+            }
+            i += 4;
+        }
+        for p in i..n {
+            let (aa, ab) = (pa[4 * p + 3] as u32, pb[4 * p + 3] as u32);
+            for k in 0..3 {
+                sums[4 * p + k] += pa[4 * p + k] as u32 * aa + pb[4 * p + k] as u32 * ab;
+            }
+            sums[4 * p + 3] += aa + ab;
         }
     }
 }
@@ -996,6 +1233,102 @@ mod tests {
         assert!(e.to_string().contains("from row 10"), "{e}");
         let e = adding.finish().unwrap_err();
         assert!(e.to_string().contains("stopped at row 10 of 11"), "{e}");
+    }
+
+    #[test]
+    fn paired_rgba8_images_sum_as_if_added_alone() {
+        let (w, h) = (9u32, 5u32);
+        let to16 = |i: &DynamicImage| DynamicImage::ImageRgba16(i.to_rgba16());
+        let imgs: Vec<DynamicImage> = (0..7u32)
+            .map(|k| {
+                rgba8(w, h, move |x, y| {
+                    [
+                        (x * 31 + k * 17) as u8,
+                        (y * 47 + k) as u8,
+                        (k * 29) as u8,
+                        ((x + 2 * y) * 13 + k * 7) as u8,
+                    ]
+                })
+            })
+            .collect();
+        // The reference: the same images at 16 bits, never held or narrow.
+        let mut want = Accumulator::new(w, h, 3).unwrap();
+        for img in &imgs {
+            want.add(&to16(img)).unwrap();
+        }
+        // Whole and banded, an odd count (the last one stays held).
+        let mut got = Accumulator::new(w, h, 3).unwrap();
+        for (k, img) in imgs.iter().enumerate() {
+            if k % 3 == 0 {
+                got.add(img).unwrap();
+            } else {
+                let mut adding = got.start_image();
+                adding.push(&img.crop_imm(0, 0, w, 2)).unwrap();
+                adding.push(&img.crop_imm(0, 2, w, 3)).unwrap();
+                adding.finish().unwrap();
+            }
+        }
+        assert!(got.held_full);
+        assert_eq!((got.count(), &got), (7, &want));
+        assert_eq!(got.coverage_sum(), want.coverage_sum());
+        // A checkpoint taken while an image is held reads back equal.
+        let mut bytes = Vec::new();
+        got.write_to(&mut bytes).unwrap();
+        assert_eq!(Accumulator::read_from(&mut bytes.as_slice()).unwrap(), want);
+        // A 16-bit image between adds the held one first.
+        let mut mixed = Accumulator::new(w, h, 3).unwrap();
+        mixed.add(&imgs[0]).unwrap();
+        mixed.add(&to16(&imgs[1])).unwrap();
+        for img in &imgs[2..] {
+            mixed.add(img).unwrap();
+        }
+        assert_eq!(mixed, want);
+        // Two workers that each hold an image merge exactly.
+        let (mut a, mut b) = (
+            Accumulator::new(w, h, 3).unwrap(),
+            Accumulator::new(w, h, 3).unwrap(),
+        );
+        for (k, img) in imgs[..6].iter().enumerate() {
+            if k < 3 { &mut a } else { &mut b }.add(img).unwrap();
+        }
+        assert!(a.held_full && b.held_full);
+        a.merge(b).unwrap();
+        a.add(&imgs[6]).unwrap();
+        assert_eq!(a, want);
+        assert_eq!(
+            a.finish(Background::MeanBorder),
+            want.finish(Background::MeanBorder)
+        );
+        // Images dropped unfinished, as the first or the second of a
+        // pair, leave their pushed rows in and the held image whole, as
+        // unfinished 16-bit images (added alone) do.
+        let (mut p, mut q) = (
+            Accumulator::new(w, h, 3).unwrap(),
+            Accumulator::new(w, h, 3).unwrap(),
+        );
+        for (k, img) in imgs[..4].iter().enumerate() {
+            if k % 2 == 0 {
+                p.add(img).unwrap();
+                q.add(&to16(img)).unwrap();
+            } else {
+                p.start_image().push(&img.crop_imm(0, 0, w, 2)).unwrap();
+                q.start_image()
+                    .push(&to16(img).crop_imm(0, 0, w, 2))
+                    .unwrap();
+            }
+        }
+        p.start_image().push(&imgs[4].crop_imm(0, 0, w, 3)).unwrap();
+        q.start_image()
+            .push(&to16(&imgs[4]).crop_imm(0, 0, w, 3))
+            .unwrap();
+        assert_eq!((p.count(), &p), (2, &q));
+        // One pixel type per image.
+        let mut adding = p.start_image();
+        adding.push(&imgs[5].crop_imm(0, 0, w, 2)).unwrap();
+        let e = adding
+            .push(&to16(&imgs[5]).crop_imm(0, 2, w, 3))
+            .unwrap_err();
+        assert!(e.to_string().contains("pixel type"), "{e}");
     }
 
     #[test]
