@@ -872,7 +872,7 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
             #[cfg(target_arch = "x86_64")]
             if C == 4 && L == 4 && std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { avx2::add_rgba_row(s, d) };
+                unsafe { avx2::add_rgba_rows(s, [d]) };
                 return;
             }
             for (sp, px) in s.chunks_exact_mut(L).zip(d.chunks_exact(C)) {
@@ -888,29 +888,20 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
 /// [`add_rows_narrow`] of two RGBA8 images `a` and `b` at once (rows of
 /// `w` pixels into four-lane sums): one pass over the sums for both.
 fn add_rows_pair(narrow: &mut [u32], a: &[u8], b: &[u8], w: usize) {
-    for ((s, ra), rb) in narrow
-        .chunks_mut(w * 4)
-        .zip(a.chunks(w * 4))
-        .zip(b.chunks(w * 4))
-    {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { avx2::add_rgba_rows2(s, ra, rb) };
-            continue;
-        }
-        for ((sp, pa), pb) in s
-            .chunks_exact_mut(4)
-            .zip(ra.chunks_exact(4))
-            .zip(rb.chunks_exact(4))
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        for ((s, ra), rb) in narrow
+            .chunks_mut(w * 4)
+            .zip(a.chunks(w * 4))
+            .zip(b.chunks(w * 4))
         {
-            let (aa, ab) = (pa[3] as u32, pb[3] as u32);
-            for k in 0..3 {
-                sp[k] += pa[k] as u32 * aa + pb[k] as u32 * ab;
-            }
-            sp[3] += aa + ab;
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::add_rgba_rows(s, [ra, rb]) };
         }
+        return;
     }
+    add_rows_narrow::<4, 3, 4>(narrow, a, w);
+    add_rows_narrow::<4, 3, 4>(narrow, b, w);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -918,82 +909,38 @@ mod avx2 {
     //! The narrow addition of RGBA8 rows with AVX2, four pixels per step.
     use std::arch::x86_64::*;
 
-    /// `sums[4p..4p + 4] += [r·a, g·a, b·a, a]` for every pixel `p` of the
-    /// RGBA8 row `px` (the products fit 16 bits: 255² < 2¹⁶).
+    /// `sums[4p..4p + 4] += [r·a, g·a, b·a, a]` for every pixel `p` of
+    /// each RGBA8 row of `rows` (the products fit 16 bits: 255² < 2¹⁶):
+    /// each sum lane is loaded and stored once for all `N` rows.
     ///
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn add_rgba_row(sums: &mut [u32], px: &[u8]) {
-        let n = (sums.len() / 4).min(px.len() / 4);
+    pub(super) unsafe fn add_rgba_rows<const N: usize>(sums: &mut [u32], rows: [&[u8]; N]) {
+        let n = rows.iter().fold(sums.len() / 4, |n, r| n.min(r.len() / 4));
         // Per pixel of 16-bit lanes [r g b a]: the multiplier [a a a 1].
         let spread = _mm256_setr_epi8(
             6, 7, 6, 7, 6, 7, -128, -128, 14, 15, 14, 15, 14, 15, -128, -128, 6, 7, 6, 7, 6, 7,
             -128, -128, 14, 15, 14, 15, 14, 15, -128, -128,
         );
         let one = _mm256_setr_epi16(0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1);
-        let (sp, pp) = (sums.as_mut_ptr(), px.as_ptr());
-        let mut i = 0;
-        while i + 4 <= n {
-            // SAFETY: i + 4 ≤ n, so 16 bytes of `px` at 4i and 16 lanes of
-            // `sums` at 4i are in bounds.
-            let v = _mm256_cvtepu8_epi16(_mm_loadu_si128(pp.add(4 * i).cast()));
-            let m = _mm256_or_si256(_mm256_shuffle_epi8(v, spread), one);
-            let prod = _mm256_mullo_epi16(v, m);
-            let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(prod));
-            let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(prod));
-            let s0 = sp.add(4 * i).cast::<__m256i>();
-            let s1 = sp.add(4 * i + 8).cast::<__m256i>();
-            _mm256_storeu_si256(s0, _mm256_add_epi32(_mm256_loadu_si256(s0), lo));
-            _mm256_storeu_si256(s1, _mm256_add_epi32(_mm256_loadu_si256(s1), hi));
-            i += 4;
-        }
-        for p in i..n {
-            let a = px[4 * p + 3] as u32;
-            for k in 0..3 {
-                sums[4 * p + k] += px[4 * p + k] as u32 * a;
-            }
-            sums[4 * p + 3] += a;
-        }
-    }
-
-    /// [`add_rgba_row`] of two rows `pa` and `pb` at once: each sum lane is
-    /// loaded and stored once for both.
-    ///
-    /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn add_rgba_rows2(sums: &mut [u32], pa: &[u8], pb: &[u8]) {
-        let n = (sums.len() / 4).min(pa.len() / 4).min(pb.len() / 4);
-        let spread = _mm256_setr_epi8(
-            6, 7, 6, 7, 6, 7, -128, -128, 14, 15, 14, 15, 14, 15, -128, -128, 6, 7, 6, 7, 6, 7,
-            -128, -128, 14, 15, 14, 15, 14, 15, -128, -128,
-        );
-        let one = _mm256_setr_epi16(0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1);
         let sp = sums.as_mut_ptr();
-        // [r·a, g·a, b·a, a] of four pixels, as 16-bit lanes.
-        let products = |p: *const u8| {
-            // SAFETY: the caller passes 16 readable bytes.
-            let v = _mm256_cvtepu8_epi16(unsafe { _mm_loadu_si128(p.cast()) });
-            _mm256_mullo_epi16(v, _mm256_or_si256(_mm256_shuffle_epi8(v, spread), one))
-        };
         let mut i = 0;
         while i + 4 <= n {
             // SAFETY: i + 4 ≤ n, so 16 bytes of each row at 4i and 16 lanes
             // of `sums` at 4i are in bounds.
             unsafe {
-                let (a, b) = (
-                    products(pa.as_ptr().add(4 * i)),
-                    products(pb.as_ptr().add(4 * i)),
-                );
-                let lo = _mm256_add_epi32(
-                    _mm256_cvtepu16_epi32(_mm256_castsi256_si128(a)),
-                    _mm256_cvtepu16_epi32(_mm256_castsi256_si128(b)),
-                );
-                let hi = _mm256_add_epi32(
-                    _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(a)),
-                    _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(b)),
-                );
+                let (mut lo, mut hi) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+                for r in &rows {
+                    let v = _mm256_cvtepu8_epi16(_mm_loadu_si128(r.as_ptr().add(4 * i).cast()));
+                    let m = _mm256_or_si256(_mm256_shuffle_epi8(v, spread), one);
+                    let prod = _mm256_mullo_epi16(v, m);
+                    lo = _mm256_add_epi32(lo, _mm256_cvtepu16_epi32(_mm256_castsi256_si128(prod)));
+                    hi = _mm256_add_epi32(
+                        hi,
+                        _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(prod)),
+                    );
+                }
                 let s0 = sp.add(4 * i).cast::<__m256i>();
                 let s1 = sp.add(4 * i + 8).cast::<__m256i>();
                 _mm256_storeu_si256(s0, _mm256_add_epi32(_mm256_loadu_si256(s0), lo));
@@ -1001,12 +948,14 @@ mod avx2 {
             }
             i += 4;
         }
-        for p in i..n {
-            let (aa, ab) = (pa[4 * p + 3] as u32, pb[4 * p + 3] as u32);
-            for k in 0..3 {
-                sums[4 * p + k] += pa[4 * p + k] as u32 * aa + pb[4 * p + k] as u32 * ab;
+        for px in rows {
+            for p in i..n {
+                let a = px[4 * p + 3] as u32;
+                for k in 0..3 {
+                    sums[4 * p + k] += px[4 * p + k] as u32 * a;
+                }
+                sums[4 * p + 3] += a;
             }
-            sums[4 * p + 3] += aa + ab;
         }
     }
 }
