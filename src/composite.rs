@@ -140,7 +140,9 @@ impl Pool {
             .map_err(|_| Self::poisoned())?
             .drain(..)
             .collect();
-        for a in drained {
+        for mut a in drained {
+            // A total holds no image back: it is what checkpoints write.
+            a.flush_held();
             match total {
                 None => *total = Some(a),
                 Some(t) => t.merge(a)?,
@@ -1224,6 +1226,16 @@ mod tests {
         let mut bytes = Vec::new();
         got.write_to(&mut bytes).unwrap();
         assert_eq!(Accumulator::read_from(&mut bytes.as_slice()).unwrap(), want);
+        // A pool's drained total holds nothing back (checkpoints write it).
+        let pool = Pool::new(w, h, 3);
+        for img in &imgs {
+            pool.add(img).unwrap();
+        }
+        let mut total = None;
+        pool.drain_into(&mut total).unwrap();
+        let total = total.unwrap();
+        assert!(!total.held_full);
+        assert_eq!(total, want);
         // A 16-bit image between adds the held one first.
         let mut mixed = Accumulator::new(w, h, 3).unwrap();
         mixed.add(&imgs[0]).unwrap();
