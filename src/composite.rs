@@ -398,13 +398,12 @@ impl Accumulator {
         }
     }
 
-    /// The narrow sums, made on first use.
-    fn narrow_sums(&mut self) -> &mut [u32] {
+    /// Makes the narrow sums on first use.
+    fn ensure_narrow(&mut self) {
         if self.narrow.is_empty() {
             let lanes = self.channels + 1;
             self.narrow = written_zeros(self.width as usize * self.height as usize * lanes);
         }
-        &mut self.narrow
     }
 
     /// Rows `y0..y0 + rows` of the held image (made on first use).
@@ -420,10 +419,9 @@ impl Accumulator {
     /// image's same rows into the narrow sums, in one pass.
     fn add_pair(&mut self, y0: usize, rows: usize, px: &[u8]) {
         let w = self.width as usize;
-        let held = std::mem::take(&mut self.held);
-        let narrow = &mut self.narrow_sums()[y0 * w * 4..(y0 + rows) * w * 4];
-        add_rows_pair(narrow, &held[y0 * w * 4..(y0 + rows) * w * 4], px, w);
-        self.held = held;
+        self.ensure_narrow();
+        let span = y0 * w * 4..(y0 + rows) * w * 4;
+        add_rows_pair(&mut self.narrow[span.clone()], &self.held[span], px, w);
     }
 
     /// Adds the held image's rows `rows` alone into the narrow sums.
@@ -432,10 +430,9 @@ impl Accumulator {
             return;
         }
         let w = self.width as usize;
-        let held = std::mem::take(&mut self.held);
-        let narrow = &mut self.narrow_sums()[rows.start * w * 4..];
-        add_rows_narrow::<4, 3, 4>(narrow, &held[rows.start * w * 4..rows.end * w * 4], w);
-        self.held = held;
+        self.ensure_narrow();
+        let span = rows.start * w * 4..rows.end * w * 4;
+        add_rows_narrow::<4, 3, 4>(&mut self.narrow[span.clone()], &self.held[span], w);
     }
 
     /// Adds a complete held image, if any, into the narrow sums (folding
@@ -494,9 +491,9 @@ impl Accumulator {
     fn add_narrow<const C: usize>(&mut self, y0: u32, data: &[u8]) -> bool {
         let w = self.width as usize;
         let lanes = self.channels + 1;
-        let channels = self.channels;
-        let narrow = &mut self.narrow_sums()[y0 as usize * w * lanes..];
-        match channels {
+        self.ensure_narrow();
+        let narrow = &mut self.narrow[y0 as usize * w * lanes..];
+        match self.channels {
             1 => add_rows_narrow::<C, 1, 2>(narrow, data, w),
             _ => add_rows_narrow::<C, 3, 4>(narrow, data, w),
         }

@@ -262,15 +262,20 @@ impl RbfMap {
 /// Fails unless there is one finite target per finite anchor and at least
 /// three of them (the checks of [`RbfMap::fit_report`] that come first).
 fn check_points(src: &[Point], dst: &[Point]) -> Result<()> {
-    if dst.len() != src.len() {
+    check_count(src.len(), dst)?;
+    check_anchors(src)?;
+    check_finite(dst, "target")
+}
+
+/// Fails unless there are `n` targets.
+fn check_count(n: usize, dst: &[Point]) -> Result<()> {
+    if dst.len() != n {
         return Err(Error::Degenerate(format!(
-            "radial-basis map needs one target per anchor: got {} anchors and {} targets",
-            src.len(),
+            "radial-basis map needs one target per anchor: got {n} anchors and {} targets",
             dst.len()
         )));
     }
-    check_anchors(src)?;
-    check_finite(dst, "target")
+    Ok(())
 }
 
 /// Fails unless there are at least three anchors, all finite.
@@ -411,7 +416,9 @@ impl RbfSystem {
     /// its report: one solve, one step of iterative refinement and the
     /// residual and overflow checks of [`RbfMap::fit_report`].
     pub fn solve(&self, dst: &[Point]) -> Result<(RbfMap, FitReport)> {
-        check_points(&self.centres, dst)?;
+        // The anchors were checked when the system was made.
+        check_count(self.centres.len(), dst)?;
+        check_finite(dst, "target")?;
         let (n, kernel, src, rcond) = (
             self.centres.len(),
             self.kernel,
