@@ -129,6 +129,17 @@ const LN1P: [f64; 7] = [
     -0.500_000_000_012_750_4,
     1.0,
 ];
+/// `(RCP[j], −½ ln RCP[j])` side by side, for the AVX2 kernel's loads.
+#[cfg(target_arch = "x86_64")]
+static HALF_LN_TABLE: [[f64; 2]; 16] = {
+    let mut t = [[0.0; 2]; 16];
+    let mut j = 0;
+    while j < 16 {
+        t[j] = [RCP[j], 0.5 * LN_C[j]];
+        j += 1;
+    }
+    t
+};
 /// Mantissa bits of √2: mantissas at or above it are halved (exponent + 1)
 /// so that the reduced argument lies in `[√½, √2)`.
 const SQRT2_MANT: u64 = 0x6_a09e_667f_3bcd;
@@ -335,8 +346,9 @@ fn in_steps<const S: usize>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    //! The kernels with explicit AVX2 + FMA intrinsics: the same reductions
-    //! and polynomials as the lane code, eight points per anchor step.
+    //! The kernels with explicit AVX2 + FMA intrinsics: the table
+    //! reduction of the AVX-512 kernels, four points per anchor step (eight
+    //! with fewer than eight anchors), the anchors software-pipelined.
     use super::*;
     use std::arch::x86_64::*;
 
@@ -353,21 +365,24 @@ mod avx2 {
     }
 
     /// `½ ln x` by the table reduction of [`super::avx512::half_ln8`], with the
-    /// exponent and mantissa taken from the bits and the table read by
-    /// gathers: no division.
+    /// exponent and mantissa taken from the bits: no division. 0 below the
+    /// smallest normal and for NaN. The kernels run its two halves,
+    /// [`half_ln4_reduce`] and [`half_ln4_finish`], a step apart.
+    #[cfg(test)]
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn half_ln4(x: __m256d) -> __m256d {
+    fn half_ln4(x: __m256d) -> __m256d {
         _mm256_and_pd(
-            half_ln4_normal(x),
+            half_ln4_finish(half_ln4_reduce(x)),
             _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE)),
         )
     }
 
-    /// [`half_ln4`] without its mask: only for normal positive `x`.
+    /// The first half of `½ ln x` for normal positive `x`, the reduction:
+    /// `(t, b)` with `½ ln x = b + t·p(t)`.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn half_ln4_normal(x: __m256d) -> __m256d {
+    fn half_ln4_reduce(x: __m256d) -> [__m256d; 2] {
         let b = _mm256_castpd_si256(x);
         // m ∈ [1, 2) and e (exact small integers; wrong only below the
         // smallest normal, which the mask drops).
@@ -379,24 +394,40 @@ mod avx2 {
             _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<52>(b), ci(TWO52_BITS))),
             c(TWO52 + 1023.0),
         );
-        let j = _mm256_and_si256(_mm256_srli_epi64::<48>(b), ci(15));
-        // SAFETY: 0 ≤ j < 16, the tables' length.
-        let (r, l) = unsafe {
-            (
-                _mm256_i64gather_pd::<8>(RCP.as_ptr(), j),
-                _mm256_mul_pd(_mm256_i64gather_pd::<8>(LN_C.as_ptr(), j), c(0.5)),
-            )
+        // The table is read by four scalar loads of `(1/c_j, ½ ln c_j)`
+        // pairs, not by gathers: those are microcoded on AMD before Zen 4.
+        let mut js = [0u64; 4];
+        // SAFETY: four u64 out.
+        unsafe { _mm256_storeu_si256(js.as_mut_ptr().cast(), _mm256_srli_epi64::<48>(b)) };
+        let pair = |k: usize| {
+            let q = &HALF_LN_TABLE[(js[k] & 15) as usize];
+            // SAFETY: two f64 in.
+            unsafe { _mm_loadu_pd(q.as_ptr()) }
         };
+        let (p02, p13) = (
+            _mm256_set_m128d(pair(2), pair(0)),
+            _mm256_set_m128d(pair(3), pair(1)),
+        );
+        let (r, l) = (_mm256_unpacklo_pd(p02, p13), _mm256_unpackhi_pd(p02, p13));
         let t = _mm256_fmsub_pd(m, r, c(1.0));
-        let mut p = c(0.5 * LN1P[0]);
-        for q in &LN1P[1..] {
-            p = _mm256_fmadd_pd(p, t, c(0.5 * q));
-        }
         // One rounding of e·ln 2 costs under 10⁻¹⁶ of the result here.
-        _mm256_add_pd(
-            _mm256_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l),
-            _mm256_mul_pd(p, t),
-        )
+        [t, _mm256_fmadd_pd(e, c(0.5 * std::f64::consts::LN_2), l)]
+    }
+
+    /// The second half of `½ ln x`, the polynomial `b + t·p(t)`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn half_ln4_finish([t, b]: [__m256d; 2]) -> __m256d {
+        // Estrin's scheme, not Horner's: four dependent operations instead
+        // of six. The loop is bound by this chain's latency on cores that
+        // split 256-bit operations (AMD before Zen 4): 5% faster there.
+        let h = |k: usize| c(0.5 * LN1P[6 - k]);
+        let t2 = _mm256_mul_pd(t, t);
+        let p01 = _mm256_fmadd_pd(h(1), t, h(0));
+        let p23 = _mm256_fmadd_pd(h(3), t, h(2));
+        let p456 = _mm256_fmadd_pd(h(6), t2, _mm256_fmadd_pd(h(5), t, h(4)));
+        let p = _mm256_fmadd_pd(_mm256_fmadd_pd(p456, t2, p23), t2, p01);
+        _mm256_fmadd_pd(p, t, b)
     }
 
     /// `ln` of eight values, for the tests.
@@ -416,12 +447,13 @@ mod avx2 {
         out
     }
 
-    /// `e^x` as [`super::exp_neg`].
+    /// The first half of `e^x` as [`super::exp_neg`], the reduction:
+    /// `(r, 2^k, mask)` with `e^x = 2^k·e^r` where `mask` is set.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn exp4(x: __m256d) -> __m256d {
+    fn exp4_reduce(x: __m256d) -> [__m256d; 3] {
         const SHIFT: f64 = 6_755_399_441_055_744.0;
-        // max_pd returns its second operand for NaN; the mask below drops it.
+        // max_pd returns its second operand for NaN; the mask drops it.
         let xl = _mm256_max_pd(x, c(-708.0));
         let t = _mm256_fmadd_pd(xl, c(std::f64::consts::LOG2_E), c(SHIFT));
         let kf = _mm256_sub_pd(t, c(SHIFT));
@@ -430,89 +462,171 @@ mod avx2 {
             ci(1 << 51),
         );
         let r = _mm256_fnmadd_pd(kf, c(LN2_LO), _mm256_fnmadd_pd(kf, c(LN2_HI), xl));
+        let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, ci(1023))));
+        [r, scale, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(-708.0))]
+    }
+
+    /// The second half of `e^x`, the polynomial.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn exp4_finish([r, scale, mask]: [__m256d; 3]) -> __m256d {
         let mut p = c(EXP_TAYLOR[0]);
         for &q in &EXP_TAYLOR[1..] {
             p = _mm256_fmadd_pd(p, r, c(q));
         }
-        let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, ci(1023))));
-        _mm256_and_pd(
-            _mm256_mul_pd(p, scale),
-            _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(-708.0)),
-        )
+        _mm256_and_pd(_mm256_mul_pd(p, scale), mask)
     }
 
+    /// The first stage of `g(r²)` for kernel `K` (0 thin-plate, 1
+    /// Gaussian with `1/σ² = is2`, 2 shifted log with `c2`): its argument
+    /// reduction, table reads included. [`g4_finish`] is the second.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn g4(b: Batch, r2: __m256d, is2: f64) -> __m256d {
-        match b {
+    fn g4_reduce<const K: u8>(r2: __m256d, is2: f64, c2: f64) -> [__m256d; 3] {
+        match K {
             // As for AVX-512: clamped, not masked.
-            Batch::ThinPlate => {
-                _mm256_mul_pd(r2, half_ln4_normal(_mm256_max_pd(r2, c(f64::MIN_POSITIVE))))
+            0 => {
+                let [t, b] = half_ln4_reduce(_mm256_max_pd(r2, c(f64::MIN_POSITIVE)));
+                [t, b, r2]
             }
-            Batch::Gaussian => exp4(_mm256_mul_pd(r2, c(-is2))),
-            Batch::ShiftedLog(c2) => half_ln4(_mm256_add_pd(r2, c(c2))),
-            // Not reached: the caller takes the lane code for these.
-            Batch::Scalar(_) => _mm256_setzero_pd(),
+            1 => exp4_reduce(_mm256_mul_pd(r2, c(-is2))),
+            _ => {
+                let x = _mm256_add_pd(r2, c(c2));
+                let [t, b] = half_ln4_reduce(x);
+                [t, b, _mm256_cmp_pd::<_CMP_GE_OQ>(x, c(f64::MIN_POSITIVE))]
+            }
         }
     }
 
-    /// `[Σ w_u·g, Σ w_u·g, Σ w_v·g, Σ w_v·g]` over the anchors `idx` at the
-    /// two vectors of points `[xa, xb, ya, yb]`, for the kernel `b`
-    /// resolved once, outside the anchor loop.
+    /// The second stage of `g(r²)`, after [`g4_reduce`].
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn terms4<I: Iterator<Item = usize>>(
+    fn g4_finish<const K: u8>(q: [__m256d; 3]) -> __m256d {
+        match K {
+            0 => _mm256_mul_pd(q[2], half_ln4_finish([q[0], q[1]])),
+            1 => exp4_finish(q),
+            _ => _mm256_and_pd(half_ln4_finish([q[0], q[1]]), q[2]),
+        }
+    }
+
+    /// `(Σ w_u·g, Σ w_v·g)` over the anchors `idx` at the `V` vectors of
+    /// points `(x, y)`, for the kernel `b` resolved once, outside the
+    /// anchor loop.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn terms4<const V: usize, I: Iterator<Item = usize>>(
         b: Batch,
         a: &Anchors,
         idx: I,
-        p: [__m256d; 4],
-    ) -> [__m256d; 4] {
+        x: [__m256d; V],
+        y: [__m256d; V],
+    ) -> ([__m256d; V], [__m256d; V]) {
         match b {
-            Batch::ThinPlate => terms_k4::<0, I>(0.0, a, idx, p),
-            Batch::Gaussian => terms_k4::<1, I>(0.0, a, idx, p),
-            Batch::ShiftedLog(c2) => terms_k4::<2, I>(c2, a, idx, p),
+            Batch::ThinPlate => terms_k4::<0, V, I>(0.0, a, idx, x, y),
+            Batch::Gaussian => terms_k4::<1, V, I>(0.0, a, idx, x, y),
+            Batch::ShiftedLog(c2) => terms_k4::<2, V, I>(c2, a, idx, x, y),
             // Not reached: the caller takes the lane code for these.
-            Batch::Scalar(_) => [_mm256_setzero_pd(); 4],
+            Batch::Scalar(_) => ([_mm256_setzero_pd(); V], [_mm256_setzero_pd(); V]),
         }
     }
 
     /// [`terms4`] for kernel `K` (0 thin-plate, 1 Gaussian, 2 shifted
     /// log with `c2`). The sums are locals, not captured by a closure, so
     /// they stay in registers across the anchors.
+    ///
+    /// Software-pipelined in three stages: the distances of anchor
+    /// `i + 2`, the argument reduction of anchor `i + 1` (table reads
+    /// included) and the polynomial of anchor `i` are issued together.
+    /// One anchor's chain is some 70 cycles long on cores that split
+    /// 256-bit operations (AMD before Zen 4), so there the reorder window,
+    /// not the execution units, bounds the loop. Measured on Zen 1, 182
+    /// anchors: 10% faster with two stages than one, 5% more with three.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn terms_k4<const K: u8, I: Iterator<Item = usize>>(
+    fn terms_k4<const K: u8, const V: usize, I: Iterator<Item = usize>>(
         c2: f64,
         a: &Anchors,
-        idx: I,
-        [xa, xb, ya, yb]: [__m256d; 4],
-    ) -> [__m256d; 4] {
-        let b = match K {
-            0 => Batch::ThinPlate,
-            1 => Batch::Gaussian,
-            _ => Batch::ShiftedLog(c2),
+        mut idx: I,
+        x: [__m256d; V],
+        y: [__m256d; V],
+    ) -> ([__m256d; V], [__m256d; V]) {
+        let mut u = [_mm256_setzero_pd(); V];
+        let mut v = [_mm256_setzero_pd(); V];
+        let Some(mut i) = idx.next() else {
+            return (u, v);
         };
-        let (mut ua, mut ub) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-        let (mut va, mut vb) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-        for i in idx {
-            let (ax, ay) = (c(a.x[i]), c(a.y[i]));
-            let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
-            let (dxa, dya) = (_mm256_sub_pd(xa, ax), _mm256_sub_pd(ya, ay));
-            let (dxb, dyb) = (_mm256_sub_pd(xb, ax), _mm256_sub_pd(yb, ay));
-            let r2a = _mm256_fmadd_pd(dxa, dxa, _mm256_mul_pd(dya, dya));
-            let r2b = _mm256_fmadd_pd(dxb, dxb, _mm256_mul_pd(dyb, dyb));
-            let ga = g4(b, r2a, a.is2[i]);
-            let gb = g4(b, r2b, a.is2[i]);
-            ua = _mm256_fmadd_pd(wu, ga, ua);
-            va = _mm256_fmadd_pd(wv, ga, va);
-            ub = _mm256_fmadd_pd(wu, gb, ub);
-            vb = _mm256_fmadd_pd(wv, gb, vb);
+        let Some(mut j) = idx.next() else {
+            let q = reduce_at::<K, V>(a, i, c2, r2_at(a, i, &x, &y));
+            finish_at::<K, V>(a, i, q, &mut u, &mut v);
+            return (u, v);
+        };
+        let mut q = reduce_at::<K, V>(a, i, c2, r2_at(a, i, &x, &y));
+        let mut r2 = r2_at(a, j, &x, &y);
+        for n in idx {
+            let r2_next = r2_at(a, n, &x, &y);
+            let q_next = reduce_at::<K, V>(a, j, c2, r2);
+            finish_at::<K, V>(a, i, q, &mut u, &mut v);
+            (i, j, q, r2) = (j, n, q_next, r2_next);
         }
-        [ua, ub, va, vb]
+        let q_next = reduce_at::<K, V>(a, j, c2, r2);
+        finish_at::<K, V>(a, i, q, &mut u, &mut v);
+        finish_at::<K, V>(a, j, q_next, &mut u, &mut v);
+        (u, v)
     }
 
-    /// [`super::accumulate`] for the vectorised kernels, eight points per
-    /// anchor step (two independent chains hide the division's latency).
+    /// Squared distances of anchor `i` to the points `(x, y)`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn r2_at<const V: usize>(
+        a: &Anchors,
+        i: usize,
+        x: &[__m256d; V],
+        y: &[__m256d; V],
+    ) -> [__m256d; V] {
+        let (ax, ay) = (c(a.x[i]), c(a.y[i]));
+        let mut r2 = [_mm256_setzero_pd(); V];
+        for k in 0..V {
+            let (dx, dy) = (_mm256_sub_pd(x[k], ax), _mm256_sub_pd(y[k], ay));
+            r2[k] = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+        }
+        r2
+    }
+
+    /// The first stage of anchor `i`'s terms at the points `(x, y)`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn reduce_at<const K: u8, const V: usize>(
+        a: &Anchors,
+        i: usize,
+        c2: f64,
+        r2: [__m256d; V],
+    ) -> [[__m256d; 3]; V] {
+        let mut q = [[_mm256_setzero_pd(); 3]; V];
+        for k in 0..V {
+            q[k] = g4_reduce::<K>(r2[k], a.is2[i], c2);
+        }
+        q
+    }
+
+    /// The second stage of anchor `i`'s terms, added into the sums.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn finish_at<const K: u8, const V: usize>(
+        a: &Anchors,
+        i: usize,
+        q: [[__m256d; 3]; V],
+        u: &mut [__m256d; V],
+        v: &mut [__m256d; V],
+    ) {
+        let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+        for k in 0..V {
+            let g = g4_finish::<K>(q[k]);
+            u[k] = _mm256_fmadd_pd(wu, g, u[k]);
+            v[k] = _mm256_fmadd_pd(wv, g, v[k]);
+        }
+    }
+
+    /// [`super::accumulate`] for the vectorised kernels.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn accumulate(
         b: Batch,
@@ -523,43 +637,56 @@ mod avx2 {
         u: &mut [f64],
         v: &mut [f64],
     ) {
-        // The closure inherits this function's target features.
-        in_steps::<{ 2 * L }>(px, py, u, v, |x8, y8, su, sv| {
-            step(b, a, which, x8, y8, su, sv)
-        });
+        // Measured on Zen 1 (182 anchors): one vector per step, fewer live
+        // registers and no spills, is 4% faster than two; with few anchors
+        // the two make no difference.
+        let many = which.map_or(a.len(), <[u32]>::len) >= 8;
+        // The closures inherit this function's target features.
+        if many {
+            in_steps::<4>(px, py, u, v, |x, y, su, sv| {
+                step::<1, 4>(b, a, which, x, y, su, sv)
+            })
+        } else {
+            in_steps::<8>(px, py, u, v, |x, y, su, sv| {
+                step::<2, 8>(b, a, which, x, y, su, sv)
+            })
+        }
     }
 
-    /// The sums of one step of eight points.
+    /// The sums of one step of `S = 4·V` points, `V` vectors.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn step(
+    fn step<const V: usize, const S: usize>(
         b: Batch,
         a: &Anchors,
         which: Option<&[u32]>,
-        x8: &[f64; 2 * L],
-        y8: &[f64; 2 * L],
-        su: &mut [f64; 2 * L],
-        sv: &mut [f64; 2 * L],
+        xs: &[f64; S],
+        ys: &[f64; S],
+        su: &mut [f64; S],
+        sv: &mut [f64; S],
     ) {
-        let xa = _mm256_setr_pd(x8[0], x8[1], x8[2], x8[3]);
-        let xb = _mm256_setr_pd(x8[4], x8[5], x8[6], x8[7]);
-        let ya = _mm256_setr_pd(y8[0], y8[1], y8[2], y8[3]);
-        let yb = _mm256_setr_pd(y8[4], y8[5], y8[6], y8[7]);
-        let [ua, ub, va, vb] = match which {
-            None => terms4(b, a, 0..a.len(), [xa, xb, ya, yb]),
+        const { assert!(S == 4 * V) };
+        // SAFETY: S = 4·V, so each load reads four f64 inside the array.
+        let x: [__m256d; V] =
+            std::array::from_fn(|k| unsafe { _mm256_loadu_pd(xs.as_ptr().add(4 * k)) });
+        let y: [__m256d; V] =
+            std::array::from_fn(|k| unsafe { _mm256_loadu_pd(ys.as_ptr().add(4 * k)) });
+        let (tu, tv) = match which {
+            None => terms4(b, a, 0..a.len(), x, y),
             Some(idx) => terms4(
                 b,
                 a,
                 idx.iter().map(|&i| i as usize).filter(|&i| i < a.len()),
-                [xa, xb, ya, yb],
+                x,
+                y,
             ),
         };
-        // SAFETY: each store writes four f64 inside an eight-element array.
-        unsafe {
-            _mm256_storeu_pd(su.as_mut_ptr(), ua);
-            _mm256_storeu_pd(su.as_mut_ptr().add(L), ub);
-            _mm256_storeu_pd(sv.as_mut_ptr(), va);
-            _mm256_storeu_pd(sv.as_mut_ptr().add(L), vb);
+        for k in 0..V {
+            // SAFETY: as for the loads.
+            unsafe {
+                _mm256_storeu_pd(su.as_mut_ptr().add(4 * k), tu[k]);
+                _mm256_storeu_pd(sv.as_mut_ptr().add(4 * k), tv[k]);
+            }
         }
     }
 }
@@ -1038,7 +1165,10 @@ mod tests {
                     if matches!(Batch::of(k), Batch::Scalar(_)) && name.starts_with("avx") {
                         continue; // the vector code serves only the batched kernels
                     }
-                    for which in [None, Some(&[1u32, 3][..])] {
+                    // Subsets of 0 to 4 anchors: every fill and drain of
+                    // the AVX2 code's three-stage pipeline (99 is skipped).
+                    let subsets: [&[u32]; 5] = [&[], &[4], &[1, 3], &[0, 5, 9], &[2, 7, 99, 10]];
+                    for which in std::iter::once(None).chain(subsets.map(Some)) {
                         let (mut u, mut v) = (vec![1.0; np], vec![2.0; np]);
                         imp(Batch::of(k), &a, which, px, py, &mut u, &mut v);
                         for j in 0..np {
