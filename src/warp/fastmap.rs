@@ -42,7 +42,7 @@
 #[path = "gauss_rows.rs"]
 mod gauss_rows;
 
-use super::kernels::{accumulate, Anchors, Batch};
+use super::kernels::{accumulate, accumulate_jacobian, Anchors, Batch};
 use super::WarpOptions;
 use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
@@ -395,8 +395,6 @@ impl Exact {
         }
     }
 
-    /// The map's only step when it is one radial map (the maps the pipeline
-    /// fits), for local correction.
     /// The largest cell side, in px, that the error test can be trusted
     /// with: half the smallest Gaussian σ of the map's radial steps. The
     /// quarter-point test assumes the error has the shape of the cubic
@@ -417,6 +415,8 @@ impl Exact {
             .map_or(f64::INFINITY, |is2| 0.5 / is2.sqrt())
     }
 
+    /// The map's only step when it is one radial map (the maps the pipeline
+    /// fits), for local correction and the analytic Jacobian.
     fn single_rbf(&self) -> Option<&RbfEval> {
         match self.steps.as_slice() {
             [Step::Rbf(r)] => Some(r),
@@ -1297,16 +1297,26 @@ fn quarter_points(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
 /// (~10⁻¹³ px on maps of canvas size, divided by `2e`) stays far below it.
 const JACOBIAN_STEP: f64 = 1.0 / 64.0;
 
-/// The Jacobian determinant of `map` at each point `(px[j], py[j])`, by
-/// central differences of the batched evaluation: four map values per point,
-/// within ~10⁻⁸ of the analytic determinant on face maps, which is all a
-/// sign test (does the map fold here?) needs. Many times faster than the
-/// analytic Jacobian per point, whose `ln` per anchor dominated the
-/// pipeline's fold check on thin-plate maps.
+/// The Jacobian determinant of `map` at each point `(px[j], py[j])`, for
+/// the pipeline's fold check. A single thin-plate or Gaussian map (what the
+/// pipeline fits) gets its analytic Jacobian from the vector kernels: one
+/// kernel value per anchor and point. Any other map gets central
+/// differences of the batched evaluation, four map values per point, within
+/// ~10⁻⁸ of the analytic determinant on face maps, which is all a sign test
+/// (does the map fold here?) needs. Either is many times faster than
+/// [`Transform::jacobian`] per point, whose scalar `ln` per anchor once
+/// dominated the fold check on thin-plate maps.
 pub fn jacobian_determinants(map: &Transform, px: &[f64], py: &[f64]) -> Result<Vec<f64>> {
     let exact = Exact::new(map)?;
-    let e = JACOBIAN_STEP;
     let n = px.len().min(py.len());
+    if let Some(r) = exact.single_rbf() {
+        let a = &r.affine;
+        let mut jac = vec![[a[0][1], a[0][2], a[1][1], a[1][2]]; n];
+        if accumulate_jacobian(r.batch, &r.soa, &px[..n], &py[..n], &mut jac) {
+            return Ok(jac.iter().map(|j| j[0] * j[3] - j[1] * j[2]).collect());
+        }
+    }
+    let e = JACOBIAN_STEP;
     let mut out = Vec::with_capacity(n);
     // Per chunk of points: the four displaced copies side by side.
     const Q: usize = BATCH / 4;
@@ -1466,14 +1476,28 @@ mod tests {
         // On an anchor too (the thin-plate kernel's singular point).
         px.push(centres[3].0);
         py.push(centres[3].1);
+        // Does this CPU take the analytic path for single radial maps?
+        let analytic = accumulate_jacobian(
+            Batch::ThinPlate,
+            &RbfEval::new(&tps(&[], &[])).unwrap().soa,
+            &[0.0],
+            &[0.0],
+            &mut [[0.0; 4]],
+        );
         for map in &maps {
             let d = jacobian_determinants(map, &px, &py).unwrap();
             assert_eq!(d.len(), px.len());
+            // Differences are good to ~10⁻⁸; the analytic path to rounding.
+            let tol = if analytic && matches!(map, Transform::Rbf(_)) {
+                1e-12
+            } else {
+                1e-7
+            };
             let mut folded = 0;
             for ((&x, &y), &got) in px.iter().zip(&py).zip(&d) {
                 let want = map.jacobian(Point::new(x, y)).determinant();
                 assert!(
-                    (got - want).abs() <= 1e-7 * want.abs().max(1.0),
+                    (got - want).abs() <= tol * want.abs().max(1.0),
                     "at ({x}, {y}): {got} vs {want}"
                 );
                 folded += usize::from(want <= 0.0);

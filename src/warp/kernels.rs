@@ -626,6 +626,77 @@ mod avx2 {
         }
     }
 
+    /// `Σ w·∇g` over all anchors at four points `(x, y)`, as
+    /// `[Σ w_u·∂g/∂x, Σ w_u·∂g/∂y, Σ w_v·∂g/∂x, Σ w_v·∂g/∂y]`, for kernel
+    /// `K` (0 thin-plate, 1 Gaussian), pipelined as [`terms_k4`].
+    /// `∂g/∂x = dx·h(r²)` with `h = 2·dg/dr²`: `ln r² + 1` for the
+    /// thin-plate kernel, `−2·e^{−r²/σ²}/σ²` for the Gaussian.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn gradient_k4<const K: u8>(a: &Anchors, x: __m256d, y: __m256d) -> [__m256d; 4] {
+        let mut j = [_mm256_setzero_pd(); 4];
+        let (x, y) = ([x], [y]);
+        let n = a.len();
+        let finish = |j: &mut [__m256d; 4], i: usize, q: [[__m256d; 3]; 1]| {
+            let h = match K {
+                0 => _mm256_fmadd_pd(half_ln4_finish([q[0][0], q[0][1]]), c(2.0), c(1.0)),
+                _ => _mm256_mul_pd(exp4_finish(q[0]), c(-2.0 * a.is2[i])),
+            };
+            let hx = _mm256_mul_pd(h, _mm256_sub_pd(x[0], c(a.x[i])));
+            let hy = _mm256_mul_pd(h, _mm256_sub_pd(y[0], c(a.y[i])));
+            let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+            j[0] = _mm256_fmadd_pd(wu, hx, j[0]);
+            j[1] = _mm256_fmadd_pd(wu, hy, j[1]);
+            j[2] = _mm256_fmadd_pd(wv, hx, j[2]);
+            j[3] = _mm256_fmadd_pd(wv, hy, j[3]);
+        };
+        // Two stages: the reduction of anchor i + 1 beside the polynomial
+        // of anchor i.
+        if n == 0 {
+            return j;
+        }
+        let mut q = reduce_at::<K, 1>(a, 0, 0.0, r2_at(a, 0, &x, &y));
+        for i in 1..n {
+            let q_next = reduce_at::<K, 1>(a, i, 0.0, r2_at(a, i, &x, &y));
+            finish(&mut j, i - 1, q);
+            q = q_next;
+        }
+        finish(&mut j, n - 1, q);
+        j
+    }
+
+    /// [`super::accumulate_jacobian`] for the thin-plate (`K = 0`) and
+    /// Gaussian (`K = 1`) kernels.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn accumulate_jacobian<const K: u8>(
+        a: &Anchors,
+        px: &[f64],
+        py: &[f64],
+        jac: &mut [[f64; 4]],
+    ) {
+        let n = px.len().min(py.len()).min(jac.len());
+        let mut k = 0;
+        while k < n {
+            // The last step repeats its last point; the extra lanes are dropped.
+            let m = (n - k).min(4);
+            let at = |s: &[f64], l: usize| s[k + l.min(m - 1)];
+            let x = _mm256_setr_pd(at(px, 0), at(px, 1), at(px, 2), at(px, 3));
+            let y = _mm256_setr_pd(at(py, 0), at(py, 1), at(py, 2), at(py, 3));
+            let g = gradient_k4::<K>(a, x, y);
+            let mut out = [[0.0; 4]; 4];
+            for (e, o) in g.iter().zip(&mut out) {
+                // SAFETY: four f64 out.
+                unsafe { _mm256_storeu_pd(o.as_mut_ptr(), *e) };
+            }
+            for l in 0..m {
+                for e in 0..4 {
+                    jac[k + l][e] += out[e][l];
+                }
+            }
+            k += m;
+        }
+    }
+
     /// [`super::accumulate`] for the vectorised kernels.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn accumulate(
@@ -979,6 +1050,34 @@ pub(crate) fn accumulate(
     accumulate_body(b, a, which, px, py, u, v)
 }
 
+/// Adds the Jacobian of the radial sum `Σ_i w_i · g(|p − c_i|²)`,
+/// `[∂u/∂x, ∂u/∂y, ∂v/∂x, ∂v/∂y]`, at every point `p = (px[j], py[j])`
+/// into `jac[j]`, analytically: one kernel evaluation per term instead of
+/// the four of central differences. Returns `false`, and leaves `jac` as
+/// it was, where there is no vector derivative for this kernel or CPU (the
+/// thin-plate and Gaussian kernels with AVX2 and FMA have one); the caller
+/// then takes differences of [`accumulate`].
+pub(crate) fn accumulate_jacobian(
+    b: Batch,
+    a: &Anchors,
+    px: &[f64],
+    py: &[f64],
+    jac: &mut [[f64; 4]],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY (both): the CPU has AVX2 and FMA (checked just above).
+        match b {
+            Batch::ThinPlate => unsafe { avx2::accumulate_jacobian::<0>(a, px, py, jac) },
+            Batch::Gaussian => unsafe { avx2::accumulate_jacobian::<1>(a, px, py, jac) },
+            _ => return false,
+        }
+        return true;
+    }
+    let _ = (b, a, px, py, jac);
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1108,6 +1207,76 @@ mod tests {
         let special =
             unsafe { avx512::exp_array([-709.0, -1e9, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]) };
         assert_eq!(special, [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn jacobian_matches_the_scalar_gradient() {
+        let all = Anchors {
+            x: (0..11).map(|i| i as f64 * 3.7 - 5.0).collect(),
+            y: (0..11).map(|i| (i as f64 * 1.9).sin() * 8.0).collect(),
+            wu: (0..11).map(|i| 0.3 - 0.07 * i as f64).collect(),
+            wv: (0..11).map(|i| ((i * 5) % 7) as f64 * 0.2 - 0.6).collect(),
+            is2: (0..11)
+                .map(|i| 1.0 / (4.0 + 3.0 * i as f64).powi(2))
+                .collect(),
+        };
+        let first = |n: usize| Anchors {
+            x: all.x[..n].to_vec(),
+            y: all.y[..n].to_vec(),
+            wu: all.wu[..n].to_vec(),
+            wv: all.wv[..n].to_vec(),
+            is2: all.is2[..n].to_vec(),
+        };
+        // Point 0 sits on anchor 0: the thin-plate gradient there is 0.
+        let px: Vec<f64> = (0..9).map(|i| -5.0 + i as f64 * 2.3).collect();
+        let py: Vec<f64> = (0..9).map(|i| i as f64 * i as f64 * 0.4).collect();
+        for kernel in [Kernel::ThinPlate, Kernel::Gaussian] {
+            // 0, 1 and 2 anchors fill and drain the pipeline; 1 to 9
+            // points leave every tail of the four-point steps.
+            for na in [0, 1, 2, 11] {
+                let a = first(na);
+                for np in 1..=9 {
+                    let mut jac = vec![[1.0, 2.0, 3.0, 4.0]; np];
+                    if !accumulate_jacobian(Batch::of(kernel), &a, &px[..np], &py[..np], &mut jac) {
+                        println!("skipped: no vector Jacobian on this CPU");
+                        return;
+                    }
+                    for (j, got) in jac.iter().enumerate() {
+                        let mut want = [1.0, 2.0, 3.0, 4.0];
+                        for i in 0..na {
+                            let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
+                            let r2 = dx * dx + dy * dy;
+                            // h = 2·dg/dr², so that ∇g = h·(dx, dy).
+                            let h = match kernel {
+                                Kernel::ThinPlate if r2 == 0.0 => 0.0,
+                                Kernel::ThinPlate => r2.ln() + 1.0,
+                                _ => -2.0 * a.is2[i] * (-r2 * a.is2[i]).exp(),
+                            };
+                            want[0] += a.wu[i] * h * dx;
+                            want[1] += a.wu[i] * h * dy;
+                            want[2] += a.wv[i] * h * dx;
+                            want[3] += a.wv[i] * h * dy;
+                        }
+                        for e in 0..4 {
+                            assert!(
+                                (got[e] - want[e]).abs() < 1e-13 * (1.0 + want[e].abs()),
+                                "{kernel:?}, {na} anchors, point {j}: {got:?} against {want:?}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // Other kernels are left to the caller's differences, untouched.
+        let mut jac = [[1.0; 4]];
+        assert!(!accumulate_jacobian(
+            Batch::of(Kernel::Power { alpha: 1.5 }),
+            &all,
+            &[0.5],
+            &[0.5],
+            &mut jac
+        ));
+        assert_eq!(jac, [[1.0; 4]]);
     }
 
     #[test]
