@@ -594,7 +594,7 @@ impl MapField {
                         memo,
                         stats: FieldStats::default(),
                     };
-                    let t = b.build(x0, y0, ROOT_TILE, 0.0);
+                    let t = b.build(x0, y0, ROOT_TILE, 0.0, None);
                     (t, b.stats)
                 })
                 .collect();
@@ -1036,7 +1036,18 @@ impl Builder<'_> {
     /// shrinks more slowly): `tests/fastpath.rs` found 0.0146 px against
     /// the 0.01 px bound on a synthetic multiquadric map when such tiles
     /// were accepted too, at the same share.
-    fn build(&mut self, x0: usize, y0: usize, side: usize, predicted: f64) -> Tile {
+    ///
+    /// `among` holds the parent's near anchors ([`NEAR_DISTANCE`] of its
+    /// side), `None` for all: every anchor near a quadrant is among them,
+    /// so a child scans a handful of anchors, not all of them.
+    fn build(
+        &mut self,
+        x0: usize,
+        y0: usize,
+        side: usize,
+        predicted: f64,
+        among: Option<&[u32]>,
+    ) -> Tile {
         if x0 >= self.w || y0 >= self.h {
             return Tile::Outside;
         }
@@ -1046,7 +1057,7 @@ impl Builder<'_> {
             return Tile::Exact;
         }
         if h as f64 > self.max_cell {
-            return self.split(x0, y0, side, [0.0; 4]);
+            return self.split(x0, y0, side, [0.0; 4], among);
         }
         // An anchor within two cells of the tile puts a kernel singularity
         // (thin-plate r² log r, power r^α) among the nodes of its stencil,
@@ -1058,28 +1069,29 @@ impl Builder<'_> {
         // estimate, `tiles_beside_a_dense_cluster_keep_the_bound`). Such
         // tiles are accepted only with local correction, which takes the
         // singular terms out of the grid.
-        let singular = self.rbf.is_some_and(|r| {
-            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
-                && r.anchors
-                    .iter()
-                    .any(|a| tile_distance2(a, x0, y0, side) <= (4 * h * h) as f64)
-        });
         // The anchors a local correction would take out of the grid, if
-        // its per-pixel cost is within budget.
+        // its per-pixel cost is within budget. Two cells (half a side) lie
+        // within their reach, so the singular anchors are among them.
         let near_all = self
             .rbf
-            .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE));
+            .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE, among));
+        let singular = self.rbf.zip(near_all.as_deref()).is_some_and(|(r, near)| {
+            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
+                && near.iter().any(|&i| {
+                    tile_distance2(&r.anchors[i as usize], x0, y0, side) <= (4 * h * h) as f64
+                })
+        });
         // No anchor within reach: the map is smooth on the tile's scale,
         // where the grid's error follows its order (see `predicted`).
         let smooth = near_all.as_ref().is_some_and(Vec::is_empty);
-        let near = self.rbf.zip(near_all).and_then(|(r, near)| {
+        let near = self.rbf.zip(near_all.as_ref()).and_then(|(r, near)| {
             let cost = side * side * near.len();
-            (!near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len()).then_some(near)
+            (!near.is_empty() && cost <= NEAR_BUDGET * r.anchors.len()).then(|| near.clone())
         });
         // A singular tile that cannot be corrected is split whatever its
         // test points say: skip evaluating them (the tree is the same).
         if singular && near.is_none() {
-            return self.split(x0, y0, side, [0.0; 4]);
+            return self.split(x0, y0, side, [0.0; 4], near_all.as_deref());
         }
         let ncx = (self.w - x0).min(side).div_ceil(h);
         let ncy = (self.h - y0).min(side).div_ceil(h);
@@ -1186,7 +1198,7 @@ impl Builder<'_> {
                 else {
                     break;
                 };
-                let wider = near_anchors(r, x0, y0, side, reach);
+                let wider = near_anchors(r, x0, y0, side, reach, None);
                 if 2 * wider.len() > r.anchors.len() {
                     break;
                 }
@@ -1194,18 +1206,25 @@ impl Builder<'_> {
             }
         }
         let predicted = quads.map(|e| if e.is_finite() { e / ORDER_GAIN } else { 0.0 });
-        self.split(x0, y0, side, predicted)
+        self.split(x0, y0, side, predicted, near_all.as_deref())
     }
 
     /// The tile as four quadrants of half the side, with their predicted
     /// errors (see [`Builder::build`]).
-    fn split(&mut self, x0: usize, y0: usize, side: usize, predicted: [f64; 4]) -> Tile {
+    fn split(
+        &mut self,
+        x0: usize,
+        y0: usize,
+        side: usize,
+        predicted: [f64; 4],
+        among: Option<&[u32]>,
+    ) -> Tile {
         let s = side / 2;
         Tile::Split(Box::new([
-            self.build(x0, y0, s, predicted[0]),
-            self.build(x0 + s, y0, s, predicted[1]),
-            self.build(x0, y0 + s, s, predicted[2]),
-            self.build(x0 + s, y0 + s, s, predicted[3]),
+            self.build(x0, y0, s, predicted[0], among),
+            self.build(x0 + s, y0, s, predicted[1], among),
+            self.build(x0, y0 + s, s, predicted[2], among),
+            self.build(x0 + s, y0 + s, s, predicted[3], among),
         ]))
     }
 
@@ -1229,15 +1248,23 @@ impl Builder<'_> {
 /// beyond it is at least eight cells from every pixel of the tile, where
 /// its term is smooth on the grid's scale. (Measured on the London maps:
 /// 0.5 and 1 side left more tiles exact, 2 sides gave the fastest
-/// thin-plate fields.)
-fn near_anchors(r: &RbfEval, x0: usize, y0: usize, side: usize, reach: f64) -> Vec<u32> {
+/// thin-plate fields.) Only the anchors `among` are looked at (all for
+/// `None`); the result keeps their order.
+fn near_anchors(
+    r: &RbfEval,
+    x0: usize,
+    y0: usize,
+    side: usize,
+    reach: f64,
+    among: Option<&[u32]>,
+) -> Vec<u32> {
     let d = reach * side as f64;
-    r.anchors
-        .iter()
-        .enumerate()
-        .filter(|(_, a)| tile_distance2(a, x0, y0, side) <= d * d)
-        .map(|(i, _)| i as u32)
-        .collect()
+    let d2 = d * d;
+    let near = |&i: &u32| tile_distance2(&r.anchors[i as usize], x0, y0, side) <= d2;
+    match among {
+        Some(c) => c.iter().copied().filter(near).collect(),
+        None => (0..r.anchors.len() as u32).filter(near).collect(),
+    }
 }
 
 /// Squared distance from anchor `a` to the nearest pixel centre of the
@@ -1714,7 +1741,7 @@ mod tests {
                         .sum()
                 }
                 Tile::Grid(l) => {
-                    let first = near_anchors(r, x0, y0, side, NEAR_DISTANCE).len();
+                    let first = near_anchors(r, x0, y0, side, NEAR_DISTANCE, None).len();
                     usize::from(l.near.len() > first)
                 }
                 _ => 0,
