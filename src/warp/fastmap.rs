@@ -1059,6 +1059,12 @@ impl Builder<'_> {
         if h as f64 > self.max_cell {
             return self.split(x0, y0, side, [0.0; 4], among);
         }
+        // The anchors a local correction would take out of the grid, if
+        // its per-pixel cost is within budget. Two cells (half a side) lie
+        // within their reach, so the singular anchors are among them.
+        let near_all = self
+            .rbf
+            .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE, among));
         // An anchor within two cells of the tile puts a kernel singularity
         // (thin-plate r² log r, power r^α) among the nodes of its stencil,
         // which reaches a cell beyond the tile. Within a cell, the error
@@ -1069,12 +1075,6 @@ impl Builder<'_> {
         // estimate, `tiles_beside_a_dense_cluster_keep_the_bound`). Such
         // tiles are accepted only with local correction, which takes the
         // singular terms out of the grid.
-        // The anchors a local correction would take out of the grid, if
-        // its per-pixel cost is within budget. Two cells (half a side) lie
-        // within their reach, so the singular anchors are among them.
-        let near_all = self
-            .rbf
-            .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE, among));
         let singular = self.rbf.zip(near_all.as_deref()).is_some_and(|(r, near)| {
             matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
                 && near.iter().any(|&i| {

@@ -628,7 +628,8 @@ mod avx2 {
 
     /// `Σ w·∇g` over all anchors at four points `(x, y)`, as
     /// `[Σ w_u·∂g/∂x, Σ w_u·∂g/∂y, Σ w_v·∂g/∂x, Σ w_v·∂g/∂y]`, for kernel
-    /// `K` (0 thin-plate, 1 Gaussian), pipelined as [`terms_k4`].
+    /// `K` (0 thin-plate, 1 Gaussian), with [`terms_k4`]'s stages (two
+    /// here: one point vector leaves the reorder window room).
     /// `∂g/∂x = dx·h(r²)` with `h = 2·dg/dr²`: `ln r² + 1` for the
     /// thin-plate kernel, `−2·e^{−r²/σ²}/σ²` for the Gaussian.
     #[inline]
@@ -650,8 +651,7 @@ mod avx2 {
             j[2] = _mm256_fmadd_pd(wv, hx, j[2]);
             j[3] = _mm256_fmadd_pd(wv, hy, j[3]);
         };
-        // Two stages: the reduction of anchor i + 1 beside the polynomial
-        // of anchor i.
+        // The reduction of anchor i + 1 beside the polynomial of anchor i.
         if n == 0 {
             return j;
         }
