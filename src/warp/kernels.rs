@@ -14,9 +14,11 @@
 //!
 //! With AVX-512F the same loop runs eight or sixteen points per step. The
 //! AVX2 and AVX-512 kernels take `ln` by a table reduction instead (the
-//! exponent, a 16-entry table of centres, a seven-term fit of `ln(1 + t)`):
-//! about half of fdlibm's operations and no division, accurate to about
-//! ten ulp of `max(1, |ln x|)`, far more than the kernels' `r² ln r²` needs.
+//! exponent, a table of centres, a fit of `ln(1 + t)`: AVX-512 16 entries
+//! read by a permute and seven terms, AVX2 256 entries read from memory and
+//! four terms): under half of fdlibm's operations and no division, accurate
+//! to about ten ulp of `max(1, |ln x|)`, far more than the kernels'
+//! `r² ln r²` needs.
 
 use crate::transform::Kernel;
 
@@ -113,7 +115,7 @@ const LN_C: [f64; 16] = [
     0.645_137_961_373_584_7,
     0.677_398_823_591_806_1,
 ];
-/// `ln(1 + t)/t` on `|t| ≤ 1/32` (the table reductions' range), highest
+/// `ln(1 + t)/t` on `|t| ≤ 1/32` (the AVX-512 table's range), highest
 /// term first: the degree-6 Chebyshev fit (mpmath `chebyfit`, 40 digits).
 /// `t·p(t)` is within 1.9·10⁻¹⁵ of `ln(1 + t)` there, against 10⁻¹⁶ for
 /// the nine-term Taylor series it replaces, at two multiply-adds fewer
@@ -129,17 +131,55 @@ const LN1P: [f64; 7] = [
     -0.500_000_000_012_750_4,
     1.0,
 ];
-/// `(RCP[j], −½ ln RCP[j])` side by side, for the AVX2 kernel's loads.
+/// Mantissa intervals of the AVX2 kernels' `ln` table: 256 of them, so
+/// that `|t| ≤ 1/512` and a cubic suffices (AVX-512 reads its 16-entry
+/// table from registers by a permute; AVX2 reads memory, where the size
+/// costs nothing but one more shift mask).
 #[cfg(target_arch = "x86_64")]
-static HALF_LN_TABLE: [[f64; 2]; 16] = {
-    let mut t = [[0.0; 2]; 16];
+const LN_BITS: u32 = 8;
+/// `(r_j, −½ ln r_j)` side by side for the AVX2 kernels' loads: `r_j` is
+/// `1/c_j` rounded, for the mantissa intervals `[1 + j/256, 1 + (j + 1)/256)`
+/// with centres `c_j = 1 + (j + ½)/256`; the logarithm is of the rounded
+/// value, so the reduction `ln x = e·ln 2 − ln r_j + ln(1 + t)`,
+/// `t = m·r_j − 1`, is exact but for `ln(1 + t)`'s fit. Evaluated at
+/// compile time by [`const_ln`], within 2 ulp.
+#[cfg(target_arch = "x86_64")]
+static HALF_LN_TABLE: [[f64; 2]; 1 << LN_BITS] = {
+    let n = 1 << LN_BITS;
+    let mut t = [[0.0; 2]; 1 << LN_BITS];
     let mut j = 0;
-    while j < 16 {
-        t[j] = [RCP[j], 0.5 * LN_C[j]];
+    while j < n {
+        let r = 1.0 / (1.0 + (j as f64 + 0.5) / n as f64);
+        t[j] = [r, -0.5 * const_ln(r)];
         j += 1;
     }
     t
 };
+/// `ln x` for `x` in `[½, 2]` at compile time: `2·atanh(z)`,
+/// `z = (x − 1)/(x + 1)`, `|z| ≤ ⅓`, by Horner's scheme from the smallest
+/// term (30 terms: `⅓^61` is far below an ulp).
+#[cfg(target_arch = "x86_64")]
+const fn const_ln(x: f64) -> f64 {
+    let z = (x - 1.0) / (x + 1.0);
+    let z2 = z * z;
+    let mut k = 30;
+    let mut s = 0.0;
+    while k > 0 {
+        k -= 1;
+        s = s * z2 + 1.0 / (2 * k + 1) as f64;
+    }
+    2.0 * z * s
+}
+/// `ln(1 + t)/t` on `|t| ≤ 1/512` (the AVX2 table's range), highest term
+/// first: the cubic Chebyshev fit (mpmath `chebyfit`, 40 digits). `t·p(t)`
+/// is within 7.1·10⁻¹⁶ of `ln(1 + t)` there.
+#[cfg(target_arch = "x86_64")]
+const LN1P_CUBIC: [f64; 4] = [
+    -0.250_000_635_784_469_24,
+    0.333_334_096_274_605_5,
+    -0.499_999_999_999_696_85,
+    0.999_999_999_999_636_2,
+];
 /// Mantissa bits of √2: mantissas at or above it are halved (exponent + 1)
 /// so that the reduced argument lies in `[√½, √2)`.
 const SQRT2_MANT: u64 = 0x6_a09e_667f_3bcd;
@@ -398,9 +438,14 @@ mod avx2 {
         // pairs, not by gathers: those are microcoded on AMD before Zen 4.
         let mut js = [0u64; 4];
         // SAFETY: four u64 out.
-        unsafe { _mm256_storeu_si256(js.as_mut_ptr().cast(), _mm256_srli_epi64::<48>(b)) };
+        unsafe {
+            _mm256_storeu_si256(
+                js.as_mut_ptr().cast(),
+                _mm256_srli_epi64::<{ 52 - LN_BITS as i32 }>(b),
+            )
+        };
         let pair = |k: usize| {
-            let q = &HALF_LN_TABLE[(js[k] & 15) as usize];
+            let q = &HALF_LN_TABLE[(js[k] & ((1 << LN_BITS) - 1)) as usize];
             // SAFETY: two f64 in.
             unsafe { _mm_loadu_pd(q.as_ptr()) }
         };
@@ -418,15 +463,15 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn half_ln4_finish([t, b]: [__m256d; 2]) -> __m256d {
-        // Estrin's scheme, not Horner's: four dependent operations instead
-        // of six. The loop is bound by this chain's latency on cores that
-        // split 256-bit operations (AMD before Zen 4): 5% faster there.
-        let h = |k: usize| c(0.5 * LN1P[6 - k]);
+        // Estrin's scheme: three dependent operations. The loop is bound by
+        // multiply-adds on cores that split 256-bit operations (AMD before
+        // Zen 4), so the cubic of the 256-entry table, two fewer than the
+        // 16-entry table's degree 6, pays there.
+        let h = |k: usize| c(0.5 * LN1P_CUBIC[3 - k]);
         let t2 = _mm256_mul_pd(t, t);
         let p01 = _mm256_fmadd_pd(h(1), t, h(0));
         let p23 = _mm256_fmadd_pd(h(3), t, h(2));
-        let p456 = _mm256_fmadd_pd(h(6), t2, _mm256_fmadd_pd(h(5), t, h(4)));
-        let p = _mm256_fmadd_pd(_mm256_fmadd_pd(p456, t2, p23), t2, p01);
+        let p = _mm256_fmadd_pd(p23, t2, p01);
         _mm256_fmadd_pd(p, t, b)
     }
 
@@ -1153,15 +1198,18 @@ mod tests {
                 }
                 x *= 7.3;
             }
-            // The fit's 1.9·10⁻¹⁵ (8.6 ε) and the last roundings.
+            // The fits' 1.9·10⁻¹⁵ (8.6 ε, AVX-512) and 7.1·10⁻¹⁶ (3.2 ε,
+            // AVX2), and the last roundings.
             assert!(
                 worst < 12.0 * f64::EPSILON,
                 "{name} ln: worst error {worst:e} relative to max(1, |ln x|)"
             );
             // SAFETY: as above.
             let special = unsafe { ln([1.0, 0.0, f64::NAN, 1e-320, -1.0, 1.0, 1.0, 1.0]) };
+            // ln 1 = −ln r_0 + ln(1 + t) at t = r_0 − 1 (−1/513 for AVX2):
+            // the two cancel but for the fit's error there.
             assert!(
-                special[0].abs() < 2.0 * f64::EPSILON,
+                special[0].abs() < 4.0 * f64::EPSILON,
                 "{name}: ln 1 = {:e}",
                 special[0]
             );
