@@ -5,7 +5,7 @@
 //!
 //! - `image` 0.25 (its JPEG backend is zune-jpeg, SIMD): what facenorm uses;
 //! - `jpeg-decoder` 0.3 (the `image` crate's former backend), full size,
-//!   and with DCT scaling to ½ and ¼ (what scaled decoding would use).
+//!   and with DCT scaling to ½, ¼ and ⅛ (what scaled decoding would use).
 //!
 //! libjpeg-turbo is timed through OpenCV's `imread` by bench/compare.py:
 //! its Rust bindings (turbojpeg-sys) build the C library with cmake and
@@ -65,6 +65,7 @@ fn main() {
         ("jpeg-decoder 0.3", 1u16),
         ("jpeg-decoder 0.3, DCT-scaled ½", 2),
         ("jpeg-decoder 0.3, DCT-scaled ¼", 4),
+        ("jpeg-decoder 0.3, DCT-scaled ⅛", 8),
     ] {
         let (ms, px) = median_ms_per_file(&files, |b| {
             let mut d = jpeg_decoder::Decoder::new(b);
