@@ -520,12 +520,13 @@ impl Accumulator {
         self.narrow_count = 0;
     }
 
-    /// Folds the pending 8-bit sums into the exact wide ones and frees
-    /// their buffer, so that [`finish`](Self::finish) and the other readers
-    /// need no copy. Call it once no more images will be added.
+    /// Adds a held image into the sums and frees its buffer. Call it once
+    /// no more images will be added. The narrow sums stay as they are:
+    /// [`finish`](Self::finish) reads them together with the wide ones, so
+    /// folding them into a fresh wide canvas first (32 MB of new pages for
+    /// 1024² RGB, then read back) would only cost time.
     pub fn settle(&mut self) {
-        self.fold();
-        self.narrow = Vec::new();
+        self.flush_held();
         self.held = Vec::new();
     }
 
@@ -679,35 +680,66 @@ impl Accumulator {
     /// `round(Σ alpha·value / Σ alpha)`, each uncovered one the background.
     /// RGB16 for a 3-channel accumulator, L16 for a grey one.
     pub fn finish(&self, background: Background) -> DynamicImage {
-        self.folded().finish_folded(background)
-    }
-
-    /// [`finish`](Self::finish) of an accumulator with no narrow sums.
-    fn finish_folded(&self, background: Background) -> DynamicImage {
+        if self.held_full {
+            // An image still held back (read between the two of a pair):
+            // a folded copy, which holds none.
+            return self.folded().finish(background);
+        }
         let nc = self.channels;
         let w = self.width as usize;
-        let mut out = vec![0u16; self.sums.len()];
+        let l = nc + 1;
+        // Each pixel's sums are its wide ones plus its narrow ones times
+        // 257² (coverage: 257), exactly what folding would store.
+        let (wide, narrow) = (self.wide_used, self.narrow_count > 0);
+        let cov_at = |p: usize| {
+            (if wide { self.cov[p] } else { 0 })
+                + if narrow {
+                    257 * self.narrow[p * l + nc] as u64
+                } else {
+                    0
+                }
+        };
+        let n = w * self.height as usize;
+        let mut out = vec![0u16; n * nc];
+        // 1 where a pixel is covered: the background's rim and fill read
+        // it, not the sums again.
+        let mut mask = vec![0u8; n];
         out.par_chunks_mut(w * nc)
-            .zip(self.sums.par_chunks(w * nc))
-            .zip(self.cov.par_chunks(w))
-            .for_each(|((o, s), c)| {
-                for ((op, sp), &cp) in o.chunks_exact_mut(nc).zip(s.chunks_exact(nc)).zip(c) {
+            .zip(mask.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (o, m))| {
+                for (x, (op, mp)) in o.chunks_exact_mut(nc).zip(m).enumerate() {
+                    let p = y * w + x;
+                    let cp = cov_at(p);
                     if cp == 0 {
                         continue; // background, filled below
                     }
-                    for (ov, &sv) in op.iter_mut().zip(sp) {
-                        // Exact rounding division; the mean never exceeds 65535.
-                        *ov = ((sv + cp / 2) / cp) as u16;
+                    *mp = 1;
+                    let half = cp / 2;
+                    // Through i64 as in div_round (cp < 2⁶³ below 2⁴⁷
+                    // images).
+                    let r = 1.0 / (cp as i64) as f64;
+                    for (c, ov) in op.iter_mut().enumerate() {
+                        let sv = (if wide { self.sums[p * nc + c] } else { 0 })
+                            + if narrow {
+                                257 * 257 * self.narrow[p * l + c] as u64
+                            } else {
+                                0
+                            };
+                        // The mean never exceeds 65535.
+                        *ov = div_round(sv + half, cp, r) as u16;
                     }
                 }
             });
-        let bg = self.background_value(background, &out);
-        if self.cov.contains(&0) {
-            for (op, &cp) in out.chunks_exact_mut(nc).zip(&self.cov) {
-                if cp == 0 {
-                    op.copy_from_slice(&bg[..nc]);
-                }
-            }
+        if mask.contains(&0) {
+            let bg = self.background_value(background, &out, &mask);
+            out.par_chunks_mut(w * nc)
+                .zip(mask.par_chunks(w))
+                .for_each(|(o, m)| {
+                    for (op, _) in o.chunks_exact_mut(nc).zip(m).filter(|(_, &c)| c == 0) {
+                        op.copy_from_slice(&bg[..nc]);
+                    }
+                });
         }
         let (wu, hu) = (self.width, self.height);
         let img = if nc == 3 {
@@ -753,8 +785,9 @@ impl Accumulator {
     }
 
     /// The background colour (channels of the composite) for `background`,
-    /// given the finished covered values `out`.
-    fn background_value(&self, background: Background, out: &[u16]) -> [u16; 3] {
+    /// given the finished covered values `out` and the coverage `mask`
+    /// (non-zero: covered).
+    fn background_value(&self, background: Background, out: &[u16], mask: &[u8]) -> [u16; 3] {
         let nc = self.channels;
         match background {
             Background::Color(c) => {
@@ -768,27 +801,36 @@ impl Accumulator {
             }
             Background::MeanBorder => {
                 let (w, h) = (self.width as usize, self.height as usize);
-                let covered = |x: usize, y: usize| self.cov[y * w + x] > 0;
-                let mut sum = [0u64; 3];
-                let mut n = 0u64;
-                for y in 0..h {
-                    for x in 0..w {
-                        if !covered(x, y) {
-                            continue;
-                        }
-                        let rim = (x > 0 && !covered(x - 1, y))
-                            || (x + 1 < w && !covered(x + 1, y))
-                            || (y > 0 && !covered(x, y - 1))
-                            || (y + 1 < h && !covered(x, y + 1));
-                        if rim {
-                            let p = &out[(y * w + x) * nc..(y * w + x + 1) * nc];
-                            for (s, &v) in sum.iter_mut().zip(p) {
-                                *s += v as u64;
+                let covered = |x: usize, y: usize| mask[y * w + x] != 0;
+                // Row by row in parallel; integer sums, so the order of
+                // the reduction does not matter.
+                let (sum, n) = (0..h)
+                    .into_par_iter()
+                    .map(|y| {
+                        let mut sum = [0u64; 3];
+                        let mut n = 0u64;
+                        for x in 0..w {
+                            if !covered(x, y) {
+                                continue;
                             }
-                            n += 1;
+                            let rim = (x > 0 && !covered(x - 1, y))
+                                || (x + 1 < w && !covered(x + 1, y))
+                                || (y > 0 && !covered(x, y - 1))
+                                || (y + 1 < h && !covered(x, y + 1));
+                            if rim {
+                                let p = &out[(y * w + x) * nc..(y * w + x + 1) * nc];
+                                for (s, &v) in sum.iter_mut().zip(p) {
+                                    *s += v as u64;
+                                }
+                                n += 1;
+                            }
                         }
-                    }
-                }
+                        (sum, n)
+                    })
+                    .reduce(
+                        || ([0u64; 3], 0u64),
+                        |(a, m), (b, k)| ([a[0] + b[0], a[1] + b[1], a[2] + b[2]], m + k),
+                    );
                 if n == 0 {
                     return [0; 3];
                 }
@@ -800,6 +842,27 @@ impl Accumulator {
                 }
             }
         }
+    }
+}
+
+/// `⌊n / d⌋` for `d > 0`, given `r ≈ 1/d`: a float estimate, off by at
+/// most one below 2⁵², then corrected in integers, so exact; plain integer
+/// division above. A 64-bit `div` takes ~40 cycles on the cores measured,
+/// and a composite needs one per pixel and channel.
+#[inline]
+fn div_round(n: u64, d: u64, r: f64) -> u64 {
+    if n >= 1 << 52 {
+        return n / d;
+    }
+    // Through i64: x86 converts signed integers in one instruction,
+    // unsigned ones (before AVX-512) in several.
+    let q = ((n as i64) as f64 * r) as i64 as u64;
+    if q * d > n {
+        q - 1
+    } else if (q + 1) * d <= n {
+        q + 1
+    } else {
+        q
     }
 }
 
@@ -1368,5 +1431,73 @@ mod tests {
                 .map(|v| 80_000 * v * 257 * 128 * 257)
                 .to_vec()
         );
+    }
+
+    #[test]
+    fn div_round_is_exact() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            seed
+        };
+        for _ in 0..200_000 {
+            let d = 1 + next() % (1 << (1 + next() % 40));
+            let q = next() % (1 << (next() % 30));
+            // Exact multiples, one below, one above, and anything between.
+            for n in [
+                q * d,
+                (q * d).saturating_sub(1),
+                q * d + 1,
+                q * d + next() % d,
+            ] {
+                assert_eq!(div_round(n, d, 1.0 / d as f64), n / d, "{n} / {d}");
+            }
+        }
+        for (n, d) in [
+            (1u64 << 52, 3u64),
+            (u64::MAX, 65535),
+            ((1 << 52) - 1, 7),
+            (0, 1),
+        ] {
+            assert_eq!(div_round(n, d, 1.0 / d as f64), n / d);
+        }
+    }
+
+    #[test]
+    fn finish_reads_wide_and_narrow_sums_as_folding_would() {
+        // 8-bit images (narrow sums), 16-bit ones (wide sums) and both, with
+        // uncovered pixels for the background: `finish` combines the sums
+        // as it reads them; the folded copy holds only wide ones.
+        let img8 = rgba8(9, 4, |x, y| {
+            let a = if x == 0 && y < 2 {
+                0
+            } else {
+                (x * 29 + y * 7) as u8
+            };
+            [(x * 23) as u8, (y * 60) as u8, 200, a]
+        });
+        let img16 = DynamicImage::ImageRgba16(
+            rgba8(9, 4, |x, y| {
+                [(y * 50) as u8, 7, (x * 28) as u8, (x * 9 + 40) as u8]
+            })
+            .to_rgba16(),
+        );
+        for (eights, sixteens) in [(3, 0), (0, 2), (3, 2), (1, 1)] {
+            let mut a = Accumulator::new(9, 4, 3).unwrap();
+            for _ in 0..eights {
+                a.add(&img8).unwrap();
+            }
+            for _ in 0..sixteens {
+                a.add(&img16).unwrap();
+            }
+            a.settle();
+            let folded = a.folded().into_owned();
+            assert_eq!(folded.narrow_count, 0);
+            for bg in [Background::MeanBorder, Background::Color([1, 2, 3])] {
+                assert_eq!(a.finish(bg), folded.finish(bg), "{eights} + {sixteens}");
+            }
+        }
     }
 }
