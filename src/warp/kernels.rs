@@ -1171,6 +1171,22 @@ mod tests {
 
     #[test]
     #[cfg(target_arch = "x86_64")]
+    fn the_avx2_ln_table_is_within_2_ulp() {
+        // const_ln (compile time) against the standard library, and every
+        // r_j the rounded 1/c_j of its interval's centre.
+        let n = HALF_LN_TABLE.len();
+        for (j, &[r, l]) in HALF_LN_TABLE.iter().enumerate() {
+            assert_eq!(r, 1.0 / (1.0 + (j as f64 + 0.5) / n as f64));
+            let want = -0.5 * r.ln();
+            assert!(
+                (l - want).abs() <= 2.0 * f64::EPSILON * want.abs(),
+                "entry {j}: {l:e} against {want:e}"
+            );
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
     fn table_ln_matches_std_to_ten_ulp_of_max_1_ln() {
         type Ln = unsafe fn([f64; 8]) -> [f64; 8];
         let mut imps: Vec<(&str, Ln)> = Vec::new();
