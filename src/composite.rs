@@ -356,7 +356,41 @@ impl Accumulator {
     /// `Σ coverage` per pixel, row-major, with 65535 for one image that
     /// covers the pixel fully.
     pub fn coverage_sum(&self) -> Vec<u64> {
-        self.folded().cov.clone()
+        if self.held_full {
+            return self.folded().coverage_sum();
+        }
+        (0..self.cov.len()).map(|p| self.cov_at(p)).collect()
+    }
+
+    /// The folded sum of channel `c` at pixel `p`: its wide sum plus its
+    /// narrow one times 257², what folding would store. Wide sums never
+    /// used are not read (their pages stay untouched). Excludes a held
+    /// image: callers fold first when `held_full`.
+    #[inline]
+    fn sum_at(&self, p: usize, c: usize) -> u64 {
+        let nc = self.channels;
+        (if self.wide_used {
+            self.sums[p * nc + c]
+        } else {
+            0
+        }) + if self.narrow_count > 0 {
+            257 * 257 * self.narrow[p * (nc + 1) + c] as u64
+        } else {
+            0
+        }
+    }
+
+    /// The folded coverage of pixel `p`, as [`sum_at`](Self::sum_at) (the
+    /// narrow coverage counts 257 times).
+    #[inline]
+    fn cov_at(&self, p: usize) -> u64 {
+        let nc = self.channels;
+        (if self.wide_used { self.cov[p] } else { 0 })
+            + if self.narrow_count > 0 {
+                257 * self.narrow[p * (nc + 1) + nc] as u64
+            } else {
+                0
+            }
     }
 
     /// Adds one aligned image whose alpha channel is its coverage (as the
@@ -605,24 +639,6 @@ impl Accumulator {
             w.write_all(&v.to_le_bytes())?;
         }
         // The folded sums, computed as they are written (no copy).
-        let (nc, l) = (self.channels, self.channels + 1);
-        let pending = self.narrow_count > 0;
-        let sum = |i: usize| {
-            let n = if pending {
-                self.narrow[i / nc * l + i % nc] as u64
-            } else {
-                0
-            };
-            self.sums[i] + 257 * 257 * n
-        };
-        let cov = |p: usize| {
-            let n = if pending {
-                self.narrow[p * l + nc] as u64
-            } else {
-                0
-            };
-            self.cov[p] + 257 * n
-        };
         let mut buf = Vec::with_capacity(8 * 4096);
         let mut put = |v: u64, buf: &mut Vec<u8>| -> std::io::Result<()> {
             buf.extend_from_slice(&v.to_le_bytes());
@@ -632,11 +648,13 @@ impl Accumulator {
             }
             Ok(())
         };
-        for i in 0..self.sums.len() {
-            put(sum(i), &mut buf)?;
+        for p in 0..self.cov.len() {
+            for c in 0..self.channels {
+                put(self.sum_at(p, c), &mut buf)?;
+            }
         }
         for p in 0..self.cov.len() {
-            put(cov(p), &mut buf)?;
+            put(self.cov_at(p), &mut buf)?;
         }
         w.write_all(&buf)
     }
@@ -687,18 +705,6 @@ impl Accumulator {
         }
         let nc = self.channels;
         let w = self.width as usize;
-        let l = nc + 1;
-        // Each pixel's sums are its wide ones plus its narrow ones times
-        // 257² (coverage: 257), exactly what folding would store.
-        let (wide, narrow) = (self.wide_used, self.narrow_count > 0);
-        let cov_at = |p: usize| {
-            (if wide { self.cov[p] } else { 0 })
-                + if narrow {
-                    257 * self.narrow[p * l + nc] as u64
-                } else {
-                    0
-                }
-        };
         let n = w * self.height as usize;
         let mut out = vec![0u16; n * nc];
         // 1 where a pixel is covered: the background's rim and fill read
@@ -710,7 +716,7 @@ impl Accumulator {
             .for_each(|(y, (o, m))| {
                 for (x, (op, mp)) in o.chunks_exact_mut(nc).zip(m).enumerate() {
                     let p = y * w + x;
-                    let cp = cov_at(p);
+                    let cp = self.cov_at(p);
                     if cp == 0 {
                         continue; // background, filled below
                     }
@@ -720,14 +726,8 @@ impl Accumulator {
                     // images).
                     let r = 1.0 / (cp as i64) as f64;
                     for (c, ov) in op.iter_mut().enumerate() {
-                        let sv = (if wide { self.sums[p * nc + c] } else { 0 })
-                            + if narrow {
-                                257 * 257 * self.narrow[p * l + c] as u64
-                            } else {
-                                0
-                            };
                         // The mean never exceeds 65535.
-                        *ov = div_round(sv + half, cp, r) as u16;
+                        *ov = div_round(self.sum_at(p, c) + half, cp, r) as u16;
                     }
                 }
             });
@@ -774,10 +774,9 @@ impl Accumulator {
     pub fn coverage_image(&self) -> DynamicImage {
         let n = self.count.max(1) as u64;
         let v = self
-            .folded()
-            .cov
-            .iter()
-            .map(|&c| ((c + n / 2) / n).min(FULL) as u16)
+            .coverage_sum()
+            .into_iter()
+            .map(|c| ((c + n / 2) / n).min(FULL) as u16)
             .collect();
         ImageBuffer::<Luma<u16>, _>::from_raw(self.width, self.height, v)
             .map(DynamicImage::ImageLuma16)
