@@ -172,14 +172,8 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
                 );
                 rgb.write_with_encoder(enc)
             }
-            ImageFormat::Png => {
-                let enc = image::codecs::png::PngEncoder::new_with_quality(
-                    w,
-                    image::codecs::png::CompressionType::Fast,
-                    image::codecs::png::FilterType::Adaptive,
-                );
-                img.write_with_encoder(enc)
-            }
+            ImageFormat::Png => super::png_encode::encode(w, img)
+                .map_err(|e| image::ImageError::IoError(std::io::Error::other(e))),
             other => {
                 let mut buf = std::io::Cursor::new(Vec::new());
                 img.write_to(&mut buf, other).and_then(|_| {

@@ -10,6 +10,7 @@ pub mod align;
 pub mod average;
 pub mod checks;
 pub mod image_io;
+pub mod png_encode;
 pub mod progress;
 pub mod report;
 
