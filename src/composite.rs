@@ -710,27 +710,34 @@ impl Accumulator {
         // 1 where a pixel is covered: the background's rim and fill read
         // it, not the sums again.
         let mut mask = vec![0u8; n];
-        out.par_chunks_mut(w * nc)
-            .zip(mask.par_chunks_mut(w))
-            .enumerate()
-            .for_each(|(y, (o, m))| {
-                for (x, (op, mp)) in o.chunks_exact_mut(nc).zip(m).enumerate() {
-                    let p = y * w + x;
-                    let cp = self.cov_at(p);
-                    if cp == 0 {
-                        continue; // background, filled below
+        if !self.wide_used && self.narrow_count > 0 {
+            // The usual case (fewer than 65 536 images, none resumed from
+            // wide sums): the narrow sums alone, read in order, row by row.
+            out.par_chunks_mut(w * nc)
+                .zip(mask.par_chunks_mut(w))
+                .zip(self.narrow.par_chunks(w * (nc + 1)))
+                .for_each(|((o, m), s)| {
+                    for ((op, mp), sp) in o.chunks_exact_mut(nc).zip(m).zip(s.chunks_exact(nc + 1))
+                    {
+                        let cp = 257 * u64::from(sp[nc]);
+                        if mean_into(op, cp, |c| 257 * 257 * u64::from(sp[c])) {
+                            *mp = 1;
+                        }
                     }
-                    *mp = 1;
-                    let half = cp / 2;
-                    // Through i64 as in div_round (cp < 2⁶³ below 2⁴⁷
-                    // images).
-                    let r = 1.0 / (cp as i64) as f64;
-                    for (c, ov) in op.iter_mut().enumerate() {
-                        // The mean never exceeds 65535.
-                        *ov = div_round(self.sum_at(p, c) + half, cp, r) as u16;
+                });
+        } else {
+            out.par_chunks_mut(w * nc)
+                .zip(mask.par_chunks_mut(w))
+                .enumerate()
+                .for_each(|(y, (o, m))| {
+                    for (x, (op, mp)) in o.chunks_exact_mut(nc).zip(m).enumerate() {
+                        let p = y * w + x;
+                        if mean_into(op, self.cov_at(p), |c| self.sum_at(p, c)) {
+                            *mp = 1;
+                        }
                     }
-                }
-            });
+                });
+        }
         if mask.contains(&0) {
             let bg = self.background_value(background, &out, &mask);
             out.par_chunks_mut(w * nc)
@@ -844,25 +851,35 @@ impl Accumulator {
     }
 }
 
-/// `⌊n / d⌋` for `d > 0`, given `r ≈ 1/d`: a float estimate, off by at
-/// most one below 2⁵², then corrected in integers, so exact; plain integer
-/// division above. A 64-bit `div` takes ~40 cycles on the cores measured,
-/// and a composite needs one per pixel and channel.
-#[inline]
-fn div_round(n: u64, d: u64, r: f64) -> u64 {
-    if n >= 1 << 52 {
-        return n / d;
+/// Writes into `out` the rounded means `round(sum(c) / cov)` of a pixel
+/// with coverage `cov` (folded scale) and channel sums `sum`; `false`, and
+/// nothing written, for an uncovered pixel.
+///
+/// One float division per channel: a 64-bit `div` takes ~40 cycles on the
+/// cores measured, a float one ~5 in a pipeline, and a composite needs one
+/// per pixel and channel. Exact while `n + d < 2⁵³` for `⌊n / d⌋`: then
+/// `n / d` lies at least `1/d` below the next integer, more than half an
+/// ulp, so it cannot round up to it. Means are at most 65535, so `n` stays
+/// below `2¹⁶ · cov`, and `cov < 2³⁶` (below a million images) suffices.
+#[inline(always)]
+fn mean_into(out: &mut [u16], cov: u64, sum: impl Fn(usize) -> u64) -> bool {
+    if cov == 0 {
+        return false;
     }
-    // Through i64: x86 converts signed integers in one instruction,
-    // unsigned ones (before AVX-512) in several.
-    let q = ((n as i64) as f64 * r) as i64 as u64;
-    if q * d > n {
-        q - 1
-    } else if (q + 1) * d <= n {
-        q + 1
+    let half = cov / 2;
+    if cov < 1 << 36 {
+        // Through i64: x86 converts signed integers in one instruction,
+        // unsigned ones (before AVX-512) in several.
+        let d = (cov as i64) as f64;
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = (((sum(c) + half) as i64) as f64 / d) as u16;
+        }
     } else {
-        q
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = ((sum(c) + half) / cov) as u16;
+        }
     }
+    true
 }
 
 /// `round(v / 257)`: the 8-bit value nearest a 16-bit one.
@@ -1433,7 +1450,7 @@ mod tests {
     }
 
     #[test]
-    fn div_round_is_exact() {
+    fn means_are_exact_rounded_quotients() {
         let mut seed = 7u64;
         let mut next = || {
             seed = seed
@@ -1441,27 +1458,36 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             seed
         };
+        let check = |cov: u64, sums: [u64; 3]| {
+            let mut out = [0u16; 3];
+            assert!(mean_into(&mut out, cov, |c| sums[c]));
+            for c in 0..3 {
+                let want = (sums[c] + cov / 2) / cov;
+                assert_eq!(u64::from(out[c]), want, "{} / {cov}", sums[c]);
+            }
+        };
         for _ in 0..200_000 {
-            let d = 1 + next() % (1 << (1 + next() % 40));
-            let q = next() % (1 << (next() % 30));
-            // Exact multiples, one below, one above, and anything between.
-            for n in [
-                q * d,
-                (q * d).saturating_sub(1),
-                q * d + 1,
-                q * d + next() % d,
-            ] {
-                assert_eq!(div_round(n, d, 1.0 / d as f64), n / d, "{n} / {d}");
+            // Coverage on both sides of the float path's end, means
+            // anywhere in 0..=65535, sums at, below and above multiples.
+            let cov = 1 + next() % (1 << (1 + next() % 40));
+            let m = next() % 65536;
+            let sums = [
+                m * cov,
+                (m * cov).saturating_sub(cov / 2 + 1),
+                m * cov + next() % cov,
+            ];
+            check(cov, sums.map(|s| s.min(65535 * cov + (cov - 1) / 2)));
+        }
+        // Quotients a hair below a half, where rounding turns.
+        for cov in [3u64, 255 * 257, (1 << 31) - 1, (1 << 36) - 1, (1 << 36) + 7] {
+            for m in [0u64, 1, 32767, 65534] {
+                let s = m * cov + (cov - 1) / 2;
+                check(cov, [s, s + 1, s.saturating_sub(1)]);
             }
         }
-        for (n, d) in [
-            (1u64 << 52, 3u64),
-            (u64::MAX, 65535),
-            ((1 << 52) - 1, 7),
-            (0, 1),
-        ] {
-            assert_eq!(div_round(n, d, 1.0 / d as f64), n / d);
-        }
+        let mut out = [7u16; 3];
+        assert!(!mean_into(&mut out, 0, |_| 0));
+        assert_eq!(out, [7; 3], "an uncovered pixel is left alone");
     }
 
     #[test]
