@@ -436,7 +436,7 @@ impl Accumulator {
     fn ensure_narrow(&mut self) {
         if self.narrow.is_empty() {
             let lanes = self.channels + 1;
-            self.narrow = written_zeros(self.width as usize * self.height as usize * lanes);
+            self.narrow = crate::mem::zeroed(self.width as usize * self.height as usize * lanes);
         }
     }
 
@@ -444,7 +444,7 @@ impl Accumulator {
     fn held_rows(&mut self, y0: usize, rows: usize) -> &mut [u8] {
         let w = self.width as usize;
         if self.held.is_empty() {
-            self.held = vec![0; w * self.height as usize * 4];
+            self.held = crate::mem::zeroed(w * self.height as usize * 4);
         }
         &mut self.held[y0 * w * 4..(y0 + rows) * w * 4]
     }
@@ -706,7 +706,7 @@ impl Accumulator {
         let nc = self.channels;
         let w = self.width as usize;
         let n = w * self.height as usize;
-        let mut out = vec![0u16; n * nc];
+        let mut out = crate::mem::zeroed::<u16>(n * nc);
         // 1 where a pixel is covered: the background's rim and fill read
         // it, not the sums again.
         let mut mask = vec![0u8; n];
@@ -888,22 +888,10 @@ fn to_8bit(v: u16) -> u8 {
     ((v as u32 + 128) / 257) as u8
 }
 
-/// `n` zeros in memory written once: the pages of a fresh zeroed
-/// allocation are mapped to the shared zero page on the first read, and
-/// the write that follows costs a copy-on-write fault and a TLB shootdown
-/// across the cores per page (measured: 2.4% of a similarity run, when the
-/// narrow sums were read before they were ever written).
-#[allow(clippy::slow_vector_initialization)] // `vec![0; n]` is the zeroed allocation
-fn written_zeros(n: usize) -> Vec<u32> {
-    let mut v = Vec::with_capacity(n);
-    v.resize(n, 0);
-    v
-}
-
 /// Adds narrow sums (`nc + 1` lanes per pixel, 8-bit scale) into wide
 /// ones exactly: each value lane times 257², the coverage lane times 257.
 /// `fresh` wide sums (all zero, never touched) are written, not added to,
-/// so that their pages are never read first (see [`written_zeros`]).
+/// so that their pages are never read first (see [`crate::mem::zeroed`]).
 fn fold_narrow(
     narrow: &[u32],
     nc: usize,

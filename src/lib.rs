@@ -14,6 +14,7 @@ pub mod composite;
 pub mod error;
 pub mod fsutil;
 pub mod landmarks;
+pub mod mem;
 pub mod pipeline;
 pub mod synth;
 pub mod template;

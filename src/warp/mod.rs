@@ -304,7 +304,7 @@ impl Rows<'_> {
         let src = Src::<T, C>::new(data, sw, sh);
         if out.len() != len || matches!(self.job, Job::Forward(..)) {
             out.clear();
-            out.resize(len, T::default());
+            crate::mem::resize_zeroed(&mut out, len);
         }
         match self.job {
             Job::Backward(field) => backward::warp::<T, C, CO>(

@@ -1,0 +1,94 @@
+//! Large buffers on transparent huge pages.
+//!
+//! A run touches about 65 MB of fresh memory in its first faces (the
+//! workers' sums, held images and decoded photographs), 16 000 page faults
+//! of 4 KiB that cost ~40 ms of kernel time, and the bilinear sampler's
+//! reads across a 5.5 MB photograph miss the TLB at every few rows. Linux
+//! commonly leaves transparent huge pages to programs that ask
+//! (`/sys/kernel/mm/transparent_hugepage/enabled` = `madvise`): buffers made
+//! here ask, before their first touch, so that they are backed by 2 MiB
+//! pages where the kernel has them. Elsewhere, and on other systems, they
+//! are plain vectors.
+
+/// Buffers smaller than a huge page are left alone.
+const HUGE_PAGE: usize = 2 << 20;
+
+/// A vector of `n` zeros written once, its memory advised for huge pages
+/// before the zeros are written.
+///
+/// Written, not only allocated zeroed: the pages of a fresh zeroed
+/// allocation are mapped to the shared zero page on the first read, and
+/// the write that follows costs a copy-on-write fault and a TLB shootdown
+/// across the cores per page (measured: 2.4% of a similarity run, when the
+/// narrow sums were read before they were ever written).
+pub fn zeroed<T: Copy + Default>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    advise_huge(&mut v);
+    v.resize(n, T::default());
+    v
+}
+
+/// Makes `v` `n` elements long, keeping its contents: in place when its
+/// capacity holds them, else in fresh memory advised for huge pages (the
+/// old contents copied, the rest zeros).
+pub fn resize_zeroed<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+    if v.capacity() < n {
+        let mut fresh = Vec::with_capacity(n);
+        advise_huge(&mut fresh);
+        fresh.extend_from_slice(v);
+        *v = fresh;
+    }
+    v.resize(n, T::default());
+}
+
+/// Asks the kernel to back the whole pages of `v`'s allocation with
+/// transparent huge pages (`MADV_HUGEPAGE`), for allocations of at least
+/// one huge page. Only advice: a kernel without them, or with none free,
+/// maps ordinary pages, and the contents are unchanged either way.
+fn advise_huge<T>(v: &mut Vec<T>) {
+    let bytes = v.capacity() * std::mem::size_of::<T>();
+    if bytes < HUGE_PAGE {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    {
+        const PAGE: usize = 4096;
+        let start = v.as_mut_ptr() as usize;
+        let (a, b) = (start.next_multiple_of(PAGE), (start + bytes) / PAGE * PAGE);
+        if b > a {
+            // SAFETY: [a, b) lies inside the allocation that `v` owns;
+            // MADV_HUGEPAGE changes how its pages are backed, never what
+            // they hold, and a failure (an old kernel) leaves them as they
+            // are, which is why the result is not checked.
+            unsafe {
+                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zeroed_vectors_are_zeros_of_the_length_asked() {
+        for n in [0, 1, 1000, HUGE_PAGE / 4 + 3, 3 * HUGE_PAGE] {
+            let v: Vec<u32> = zeroed(n);
+            assert_eq!(v.len(), n);
+            assert!(v.iter().all(|&x| x == 0));
+        }
+    }
+
+    #[test]
+    fn resizing_keeps_the_contents_and_zeroes_the_rest() {
+        let mut v: Vec<u8> = (0..100).map(|i| i as u8).collect();
+        resize_zeroed(&mut v, 3 * HUGE_PAGE);
+        assert_eq!(v.len(), 3 * HUGE_PAGE);
+        assert!(v[..100].iter().enumerate().all(|(i, &x)| x == i as u8));
+        assert!(v[100..].iter().all(|&x| x == 0));
+        let cap = v.capacity();
+        resize_zeroed(&mut v, 50);
+        assert_eq!((v.len(), v.capacity()), (50, cap), "shrinks in place");
+    }
+}
