@@ -41,10 +41,18 @@ pub fn resize_zeroed<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
     v.resize(n, T::default());
 }
 
-/// Asks the kernel to back the whole pages of `v`'s allocation with
-/// transparent huge pages (`MADV_HUGEPAGE`), for allocations of at least
-/// one huge page. Only advice: a kernel without them, or with none free,
-/// maps ordinary pages, and the contents are unchanged either way.
+/// An empty vector with room for `n` elements, its memory advised for
+/// huge pages (for buffers filled by appending).
+pub fn with_capacity<T>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    advise_huge(&mut v);
+    v
+}
+
+/// Asks the kernel to back the pages of `v`'s allocation with transparent
+/// huge pages (`MADV_HUGEPAGE`), for allocations of at least one huge page.
+/// Only advice: a kernel without them, or with none free, maps ordinary
+/// pages, and the contents are unchanged either way.
 fn advise_huge<T>(v: &mut Vec<T>) {
     let bytes = v.capacity() * std::mem::size_of::<T>();
     if bytes < HUGE_PAGE {
@@ -53,13 +61,18 @@ fn advise_huge<T>(v: &mut Vec<T>) {
     #[cfg(target_os = "linux")]
     {
         const PAGE: usize = 4096;
+        // The pages that hold the allocation, the first one included: a
+        // large allocation is a mapping of its own, 2 MiB-aligned by the
+        // kernel, whose first page also holds the allocator's header, and
+        // a huge page must lie wholly inside the advised range.
         let start = v.as_mut_ptr() as usize;
-        let (a, b) = (start.next_multiple_of(PAGE), (start + bytes) / PAGE * PAGE);
+        let (a, b) = (start / PAGE * PAGE, (start + bytes).next_multiple_of(PAGE));
         if b > a {
-            // SAFETY: [a, b) lies inside the allocation that `v` owns;
-            // MADV_HUGEPAGE changes how its pages are backed, never what
-            // they hold, and a failure (an old kernel) leaves them as they
-            // are, which is why the result is not checked.
+            // SAFETY: MADV_HUGEPAGE changes how the pages of [a, b) are
+            // backed, never what they hold (the parts of the first and last
+            // page outside `v` included), and a failure (an old kernel)
+            // leaves them as they are, which is why the result is not
+            // checked.
             unsafe {
                 libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
             }

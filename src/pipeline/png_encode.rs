@@ -80,7 +80,7 @@ fn compress(raw: &[u8], height: usize, bpp: usize, sixteen: bool) -> std::io::Re
     let z = if height > BAND_ROWS && joining_works() {
         let n = height.div_ceil(BAND_ROWS);
         let band = |b: usize| b * BAND_ROWS..((b + 1) * BAND_ROWS).min(height);
-        let mut joined = Some(Joined::new(raw.len() / 2));
+        let mut joined = Some(Joined::new(raw.len() * 3 / 4));
         let mut push = |b: usize, z: &[u8]| {
             joined = joined.take().and_then(|mut j| {
                 j.push(z, band(b).len() * line, b + 1 == n)?;
@@ -100,7 +100,7 @@ fn compress(raw: &[u8], height: usize, bpp: usize, sixteen: bool) -> std::io::Re
         } else {
             let bands = (0..n)
                 .into_par_iter()
-                .map(|b| rows.deflate(band(b), Vec::new()))
+                .map(|b| rows.deflate(band(b), Vec::with_capacity(band(b).len() * line)))
                 .collect::<std::io::Result<Vec<_>>>()?;
             for (b, z) in bands.iter().enumerate() {
                 push(b, z);
@@ -196,7 +196,7 @@ struct Joined {
 
 impl Joined {
     fn new(capacity: usize) -> Self {
-        let mut out = Vec::with_capacity(capacity);
+        let mut out = crate::mem::with_capacity(capacity);
         out.extend_from_slice(&ZLIB_HEADER);
         Joined { out, adler: 1 }
     }
