@@ -27,7 +27,7 @@
 //! [`map_error`] measures the true maximum error over every pixel.
 //!
 //! Gaussian radial maps (a single radial step) are not interpolated: their
-//! kernel is separable, so [`gauss_rows`] evaluates the exact map at every
+//! kernel is separable, so `gauss_rows` evaluates the exact map at every
 //! pixel from per-column and per-row factor tables with local support,
 //! within a rigorous bound far below `max_map_error`.
 //!
@@ -36,7 +36,7 @@
 //! with the exact map.
 //!
 //! Radial-basis maps are evaluated from the public fields of
-//! [`RbfMap`](crate::transform::RbfMap): `T(x) = Σ_i weights[i] ·
+//! [`crate::transform::RbfMap`]: `T(x) = Σ_i weights[i] ·
 //! g(|x − centres[i]|², sigma[i]) + affine · [1, x, y]`.
 
 #[path = "gauss_rows.rs"]
