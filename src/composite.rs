@@ -711,7 +711,7 @@ impl Accumulator {
         // it, not the sums again.
         let mut mask = vec![0u8; n];
         if !self.wide_used && self.narrow_count > 0 {
-            // The usual case (fewer than 65 536 images, none resumed from
+            // The usual case (at most 65 536 images, none resumed from
             // wide sums): the narrow sums alone, read in order, row by row.
             out.par_chunks_mut(w * nc)
                 .zip(mask.par_chunks_mut(w))
@@ -867,16 +867,20 @@ fn mean_into(out: &mut [u16], cov: u64, sum: impl Fn(usize) -> u64) -> bool {
         return false;
     }
     let half = cov / 2;
+    // Sums above the full scale (only a damaged checkpoint holds them)
+    // give 65535 on both paths rather than wrapping.
+    let cap = 65535u64.saturating_mul(cov).saturating_add(half);
     if cov < 1 << 36 {
         // Through i64: x86 converts signed integers in one instruction,
         // unsigned ones (before AVX-512) in several.
         let d = (cov as i64) as f64;
         for (c, o) in out.iter_mut().enumerate() {
-            *o = (((sum(c) + half) as i64) as f64 / d) as u16;
+            let n = sum(c).saturating_add(half).min(cap);
+            *o = ((n as i64) as f64 / d) as u16;
         }
     } else {
         for (c, o) in out.iter_mut().enumerate() {
-            *o = ((sum(c) + half) / cov) as u16;
+            *o = (sum(c).saturating_add(half).min(cap) / cov) as u16;
         }
     }
     true
@@ -1476,6 +1480,15 @@ mod tests {
         let mut out = [7u16; 3];
         assert!(!mean_into(&mut out, 0, |_| 0));
         assert_eq!(out, [7; 3], "an uncovered pixel is left alone");
+        // Sums beyond the full scale (a damaged checkpoint) saturate.
+        for cov in [5u64, (1 << 36) + 1] {
+            assert!(mean_into(&mut out, cov, |c| [
+                u64::MAX,
+                65536 * cov,
+                65535 * cov
+            ][c]));
+            assert_eq!(out, [65535; 3], "{cov}");
+        }
     }
 
     #[test]

@@ -28,15 +28,13 @@ pub fn zeroed<T: Copy + Default>(n: usize) -> Vec<T> {
     v
 }
 
-/// Makes `v` `n` elements long, keeping its contents: in place when its
-/// capacity holds them, else in fresh memory advised for huge pages (the
-/// old contents copied, the rest zeros).
-pub fn resize_zeroed<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+/// Makes `v` `n` elements long for a caller that overwrites them all: in
+/// place when its capacity holds them (the old values kept, any growth
+/// zeroed), else in fresh zeroed memory advised for huge pages (the old
+/// values are not copied).
+pub fn resize_for_overwrite<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
     if v.capacity() < n {
-        let mut fresh = Vec::with_capacity(n);
-        advise_huge(&mut fresh);
-        fresh.extend_from_slice(v);
-        *v = fresh;
+        *v = zeroed(n);
     }
     v.resize(n, T::default());
 }
@@ -60,13 +58,17 @@ fn advise_huge<T>(v: &mut Vec<T>) {
     }
     #[cfg(target_os = "linux")]
     {
-        const PAGE: usize = 4096;
-        // The pages that hold the allocation, the first one included: a
-        // large allocation is a mapping of its own, 2 MiB-aligned by the
-        // kernel, whose first page also holds the allocator's header, and
-        // a huge page must lie wholly inside the advised range.
+        // SAFETY: sysconf has no preconditions.
+        let page = match unsafe { libc::sysconf(libc::_SC_PAGESIZE) } {
+            p if p > 0 => p as usize,
+            _ => return,
+        };
+        // The whole pages that hold the allocation, its first one
+        // included: a huge page must lie wholly inside the advised range,
+        // and a large allocation that is a mapping of its own (glibc's, at
+        // first) starts a page with the allocator's header.
         let start = v.as_mut_ptr() as usize;
-        let (a, b) = (start / PAGE * PAGE, (start + bytes).next_multiple_of(PAGE));
+        let (a, b) = (start / page * page, (start + bytes).next_multiple_of(page));
         if b > a {
             // SAFETY: MADV_HUGEPAGE changes how the pages of [a, b) are
             // backed, never what they hold (the parts of the first and last
@@ -94,14 +96,20 @@ mod tests {
     }
 
     #[test]
-    fn resizing_keeps_the_contents_and_zeroes_the_rest() {
-        let mut v: Vec<u8> = (0..100).map(|i| i as u8).collect();
-        resize_zeroed(&mut v, 3 * HUGE_PAGE);
-        assert_eq!(v.len(), 3 * HUGE_PAGE);
+    fn resizing_for_overwrite_gives_the_length_asked() {
+        // In place: the old values stay, the growth is zeros.
+        let mut v: Vec<u8> = Vec::with_capacity(300);
+        v.extend((0..100).map(|i| i as u8));
+        resize_for_overwrite(&mut v, 300);
+        assert_eq!(v.len(), 300);
         assert!(v[..100].iter().enumerate().all(|(i, &x)| x == i as u8));
         assert!(v[100..].iter().all(|&x| x == 0));
+        // Reallocated: fresh zeros.
+        resize_for_overwrite(&mut v, 3 * HUGE_PAGE);
+        assert_eq!(v.len(), 3 * HUGE_PAGE);
+        assert!(v.iter().all(|&x| x == 0));
         let cap = v.capacity();
-        resize_zeroed(&mut v, 50);
+        resize_for_overwrite(&mut v, 50);
         assert_eq!((v.len(), v.capacity()), (50, cap), "shrinks in place");
     }
 }

@@ -139,7 +139,7 @@ fn read_into(decoder: impl ImageDecoder, spare: Option<DynamicImage>) -> ImageRe
     })?;
     // Only a growing buffer is written (zeroed) here, in fresh memory on
     // huge pages: the sampler's reads across it then miss the TLB less.
-    crate::mem::resize_zeroed(&mut buf, n);
+    crate::mem::resize_for_overwrite(&mut buf, n);
     decoder.read_image(&mut buf)?;
     let img = match color {
         C::L8 => ImageBuffer::from_raw(w, h, buf).map(D::ImageLuma8),

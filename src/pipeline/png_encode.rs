@@ -1,8 +1,8 @@
 //! PNG encoding on all workers.
 //!
 //! A run ends by encoding its composite, alone on one thread: through the
-//! `image` crate, a 16-bit 1024² composite took 30–40 ms (every row
-//! filtered five ways, then compressed by fdeflate), about 5% of a 102-face
+//! `image` crate, a 16-bit 1024² composite took 30–40 ms (four filters
+//! tried on every row, then compressed by fdeflate), about 5% of a 102-face
 //! similarity run. Here bands of rows are filtered and compressed in
 //! parallel, with the png crate's adaptive filter choice reproduced exactly
 //! and fdeflate, its compressor at `Compression::Fast`, fed the same rows;
@@ -42,7 +42,14 @@ pub fn encode(w: impl Write, img: &DynamicImage) -> Result<(), png::EncodingErro
     };
     let (width, height) = (img.width(), img.height());
     let bpp = color.samples() * if sixteen { 2 } else { 1 };
-    let idat = compress(img.as_bytes(), height as usize, bpp, sixteen)?;
+    // The rows are read from the pixels' bytes: a buffer longer than the
+    // image (which `ImageBuffer` accepts) has its rows at the start.
+    let stride = width as usize * bpp;
+    let raw = img
+        .as_bytes()
+        .get(..stride * height as usize)
+        .ok_or_else(|| std::io::Error::other("image buffer shorter than its size"))?;
+    let idat = compress(raw, stride, bpp, sixteen)?;
     let mut enc = png::Encoder::new(w, width, height);
     enc.set_color(color);
     enc.set_depth(if sixteen {
@@ -58,18 +65,18 @@ pub fn encode(w: impl Write, img: &DynamicImage) -> Result<(), png::EncodingErro
     writer.finish()
 }
 
-/// The zlib stream of the IDAT chunks for `height` rows of `raw` (native
-/// byte order, 16-bit samples when `sixteen`) with `bpp` bytes per pixel,
-/// the distance the filters look left.
+/// The zlib stream of the IDAT chunks for the rows of `raw`, `stride`
+/// bytes each (native byte order, 16-bit samples when `sixteen`), with
+/// `bpp` bytes per pixel, the distance the filters look left.
 ///
 /// Bands of [`BAND_ROWS`] rows are filtered and compressed on all workers,
 /// each into a deflate block of its own, and joined ([`Joined`]); the band
 /// size is fixed, so the bytes do not depend on the thread count.
-fn compress(raw: &[u8], height: usize, bpp: usize, sixteen: bool) -> std::io::Result<Vec<u8>> {
-    let stride = raw.len() / height.max(1);
+fn compress(raw: &[u8], stride: usize, bpp: usize, sixteen: bool) -> std::io::Result<Vec<u8>> {
     if stride == 0 {
         return fdeflate::Compressor::new(Vec::new())?.finish();
     }
+    let height = raw.len() / stride;
     let rows = Rows {
         raw,
         stride,
@@ -512,7 +519,7 @@ mod tests {
     }
 
     /// The inflated IDAT stream of a PNG file, its filtered rows, by
-    /// flate2 (zlib-rs), another implementation than fdeflate's.
+    /// flate2, an inflater other than fdeflate's.
     fn filtered_rows(png: &[u8]) -> Vec<u8> {
         let mut z = Vec::new();
         let mut at = 8;
@@ -568,6 +575,33 @@ mod tests {
                 assert!(back == img, "{what}: decoded");
             }
         }
+    }
+
+    #[test]
+    fn a_worker_of_the_pool_writes_the_same_bytes() {
+        // On a worker the bands run in turn through one buffer; the file
+        // must not depend on where it was encoded.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        for img in images(57, 300) {
+            let here = ours(&img);
+            let there = pool.install(|| {
+                assert!(rayon::current_thread_index().is_some());
+                ours(&img)
+            });
+            assert!(here == there, "{:?}", img.color());
+        }
+    }
+
+    #[test]
+    fn a_buffer_longer_than_the_image_is_read_from_its_start() {
+        let img = images(37, 90).swap_remove(2); // RGB8
+        let mut raw = img.as_bytes().to_vec();
+        raw.extend_from_slice(&[7; 1000]);
+        let long = image::RgbImage::from_raw(37, 90, raw).unwrap();
+        assert!(ours(&DynamicImage::ImageRgb8(long)) == ours(&img));
     }
 
     #[test]

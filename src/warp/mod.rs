@@ -303,8 +303,8 @@ impl Rows<'_> {
             .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{} is too large", self.h)))?;
         let src = Src::<T, C>::new(data, sw, sh);
         if out.len() != len || matches!(self.job, Job::Forward(..)) {
-            out.clear();
-            crate::mem::resize_zeroed(&mut out, len);
+            out.clear(); // then all zeros, which forward splatting needs
+            crate::mem::resize_for_overwrite(&mut out, len);
         }
         match self.job {
             Job::Backward(field) => backward::warp::<T, C, CO>(
