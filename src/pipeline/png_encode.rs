@@ -87,13 +87,7 @@ fn compress(raw: &[u8], stride: usize, bpp: usize, sixteen: bool) -> std::io::Re
     let z = if height > BAND_ROWS && joining_works() {
         let n = height.div_ceil(BAND_ROWS);
         let band = |b: usize| b * BAND_ROWS..((b + 1) * BAND_ROWS).min(height);
-        let mut joined = Some(Joined::new(raw.len() * 3 / 4));
-        let mut push = |b: usize, z: &[u8]| {
-            joined = joined.take().and_then(|mut j| {
-                j.push(z, band(b).len() * line, b + 1 == n)?;
-                Some(j)
-            });
-        };
+        let mut joined = Joined::new(raw.len() * 3 / 4);
         if rayon::current_thread_index().is_some() {
             // On a worker of the pool (aligned images, saved by the
             // workers that warp them) the bands run in turn, through one
@@ -102,7 +96,7 @@ fn compress(raw: &[u8], stride: usize, bpp: usize, sixteen: bool) -> std::io::Re
             let mut z = Vec::new();
             for b in 0..n {
                 z = rows.deflate(band(b), z)?;
-                push(b, &z);
+                joined.push(&z, band(b).len() * line, b + 1 == n);
             }
         } else {
             let bands = (0..n)
@@ -110,11 +104,11 @@ fn compress(raw: &[u8], stride: usize, bpp: usize, sixteen: bool) -> std::io::Re
                 .map(|b| rows.deflate(band(b), Vec::with_capacity(band(b).len() * line)))
                 .collect::<std::io::Result<Vec<_>>>()?;
             for (b, z) in bands.iter().enumerate() {
-                push(b, z);
+                joined.push(z, band(b).len() * line, b + 1 == n);
             }
         }
-        match joined {
-            Some(j) => j.finish(),
+        match joined.finish() {
+            Some(z) => z,
             None => rows.deflate(0..height, Vec::new())?,
         }
     } else {
@@ -199,19 +193,30 @@ const ZLIB_HEADER: [u8; 2] = [0x78, 0x01];
 struct Joined {
     out: Vec<u8>,
     adler: u32,
+    /// A band was not laid out as above (a changed fdeflate).
+    broken: bool,
 }
 
 impl Joined {
     fn new(capacity: usize) -> Self {
         let mut out = crate::mem::with_capacity(capacity);
         out.extend_from_slice(&ZLIB_HEADER);
-        Joined { out, adler: 1 }
+        Joined {
+            out,
+            adler: 1,
+            broken: false,
+        }
     }
 
     /// Appends the stream `z` of the next band (`len` bytes), the `last`
-    /// keeping its final flag. `None` when `z` is not laid out as above (a
-    /// changed fdeflate).
-    fn push(&mut self, z: &[u8], len: usize, last: bool) -> Option<()> {
+    /// keeping its final flag.
+    fn push(&mut self, z: &[u8], len: usize, last: bool) {
+        if self.broken || self.try_push(z, len, last).is_none() {
+            self.broken = true;
+        }
+    }
+
+    fn try_push(&mut self, z: &[u8], len: usize, last: bool) -> Option<()> {
         let body = z.get(2..z.len().checked_sub(4)?)?;
         let end = *body.last()?;
         if z[..2] != ZLIB_HEADER || body.len() < 2 || body[0] & 1 != 1 || end == 0 {
@@ -222,8 +227,9 @@ impl Joined {
         let at = self.out.len();
         self.out.extend_from_slice(body);
         if !last {
-            self.out[at] &= !1; // not the final block
-                                // Three header bits (not final, stored), then to the byte.
+            // Not the final block; then three header bits (not final,
+            // stored) and on to the byte.
+            self.out[at] &= !1;
             if end.leading_zeros() < 3 {
                 self.out.push(0);
             }
@@ -232,9 +238,10 @@ impl Joined {
         Some(())
     }
 
-    fn finish(mut self) -> Vec<u8> {
+    /// The joined stream; `None` when a band was not laid out as above.
+    fn finish(mut self) -> Option<Vec<u8>> {
         self.out.extend_from_slice(&self.adler.to_be_bytes());
-        self.out
+        (!self.broken).then_some(self.out)
     }
 }
 
@@ -243,9 +250,9 @@ impl Joined {
 fn join(bands: &[(Vec<u8>, usize)]) -> Option<Vec<u8>> {
     let mut j = Joined::new(0);
     for (i, (z, len)) in bands.iter().enumerate() {
-        j.push(z, *len, i + 1 == bands.len())?;
+        j.push(z, *len, i + 1 == bands.len());
     }
-    Some(j.finish())
+    j.finish()
 }
 
 /// The Adler-32 of `a ‖ b` from those of `a` and of `b` (`len_b` bytes),
@@ -271,7 +278,7 @@ fn joining_works() -> bool {
             .map(|i| (i * i / 7 % 253) as u8 & 0xF3)
             .collect();
         let lens: Vec<usize> = (1..24).chain([0, 300, 5]).collect();
-        let mut j = Some(Joined::new(0));
+        let mut j = Joined::new(0);
         let mut at = 0;
         for (i, &len) in lens.iter().enumerate() {
             let part = &data[at..at + len];
@@ -280,12 +287,12 @@ fn joining_works() -> bool {
                 c.write_data(part)?;
                 c.finish()
             });
-            j = match (j, z) {
-                (Some(mut j), Ok(z)) => j.push(&z, len, i + 1 == lens.len()).map(|()| j),
-                _ => None,
-            };
+            match z {
+                Ok(z) => j.push(&z, len, i + 1 == lens.len()),
+                Err(_) => return false,
+            }
         }
-        j.map(Joined::finish)
+        j.finish()
             .and_then(|z| fdeflate::decompress_to_vec(&z).ok())
             .is_some_and(|d| d == data[..at])
     })
