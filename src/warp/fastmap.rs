@@ -16,7 +16,10 @@
 //! thin-plate or power anchor within two cells of it and no local correction,
 //! is split into four tiles of half
 //! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
-//! a tile is evaluated exactly per pixel. A tile of 4 px cells that fails
+//! a tile is evaluated exactly per pixel. The test points are evaluated in
+//! two halves, a checkerboard of cells each: the second only where the
+//! first leaves the decision open (an estimate between half the target
+//! and the target). A tile of 4 px cells that fails
 //! with the local correction tries a wider one first (more anchors taken
 //! out of the grid, up to half of them), which is still cheaper per pixel
 //! than the exact map. A child tile with no anchor
@@ -114,6 +117,14 @@ const SAFETY: f64 = 0.3;
 /// A smooth tile is accepted untested when its predicted error is below
 /// this fraction of the bound (see [`Builder::build`]).
 const UNTESTED_SHARE: f64 = 0.25;
+
+/// A tile whose first half of test points shows at most this fraction of
+/// the target is accepted without the second half (see [`Builder::test`]).
+/// Measured on the London maps: at 0.5 the true maximum errors stayed
+/// those of the whole set (0.0033 / 0.0037 px at 1024², 68 / 182
+/// anchors); at 0.7 the 68-anchor map's rose to 0.0050 px, and with the
+/// first half alone (1.0) a power-kernel map on 256² broke the bound.
+const EARLY_ACCEPT: f64 = 0.5;
 
 /// A 2×3 affine matrix, `[u, v] = m · [x, y, 1]`.
 type Aff = [[f64; 3]; 2];
@@ -1138,15 +1149,29 @@ impl Builder<'_> {
         let qx = quarter_points(x0, h, ncx, xend);
         let ny: Vec<usize> = (0..ncy).map(|j| y0 + j * h).collect();
         let nx: Vec<usize> = (0..ncx).map(|i| x0 + i * h).collect();
-        let grid = |ys: &[usize], xs: &[usize]| -> Vec<(i64, i64)> {
-            ys.iter()
-                .flat_map(|&y| xs.iter().map(move |&x| (x as i64, y as i64)))
-                .collect()
+        // The test points in two halves, a checkerboard of cells on each
+        // pass: the first tests ¼ points on even node lines and ¾ points on
+        // odd ones, so it sees both of the cubic's peaks.
+        let halves = |ys: &[usize], xs: &[usize]| -> [Vec<(i64, i64)>; 2] {
+            let mut h: [Vec<(i64, i64)>; 2] = Default::default();
+            for (j, &y) in ys.iter().enumerate() {
+                for (i, &x) in xs.iter().enumerate() {
+                    h[(i + j) % 2].push((x as i64, y as i64));
+                }
+            }
+            h
         };
-        let pass_x = grid(&ny, &qx);
-        let test_pts: Vec<(i64, i64)> = pass_x.iter().copied().chain(grid(&qy, &nx)).collect();
-        let split = pass_x.len();
-        let want = self.eval_points(&test_pts);
+        let [x1, x2] = halves(&ny, &qx);
+        let [y1, y2] = halves(&qy, &nx);
+        let mut tests = Tests {
+            pts: x1.iter().chain(&y1).copied().collect(),
+            want: Vec::new(),
+            split: x1.len(),
+            rest: x2.iter().chain(&y2).copied().collect(),
+            rest_split: x2.len(),
+            whole: false,
+        };
+        tests.want = self.eval_points(&tests.pts);
         let leaf = Leaf {
             x0,
             y0,
@@ -1158,7 +1183,7 @@ impl Builder<'_> {
         // grid (none where it was not tested).
         let mut quads = [f64::INFINITY; 4];
         if !singular {
-            let (err, q) = self.leaf_error(&leaf, side, &test_pts, &want, split);
+            let (err, q) = self.estimate(&mut tests, &leaf, side);
             if err <= self.target {
                 return self.accept(leaf, err, side);
             }
@@ -1183,7 +1208,7 @@ impl Builder<'_> {
                     y0,
                     h,
                 };
-                let (err, _) = self.leaf_error(&corrected, side, &test_pts, &want, split);
+                let (err, _) = self.estimate(&mut tests, &corrected, side);
                 if err <= self.target {
                     return self.accept(corrected, err, side);
                 }
@@ -1207,6 +1232,29 @@ impl Builder<'_> {
         }
         let predicted = quads.map(|e| if e.is_finite() { e / ORDER_GAIN } else { 0.0 });
         self.split(x0, y0, side, predicted, near_all.as_deref())
+    }
+
+    /// The error estimate of `leaf` (and per quadrant, as
+    /// [`Builder::leaf_error`]) from the test points `t`. The first half
+    /// decides where its estimate is above the target (the whole set's
+    /// could only be larger) or below [`EARLY_ACCEPT`] of it; otherwise the
+    /// second half is evaluated, once per tile, and the whole set decides.
+    fn estimate(&mut self, t: &mut Tests, leaf: &Leaf, side: usize) -> (f64, [f64; 4]) {
+        let e = self.leaf_error(leaf, side, &t.pts, &t.want, t.split);
+        if t.whole || e.0 > self.target || e.0 <= EARLY_ACCEPT * self.target {
+            return e;
+        }
+        let want = self.eval_points(&t.rest);
+        let (x1, y1) = t.pts.split_at(t.split);
+        let (w1, v1) = t.want.split_at(t.split);
+        let (x2, y2) = t.rest.split_at(t.rest_split);
+        let (w2, v2) = want.split_at(t.rest_split);
+        let split = x1.len() + x2.len();
+        t.pts = [x1, x2, y1, y2].concat();
+        t.want = [w1, w2, v1, v2].concat();
+        t.split = split;
+        t.whole = true;
+        self.leaf_error(leaf, side, &t.pts, &t.want, t.split)
     }
 
     /// The tile as four quadrants of half the side, with their predicted
@@ -1241,6 +1289,17 @@ impl Builder<'_> {
         }
         Tile::Grid(leaf)
     }
+}
+
+/// A tile's test points: the first half (`pts`, `want`, x pass before
+/// `split`) until [`Builder::test`] adds the rest.
+struct Tests {
+    pts: Vec<(i64, i64)>,
+    want: Vec<[f64; 2]>,
+    split: usize,
+    rest: Vec<(i64, i64)>,
+    rest_split: usize,
+    whole: bool,
 }
 
 /// The anchors of `r` within `reach` tile sides of the tile at `(x0, y0)`
