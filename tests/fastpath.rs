@@ -9,7 +9,9 @@
 //! anchor merging and canvas units). London faces are checked on a 256²
 //! canvas (every face under thin-plate, every tenth under the other
 //! kernels), on 512² (every 17th face, thin-plate) and the benchmark's face
-//! at its 1024² (thin-plate and Gaussian σ = 0.05); the synthetic set on its own 256² canvas. (The first version of
+//! at its 1024² (thin-plate and Gaussian σ = 0.05); the synthetic set on its
+//! own 256² canvas. Every London face at 1024² is an ignored test, run by
+//! hand after a change to the grid. (The first version of
 //! this test found 0.0115 px where the grid's own estimate said 0.005: the
 //! estimate is only trusted because this test keeps checking it.)
 
@@ -186,6 +188,18 @@ fn london_at_the_benchmark_canvas_1024() {
             .filter(|(n, _)| *n == "thin-plate" || *n == "gaussian σ=0.05")
             .collect();
         check_set(label, &faces, &t, &main, 1024, 102);
+    }
+}
+
+/// Every London face under thin-plate on the benchmark's 1024² canvas,
+/// both landmark sets: ~3 minutes in release mode, so run by hand after a
+/// change to the grid (`cargo test --release --test integration --
+/// --ignored fastpath::`).
+#[test]
+#[ignore]
+fn london_thin_plate_every_face_1024() {
+    for (label, faces, t) in require!(london_sets()) {
+        check_set(label, &faces, &t, &kernels()[..1], 1024, 1);
     }
 }
 
