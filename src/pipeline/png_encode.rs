@@ -267,7 +267,7 @@ fn adler32_combine(a: u32, b: u32, len_b: u64) -> u32 {
     ((s2 << 16) | s1) as u32
 }
 
-/// Whether [`join`] gives a stream that inflates to what went in, checked
+/// Whether [`Joined`] gives a stream that inflates to what went in, checked
 /// once on bands of every padding length: the layout it relies on is
 /// fdeflate's, not a promise of its API. Where it fails, images are
 /// compressed in one piece.

@@ -119,7 +119,7 @@ const SAFETY: f64 = 0.3;
 const UNTESTED_SHARE: f64 = 0.25;
 
 /// A tile whose first half of test points shows at most this fraction of
-/// the target is accepted without the second half (see [`Builder::test`]).
+/// the target is accepted without the second half (see [`Builder::estimate`]).
 /// Measured on the London maps: at 0.5 the true maximum errors stayed
 /// those of the whole set (0.0033 / 0.0037 px at 1024², 68 / 182
 /// anchors); at 0.7 the 68-anchor map's rose to 0.0050 px, and with the
@@ -1239,6 +1239,8 @@ impl Builder<'_> {
     /// decides where its estimate is above the target (the whole set's
     /// could only be larger) or below [`EARLY_ACCEPT`] of it; otherwise the
     /// second half is evaluated, once per tile, and the whole set decides.
+    /// A tile that fails on the first half predicts its children's errors
+    /// from that half.
     fn estimate(&mut self, t: &mut Tests, leaf: &Leaf, side: usize) -> (f64, [f64; 4]) {
         let e = self.leaf_error(leaf, side, &t.pts, &t.want, t.split);
         if t.whole || e.0 > self.target || e.0 <= EARLY_ACCEPT * self.target {
@@ -1292,7 +1294,7 @@ impl Builder<'_> {
 }
 
 /// A tile's test points: the first half (`pts`, `want`, x pass before
-/// `split`) until [`Builder::test`] adds the rest.
+/// `split`) until [`Builder::estimate`] adds the rest (`whole`).
 struct Tests {
     pts: Vec<(i64, i64)>,
     want: Vec<[f64; 2]>,
