@@ -960,9 +960,16 @@ const NEAR_DISTANCE: f64 = 2.0;
 const MAX_NEAR_DISTANCE: f64 = 8.0;
 
 /// Largest cost of a corrected tile, in exact radial terms per field pass
-/// per anchor of the map: about what one more level of refinement costs
-/// (four tiles of nodes and test points, each a full evaluation).
-const NEAR_BUDGET: usize = 4 * (NODES * NODES + 4 * CELLS * CELLS);
+/// per anchor of the map: about what one more level of refinement costs,
+/// four tiles of [`TILE_COST`] full evaluations each.
+const NEAR_BUDGET: usize = 4 * TILE_COST;
+
+/// The exact evaluations a tile adds, measured: most of its nodes are
+/// shared with its parent and neighbours through the memo, and most tiles
+/// decide on the first half of their test points. On the London maps a
+/// built tile added 36 (68 anchors) and 33 (182 anchors), against the
+/// 113 of its nodes and test points counted whole.
+const TILE_COST: usize = 36;
 
 impl Builder<'_> {
     /// Exact values at the integer points `pts`, from the memo or evaluated
