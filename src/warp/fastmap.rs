@@ -1176,7 +1176,6 @@ impl Builder<'_> {
             split: x1.len(),
             rest: x2.iter().chain(&y2).copied().collect(),
             rest_split: x2.len(),
-            whole: false,
         };
         tests.want = self.eval_points(&tests.pts);
         let leaf = Leaf {
@@ -1250,19 +1249,19 @@ impl Builder<'_> {
     /// from that half.
     fn estimate(&mut self, t: &mut Tests, leaf: &Leaf, side: usize) -> (f64, [f64; 4]) {
         let e = self.leaf_error(leaf, side, &t.pts, &t.want, t.split);
-        if t.whole || e.0 > self.target || e.0 <= EARLY_ACCEPT * self.target {
+        if t.rest.is_empty() || e.0 > self.target || e.0 <= EARLY_ACCEPT * self.target {
             return e;
         }
-        let want = self.eval_points(&t.rest);
+        let rest = std::mem::take(&mut t.rest);
+        let want = self.eval_points(&rest);
         let (x1, y1) = t.pts.split_at(t.split);
         let (w1, v1) = t.want.split_at(t.split);
-        let (x2, y2) = t.rest.split_at(t.rest_split);
+        let (x2, y2) = rest.split_at(t.rest_split);
         let (w2, v2) = want.split_at(t.rest_split);
         let split = x1.len() + x2.len();
         t.pts = [x1, x2, y1, y2].concat();
         t.want = [w1, w2, v1, v2].concat();
         t.split = split;
-        t.whole = true;
         self.leaf_error(leaf, side, &t.pts, &t.want, t.split)
     }
 
@@ -1301,14 +1300,14 @@ impl Builder<'_> {
 }
 
 /// A tile's test points: the first half (`pts`, `want`, x pass before
-/// `split`) until [`Builder::estimate`] adds the rest (`whole`).
+/// `split`) until [`Builder::estimate`] moves the `rest` (x pass before
+/// `rest_split`) in; an empty `rest` means the whole set is there.
 struct Tests {
     pts: Vec<(i64, i64)>,
     want: Vec<[f64; 2]>,
     split: usize,
     rest: Vec<(i64, i64)>,
     rest_split: usize,
-    whole: bool,
 }
 
 /// The anchors of `r` within `reach` tile sides of the tile at `(x0, y0)`
