@@ -12,10 +12,10 @@
 //! third in turn (where Catmull-Rom's error peaks, one interpolation pass at
 //! a time); a tile whose estimate there (the x pass's largest error plus the
 //! y pass's) exceeds 0.3 of the bound (a safety factor for the points in
-//! between), or that has a
-//! thin-plate or power anchor within two cells of it and no local correction,
-//! is split into four tiles of half
-//! the size, each with its own 4 × 4 grid, down to cells of 4 px, below which
+//! between), or that has an anchor within two cells of it (where a kernel
+//! is singular or bends within a few px) and no local correction, is split
+//! into four tiles of half the size, each with its own 4 × 4 grid, down to
+//! cells of 4 px, below which
 //! a tile is evaluated exactly per pixel. The test points are evaluated in
 //! two halves, a checkerboard of cells each: the second only where the
 //! first leaves the decision open (an estimate between half the target
@@ -1083,21 +1083,24 @@ impl Builder<'_> {
         let near_all = self
             .rbf
             .map(|r| near_anchors(r, x0, y0, side, NEAR_DISTANCE, among));
-        // An anchor within two cells of the tile puts a kernel singularity
-        // (thin-plate r² log r, power r^α) among the nodes of its stencil,
-        // which reaches a cell beyond the tile. Within a cell, the error
-        // peaks within a pixel or two of the anchor, off the test points
-        // (on London maps: 2× their largest error, on a node line); in the
-        // next cell, it peaks between the node rows, where only the sum of
-        // the two passes is tested (a synthetic cluster: 3.4× the
-        // estimate, `tiles_beside_a_dense_cluster_keep_the_bound`). Such
-        // tiles are accepted only with local correction, which takes the
-        // singular terms out of the grid.
+        // An anchor within two cells of the tile puts a kernel's sharpest
+        // part among the nodes of its stencil, which reaches a cell beyond
+        // the tile: a singularity (thin-plate r² log r, power r^α) or a
+        // bend a few px wide (multiquadric, shifted log with a small c).
+        // Within a cell, the error peaks within a pixel or two of the
+        // anchor, off the test points (on London maps: 2× their largest
+        // error, on a node line); in the next cell, it peaks between the
+        // node rows, where only the sum of the two passes is tested (a
+        // synthetic cluster: 3.4× the estimate,
+        // `tiles_beside_a_dense_cluster_keep_the_bound`; multiquadric and
+        // shifted-log clusters with c = 1 px: 0.025 and 0.020 px against the
+        // 0.01 px bound while only thin-plate and power anchors counted).
+        // Such tiles are accepted only with local correction, which takes
+        // the near terms out of the grid.
         let singular = self.rbf.zip(near_all.as_deref()).is_some_and(|(r, near)| {
-            matches!(r.kernel, Kernel::ThinPlate | Kernel::Power { .. })
-                && near.iter().any(|&i| {
-                    tile_distance2(&r.anchors[i as usize], x0, y0, side) <= (4 * h * h) as f64
-                })
+            near.iter().any(|&i| {
+                tile_distance2(&r.anchors[i as usize], x0, y0, side) <= (4 * h * h) as f64
+            })
         });
         // No anchor within reach: the map is smooth on the tile's scale,
         // where the grid's error follows its order (see `predicted`).
@@ -1741,6 +1744,12 @@ mod tests {
     /// give large, alternating weights, as the close contour points of the
     /// 189-point template do.
     fn clustered_tps(clusters: &[(usize, f64)], shift: f64) -> Transform {
+        clustered(Kernel::ThinPlate, clusters, shift)
+    }
+
+    /// A map of `kernel` through jittered square clusters of `n × n`
+    /// anchors 10 px apart at `(o, o)`, each moved by up to `shift` px.
+    fn clustered(kernel: Kernel, clusters: &[(usize, f64)], shift: f64) -> Transform {
         use crate::transform::{PerAnchor, RbfParams, Units};
         let mut seed = 12345u64;
         let mut rnd = || {
@@ -1763,7 +1772,7 @@ mod tests {
             }
         }
         let params = RbfParams {
-            kernel: Kernel::ThinPlate,
+            kernel,
             sigma: PerAnchor::Global(1.0),
             lambda: PerAnchor::Global(0.0),
             units: Units::Raw,
@@ -1823,9 +1832,27 @@ mod tests {
     #[test]
     fn clusters_of_every_size_and_spread_keep_the_bound() {
         // Single and paired clusters of 16 to 100 anchors across the canvas,
-        // from nearly rigid to strongly bent: the test points' estimate is
-        // trusted only because maps like these keep it honest.
+        // from nearly rigid to strongly bent, for every kernel the grid
+        // takes: the test points' estimate is trusted only because maps
+        // like these keep it honest.
         let opts = WarpOptions::default();
+        for kernel in [
+            Kernel::ThinPlate,
+            Kernel::Multiquadric { alpha: 0.5, c: 1.0 },
+            Kernel::ShiftedLog { c: 1.0 },
+            Kernel::Power { alpha: 1.5 },
+        ] {
+            let worst = worst_cluster_error(kernel, &opts);
+            assert!(
+                worst.0 <= opts.max_map_error,
+                "{kernel:?}: max error {worst:?}"
+            );
+        }
+    }
+
+    /// The largest map error over the cluster sweep of
+    /// [`clusters_of_every_size_and_spread_keep_the_bound`], and its case.
+    fn worst_cluster_error(kernel: Kernel, opts: &WarpOptions) -> (f64, String) {
         let mut worst = (0.0f64, String::new());
         for n in [4usize, 6, 8, 10] {
             let mut cases: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
@@ -1838,13 +1865,13 @@ mod tests {
                 cases.push((vec![(n, 40.0), (n, 150.0)], shift));
             }
             for (clusters, shift) in cases {
-                let e = map_error(&clustered_tps(&clusters, shift), 256, 256, &opts);
+                let e = map_error(&clustered(kernel, &clusters, shift), 256, 256, opts);
                 if e > worst.0 {
                     worst = (e, format!("{clusters:?}, shift {shift}"));
                 }
             }
         }
-        assert!(worst.0 <= opts.max_map_error, "max error {worst:?}");
+        worst
     }
 
     #[test]
