@@ -25,8 +25,11 @@
 //! than the exact map. A child tile with no anchor
 //! within reach, where the map is smooth, is accepted without test points
 //! when its parent's error at its quadrant, divided by 8 (the grid is third
-//! order), is below a quarter of the bound. Exact values are memoised per
-//! root tile, so a refined tile reuses its parent's nodes.
+//! order), is below a quarter of the bound. Where no anchor lies within
+//! two cells, a grid whose nodes' third differences predict an error well
+//! within the target (0.4 of it) is accepted without test points too.
+//! Exact values are memoised per root tile, so a refined tile reuses its
+//! parent's nodes.
 //! [`map_error`] measures the true maximum error over every pixel.
 //!
 //! Gaussian radial maps (a single radial step) are not interpolated: their
@@ -117,6 +120,21 @@ const SAFETY: f64 = 0.3;
 /// A smooth tile is accepted untested when its predicted error is below
 /// this fraction of the bound (see [`Builder::build`]).
 const UNTESTED_SHARE: f64 = 0.25;
+
+/// A grid whose nodes' third differences predict at most this fraction of
+/// the target is accepted without test points (see
+/// [`third_difference_error`]). On the London maps the test points measured
+/// 0.68–1.77 times that prediction. At 0.4 the largest true errors of the
+/// cluster sweeps and of `tests/fastpath.rs` stay those of the test points
+/// alone; at 0.5 the multiquadric and power sweeps' rose (0.0059 → 0.0065
+/// and 0.0054 → 0.0062 px).
+const PREDICT_ACCEPT: f64 = 0.4;
+
+/// A plain grid whose third-difference prediction exceeds this multiple of
+/// the target fails its tests (on the London maps they measured at least
+/// 0.68 of it), so a tile that may be corrected asks the correction's
+/// prediction first.
+const PREDICT_REJECT: f64 = 1.5;
 
 /// A tile whose first half of test points shows at most this fraction of
 /// the target is accepted without the second half (see [`Builder::estimate`]).
@@ -496,8 +514,8 @@ pub struct FieldStats {
     /// (pixels × near anchors), a measure of their per-pixel cost.
     pub near_terms: usize,
     /// Tiles accepted without test points, because the error measured on
-    /// the tile around them, scaled by the grid's order, is well within
-    /// the bound.
+    /// the tile around them, scaled by the grid's order, or the error that
+    /// their nodes' third differences predict, is well within the bound.
     pub untested_tiles: usize,
     /// Smallest cell side used, in px (0 when no grid is used).
     pub min_cell: usize,
@@ -924,6 +942,42 @@ fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
     out
 }
 
+/// The error that a [`Leaf`]'s `NODES × NODES` values predict for its grid,
+/// from the nodes alone: the largest `(√3/108)·|Δ³|` over the third
+/// differences along the node lines through the tile in x, plus the same
+/// in y (the sum of the two passes, as the test points measure it). On a
+/// cubic `f`, Catmull-Rom's error in a cell is `f‴h³·t(2t − 1)(t − 1)/6`,
+/// whose peak is `f‴h³·√3/108`, and `Δ³ = f‴h³`. Where no anchor lies
+/// within two cells of the tile this tracks the test points' estimate
+/// closely (see [`PREDICT_ACCEPT`]).
+fn third_difference_error(nodes: &[[f64; 2]]) -> f64 {
+    const PEAK: f64 = 0.016_037_507_477_489_603; // √3 / 108
+    let d3 = |a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]| {
+        let u = d[0] - 3.0 * (c[0] - b[0]) - a[0];
+        let v = d[1] - 3.0 * (c[1] - b[1]) - a[1];
+        u * u + v * v
+    };
+    let n = |i: usize, j: usize| nodes[j * NODES + i];
+    let (mut ex, mut ey) = (0.0f64, 0.0f64);
+    // Node lines 1..=CELLS run through the tile; cell i's cubic uses the
+    // nodes i..i + 3 of its line.
+    for j in 1..=CELLS {
+        for i in 0..CELLS {
+            let (x, y) = (
+                d3(n(i, j), n(i + 1, j), n(i + 2, j), n(i + 3, j)),
+                d3(n(j, i), n(j, i + 1), n(j, i + 2), n(j, i + 3)),
+            );
+            // NaN (a map that overflows) predicts no bound at all.
+            if x.is_nan() || y.is_nan() {
+                return f64::INFINITY;
+            }
+            ex = ex.max(x);
+            ey = ey.max(y);
+        }
+    }
+    PEAK * (ex.sqrt() + ey.sqrt())
+}
+
 /// Catmull-Rom weight tables for every cell side up to a root tile's cells.
 fn weight_tables() -> Vec<Vec<[f64; 4]>> {
     (0..=ROOT_TILE / CELLS)
@@ -1137,6 +1191,37 @@ impl Builder<'_> {
             };
             return self.accept(leaf, predicted, side);
         }
+        let leaf = Leaf {
+            x0,
+            y0,
+            h,
+            nodes,
+            near: Vec::new(),
+        };
+        // The grid's error predicted from its nodes alone, where the map is
+        // smooth on the cell's scale: a single radial map (whose anchors are
+        // known) with none within two cells. A prediction well within the
+        // target accepts the tile without test points; one far above it
+        // sends a tile that may be corrected to the correction's prediction
+        // first (its nodes are needed for its tests anyway).
+        let plain = (self.rbf.is_some() && !singular).then(|| third_difference_error(&leaf.nodes));
+        if let Some(e) = plain.filter(|&e| e <= PREDICT_ACCEPT * self.target) {
+            self.stats.untested_tiles += 1;
+            return self.accept(leaf, e, side);
+        }
+        let mut first = None;
+        if let Some(near) = near
+            .as_ref()
+            .filter(|_| singular || plain.is_some_and(|e| e > PREDICT_REJECT * self.target))
+        {
+            let corrected = corrected_leaf(self.rbf, &leaf, near.clone(), &node_pts);
+            let e = third_difference_error(&corrected.nodes);
+            if e <= PREDICT_ACCEPT * self.target {
+                self.stats.untested_tiles += 1;
+                return self.accept(corrected, e, side);
+            }
+            first = Some(corrected);
+        }
         // Test points: one quarter point of every cell on the node lines,
         // clipped to this tile's pixels inside the canvas (the only ones it
         // serves). Catmull-Rom's error on a cubic, t(2t − 1)(t − 1),
@@ -1181,13 +1266,6 @@ impl Builder<'_> {
             rest_split: x2.len(),
         };
         tests.want = self.eval_points(&tests.pts);
-        let leaf = Leaf {
-            x0,
-            y0,
-            h,
-            nodes,
-            near: Vec::new(),
-        };
         // The plain grid's error per quadrant predicts each child's plain
         // grid (none where it was not tested).
         let mut quads = [f64::INFINITY; 4];
@@ -1203,19 +1281,9 @@ impl Builder<'_> {
         if let Some(mut near) = near {
             let mut reach = NEAR_DISTANCE;
             loop {
-                let at_nodes = near_terms(self.rbf, &near, &node_pts);
-                let nodes = leaf
-                    .nodes
-                    .iter()
-                    .zip(&at_nodes)
-                    .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
-                    .collect();
-                let corrected = Leaf {
-                    nodes,
-                    near,
-                    x0,
-                    y0,
-                    h,
+                let corrected = match first.take() {
+                    Some(c) => c,
+                    None => corrected_leaf(self.rbf, &leaf, near, &node_pts),
                 };
                 let (err, _) = self.estimate(&mut tests, &corrected, side);
                 if err <= self.target {
@@ -1345,6 +1413,28 @@ fn tile_distance2(a: &Anchor, x0: usize, y0: usize, side: usize) -> f64 {
     let dx = (lx - a.x).max(a.x - hx).max(0.0);
     let dy = (ly - a.y).max(a.y - hy).max(0.0);
     dx * dx + dy * dy
+}
+
+/// `leaf` locally corrected: the radial terms of the anchors `near` taken
+/// out of its nodes `node_pts`, to be added back exactly at every pixel.
+fn corrected_leaf(
+    rbf: Option<&RbfEval>,
+    leaf: &Leaf,
+    near: Vec<u32>,
+    node_pts: &[(i64, i64)],
+) -> Leaf {
+    let at_nodes = near_terms(rbf, &near, node_pts);
+    let nodes = leaf
+        .nodes
+        .iter()
+        .zip(&at_nodes)
+        .map(|(n, t)| [n[0] - t[0], n[1] - t[1]])
+        .collect();
+    Leaf {
+        nodes,
+        near,
+        ..*leaf
+    }
 }
 
 /// The radial terms of the anchors `near` at the points `pts` (zeros when
@@ -1781,6 +1871,55 @@ mod tests {
     }
 
     #[test]
+    fn third_differences_predict_the_error_on_a_cubic() {
+        // u = x³/10⁴ + y²/50 (the y part is quadratic: Catmull-Rom is exact
+        // on it), v = y³/10⁵: the prediction is the largest x-pass error
+        // plus the largest y-pass error, which the pixels of a 64 px cell
+        // reach within the sampling of the peak.
+        let f = |x: f64, y: f64| [x * x * x / 1e4 + y * y / 50.0, y * y * y / 1e5];
+        let (x0, y0, h) = (256usize, 512usize, 64usize);
+        let mut nodes = Vec::new();
+        for j in 0..NODES {
+            for i in 0..NODES {
+                let (x, y) = (
+                    (x0 + i * h) as f64 - h as f64,
+                    (y0 + j * h) as f64 - h as f64,
+                );
+                nodes.push(f(x, y));
+            }
+        }
+        let leaf = Leaf {
+            x0,
+            y0,
+            h,
+            nodes,
+            near: Vec::new(),
+        };
+        let (mut ex, mut ey) = (0.0f64, 0.0f64);
+        for k in 0..CELLS * h {
+            // Along a node column the x pass is exact, along a node row the
+            // y pass.
+            let p = leaf_point(&leaf, x0 + k, y0);
+            let q = f((x0 + k) as f64, y0 as f64);
+            ex = ex.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt());
+            let p = leaf_point(&leaf, x0, y0 + k);
+            let q = f(x0 as f64, (y0 + k) as f64);
+            ey = ey.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt());
+        }
+        let predicted = third_difference_error(&leaf.nodes);
+        let measured = ex + ey;
+        assert!(measured > 1.0, "measured {measured}");
+        assert!(
+            (predicted - measured).abs() <= 1e-3 * measured,
+            "predicted {predicted}, measured {measured}"
+        );
+        // A node that overflowed predicts no bound.
+        let mut bad = leaf.nodes.clone();
+        bad[3 * NODES + 3] = [f64::NAN, 0.0];
+        assert_eq!(third_difference_error(&bad), f64::INFINITY);
+    }
+
+    #[test]
     fn tiles_beside_a_dense_cluster_keep_the_bound() {
         // A tile whose stencil's margin nodes reach within a few px of the
         // cluster passed its test points at 0.0043 px but erred 0.0145 px
@@ -1833,8 +1972,8 @@ mod tests {
     fn clusters_of_every_size_and_spread_keep_the_bound() {
         // Single and paired clusters of 16 to 100 anchors across the canvas,
         // from nearly rigid to strongly bent, for every kernel the grid
-        // takes: the test points' estimate is trusted only because maps
-        // like these keep it honest.
+        // takes: the test points' estimate and the nodes' prediction are
+        // trusted only because maps like these keep them honest.
         let opts = WarpOptions::default();
         for kernel in [
             Kernel::ThinPlate,
