@@ -575,15 +575,6 @@ mod avx2 {
                 -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
             )
         };
-        // Lane selectors: pixel 2j in the low half, 2j + 1 in the high half.
-        let sel = [
-            _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1),
-            _mm256_setr_epi32(2, 2, 2, 2, 3, 3, 3, 3),
-            _mm256_setr_epi32(4, 4, 4, 4, 5, 5, 5, 5),
-            _mm256_setr_epi32(6, 6, 6, 6, 7, 7, 7, 7),
-        ];
-        // After the two packs, 32-bit pixels come in the order 0 2 4 6 1 3 5 7.
-        let unzip = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
         let base = data.as_ptr();
         let mut i = 0;
         while i + 8 <= n {
@@ -634,7 +625,6 @@ mod avx2 {
             let wy = _mm256_and_si256(fy, m255);
             // [256 − wx, wx] as two i16 per pixel, for madd.
             let wxp = _mm256_or_si256(_mm256_sub_epi32(i256, wx), _mm256_slli_epi32::<16>(wx));
-            let iy = _mm256_sub_epi32(i256, wy);
             // The next output rows read the source rows below these taps.
             // Along a tilted row the taps step from source row to source
             // row, which the hardware prefetcher does not follow, so each
@@ -643,36 +633,17 @@ mod avx2 {
             // thread affine warp on Zen 1: −20%.
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[0] as usize + 4 * stride).cast());
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[7] as usize + 4 * stride).cast());
-            let mut res = [_mm256_setzero_si256(); 4];
-            for (j, r) in res.iter_mut().enumerate() {
-                // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 (checked in
-                // `inside`), so both 8-byte loads lie inside `data`.
-                let (a, b) = (ks[2 * j] as usize, ks[2 * j + 1] as usize);
-                let r0 = _mm256_set_m128i(
-                    _mm_loadl_epi64(base.add(b).cast()),
-                    _mm_loadl_epi64(base.add(a).cast()),
-                );
-                let r1 = _mm256_set_m128i(
-                    _mm_loadl_epi64(base.add(b + stride).cast()),
-                    _mm_loadl_epi64(base.add(a + stride).cast()),
-                );
-                let w = _mm256_permutevar8x32_epi32(wxp, sel[j]);
-                let top = _mm256_madd_epi16(_mm256_shuffle_epi8(r0, shuf), w);
-                let bot = _mm256_madd_epi16(_mm256_shuffle_epi8(r1, shuf), w);
-                let v = _mm256_add_epi32(
-                    _mm256_add_epi32(
-                        _mm256_mullo_epi32(top, _mm256_permutevar8x32_epi32(iy, sel[j])),
-                        _mm256_mullo_epi32(bot, _mm256_permutevar8x32_epi32(wy, sel[j])),
-                    ),
-                    round,
-                );
-                *r = _mm256_srli_epi32::<16>(v);
-            }
-            let p = _mm256_packus_epi16(
-                _mm256_packus_epi32(res[0], res[1]),
-                _mm256_packus_epi32(res[2], res[3]),
+            // Pixels k and k + 4 share a vector (low and high half), so
+            // their weights are broadcast within the halves (vpshufd) rather
+            // than across them (vpermd: four times the throughput cost on
+            // Zen 1), and the two packs leave the pixels in order.
+            let taps = (base, stride, &ks, shuf, wxp, wy, round);
+            // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 for every offset
+            // (checked in `inside`), so all the 8-byte loads lie in `data`.
+            let mut p = _mm256_packus_epi16(
+                _mm256_packus_epi32(pair::<0x00>(taps), pair::<0x55>(taps)),
+                _mm256_packus_epi32(pair::<0xaa>(taps), pair::<0xff>(taps)),
             );
-            let mut p = _mm256_permutevar8x32_epi32(p, unzip);
             if C == 3 {
                 p = _mm256_or_si256(p, alpha);
             } else {
@@ -686,6 +657,56 @@ mod avx2 {
             i += 8;
         }
         bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
+    }
+
+    /// What [`pair`] reads: the source's base and stride, a block's tap
+    /// offsets, the channel shuffle, and the block's x weight pairs, y
+    /// weights and rounding term.
+    type Taps<'a> = (
+        *const u8,
+        usize,
+        &'a [i32; 8],
+        __m256i,
+        __m256i,
+        __m256i,
+        __m256i,
+    );
+
+    /// Pixels `k` (low half) and `k + 4` (high half) of a block, `k` from
+    /// `S = k·0x55` (the broadcast's shuffle control), as four 32-bit
+    /// channels each: `(top·256 + (bottom − top)·wy + 2¹⁵) >> 16`, which is
+    /// `top·(256 − wy) + bottom·wy` rounded as the scalar loop does, with one
+    /// 32-bit multiply instead of two.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2, and both 8-byte rows at each of the two
+    /// offsets (`k`, `k + stride`) must lie inside the source.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pair<const S: i32>((base, stride, ks, shuf, wxp, wy, round): Taps<'_>) -> __m256i {
+        let k = (S & 3) as usize;
+        let (a, b) = (ks[k] as usize, ks[k + 4] as usize);
+        // SAFETY: the caller's.
+        let (r0, r1) = unsafe {
+            (
+                _mm256_set_m128i(
+                    _mm_loadl_epi64(base.add(b).cast()),
+                    _mm_loadl_epi64(base.add(a).cast()),
+                ),
+                _mm256_set_m128i(
+                    _mm_loadl_epi64(base.add(b + stride).cast()),
+                    _mm_loadl_epi64(base.add(a + stride).cast()),
+                ),
+            )
+        };
+        let w = _mm256_shuffle_epi32::<S>(wxp);
+        let top = _mm256_madd_epi16(_mm256_shuffle_epi8(r0, shuf), w);
+        let bot = _mm256_madd_epi16(_mm256_shuffle_epi8(r1, shuf), w);
+        let v = _mm256_add_epi32(
+            _mm256_slli_epi32::<8>(top),
+            _mm256_mullo_epi32(_mm256_sub_epi32(bot, top), _mm256_shuffle_epi32::<S>(wy)),
+        );
+        _mm256_srli_epi32::<16>(_mm256_add_epi32(v, round))
     }
 }
 
