@@ -407,8 +407,12 @@ fn bilinear_u8<const C: usize, const CO: usize, P: Coords>(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if (C == 3 || C == 4) && CO == 4 && std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
+    if (C == 3 || C == 4)
+        && CO == 4
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
         unsafe { avx2::bilinear_rgba::<C, CO, P>(src, pts, out) };
         return;
     }
@@ -514,8 +518,8 @@ impl Interior {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    //! The 8-bit bilinear kernel for 3- and 4-channel sources with AVX2:
-    //! eight output pixels per step, with the scalar loop's arithmetic
+    //! The 8-bit bilinear kernel for 3- and 4-channel sources with AVX2 and
+    //! FMA: eight output pixels per step, with the scalar loop's arithmetic
     //! (fixed-point position, 8-bit weights, exact rounding), so that the
     //! results are identical.
     use super::{bilinear_u8_scalar, Coords, Src};
@@ -526,8 +530,8 @@ mod avx2 {
     /// and the tail, through the scalar loop.
     ///
     /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn bilinear_rgba<const C: usize, const CO: usize, P: Coords>(
         src: &Src<'_, u8, C>,
         pts: &P,
@@ -555,7 +559,6 @@ mod avx2 {
         let minus1 = _mm256_set1_epi32(-1);
         let c256 = _mm256_set1_pd(256.0);
         let half = _mm256_set1_pd(0.5);
-        let zero = _mm256_setzero_pd();
         let m255 = _mm256_set1_epi32(255);
         let i256 = _mm256_set1_epi32(256);
         let vstride = _mm256_set1_epi32(stride as i32);
@@ -583,18 +586,16 @@ mod avx2 {
             let sx1 = _mm256_loadu_pd(xs.as_ptr().add(4));
             let sy0 = _mm256_loadu_pd(ys.as_ptr());
             let sy1 = _mm256_loadu_pd(ys.as_ptr().add(4));
-            // sx, sy ≥ 0 (false for NaN).
-            let ge = _mm256_movemask_pd(_mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_GE_OQ>(sx0, zero),
-                _mm256_cmp_pd::<_CMP_GE_OQ>(sy0, zero),
-            )) | (_mm256_movemask_pd(_mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_GE_OQ>(sx1, zero),
-                _mm256_cmp_pd::<_CMP_GE_OQ>(sy1, zero),
-            )) << 4);
-            // X = ⌊256·s + ½⌋; out-of-range values convert to i32::MIN.
-            let fix = |a: __m256d| {
-                _mm256_cvttpd_epi32(_mm256_floor_pd(_mm256_add_pd(_mm256_mul_pd(a, c256), half)))
-            };
+            // Sign bits of sx and sy: a block with any set (a negative
+            // position, or −0.0) goes to the scalar loop, so that below the
+            // positions are ≥ 0 or NaN.
+            let neg = _mm256_movemask_pd(_mm256_or_pd(sx0, sy0))
+                | _mm256_movemask_pd(_mm256_or_pd(sx1, sy1));
+            // X = ⌊256·s + ½⌋: 256·s is exact, so the fused multiply-add
+            // rounds as the scalar loop's multiply and add do, and for
+            // s ≥ 0 truncation is the floor. NaN and out-of-range values
+            // convert to i32::MIN, which `inside` rejects.
+            let fix = |a: __m256d| _mm256_cvttpd_epi32(_mm256_fmadd_pd(a, c256, half));
             let fx = _mm256_set_m128i(fix(sx1), fix(sx0));
             let fy = _mm256_set_m128i(fix(sy1), fix(sy0));
             let x0 = _mm256_srai_epi32::<8>(fx);
@@ -614,7 +615,7 @@ mod avx2 {
                     _mm256_cmpgt_epi32(kmax1, k),
                 ),
             );
-            if ge != 0xff || _mm256_movemask_ps(_mm256_castsi256_ps(inside)) != 0xff {
+            if neg != 0 || _mm256_movemask_ps(_mm256_castsi256_ps(inside)) != 0xff {
                 bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 8, out);
                 i += 8;
                 continue;
@@ -679,10 +680,10 @@ mod avx2 {
     /// 32-bit multiply instead of two.
     ///
     /// # Safety
-    /// The CPU must support AVX2, and both 8-byte rows at each of the two
+    /// The CPU must support AVX2 and FMA, and both 8-byte rows at each of the two
     /// offsets (`k`, `k + stride`) must lie inside the source.
     #[inline]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     unsafe fn pair<const S: i32>((base, stride, ks, shuf, wxp, wy, round): Taps<'_>) -> __m256i {
         let k = (S & 3) as usize;
         let (a, b) = (ks[k] as usize, ks[k + 4] as usize);
@@ -1036,8 +1037,8 @@ mod tests {
         let mut ix: Vec<f64> = (0..4001).map(|_| rnd() * (w as f64 - 1.0)).collect();
         let mut iy: Vec<f64> = (0..4001).map(|_| rnd() * (h as f64 - 1.0)).collect();
         for k in (0..4001).step_by(97) {
-            ix[k] = [-0.3, f64::NAN, 36.2, 1e9][k % 4];
-            iy[k] = [5.0, 3.0, 22.4, -2.0][k % 4];
+            ix[k] = [-0.3, f64::NAN, 36.2, 1e9, -0.0, -1e-9, 3.0][k % 7];
+            iy[k] = [5.0, 3.0, 22.4, -2.0, 4.0, 2.0, -f64::NAN][k % 7];
         }
         let ipts = Points { xs: &ix, ys: &iy };
         let mut want3 = vec![0u8; ix.len() * 4];
@@ -1047,8 +1048,10 @@ mod tests {
         let mut got = vec![0u8; ix.len() * 4];
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked just above).
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
                 unsafe { avx2::bilinear_rgba::<3, 4, _>(&s3, &ipts, &mut got) };
                 assert!(got == want3, "avx2, 3 channels");
                 // SAFETY: as above.
