@@ -182,6 +182,32 @@ impl GaussRows {
 
     /// Row `y` into `xs`, `ys` (one entry per canvas column).
     pub(super) fn row(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe { self.row_avx2(y, xs, ys) };
+            return;
+        }
+        self.row_body::<false>(y, xs, ys);
+    }
+
+    /// [`GaussRows::row_body`] compiled for AVX2 and FMA: the per-anchor
+    /// loop, most of a Gaussian warp, runs four columns per vector with one
+    /// fused multiply-add per coordinate (baseline x86-64 has two columns
+    /// and separate multiplies and adds).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn row_avx2(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        self.row_body::<true>(y, xs, ys);
+    }
+
+    /// The arithmetic of [`GaussRows::row`]; with `FMA` (callers compiled
+    /// for it) each term is one fused multiply-add, which the compiler does
+    /// not contract by itself.
+    #[inline(always)]
+    fn row_body<const FMA: bool>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        let madd = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
         let a = &self.affine;
         let yf = y as f64;
         let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
@@ -212,8 +238,8 @@ impl GaussRows {
             let (au, av) = (f.wu * ey, f.wv * ey);
             let tx = &self.table[f.xoff + (lo - f.x0)..f.xoff + (hi - f.x0)];
             for ((ox, oy), &t) in xs[lo..hi].iter_mut().zip(ys[lo..hi].iter_mut()).zip(tx) {
-                *ox += au * t;
-                *oy += av * t;
+                *ox = madd(au, t, *ox);
+                *oy = madd(av, t, *oy);
             }
         }
     }
