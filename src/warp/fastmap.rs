@@ -1149,12 +1149,15 @@ impl Builder<'_> {
         // `tiles_beside_a_dense_cluster_keep_the_bound`; multiquadric and
         // shifted-log clusters with c = 1 px: 0.025 and 0.020 px against the
         // 0.01 px bound while only thin-plate and power anchors counted).
+        // A kernel that bends over c px reaches c further: with c = 10 px,
+        // anchors 2–3 cells of 16 px from a tile made 0.0109 px in its
+        // interior, off the test points, until the reach took 2c more.
         // Such tiles are accepted only with local correction, which takes
         // the near terms out of the grid.
         let singular = self.rbf.zip(near_all.as_deref()).is_some_and(|(r, near)| {
-            near.iter().any(|&i| {
-                tile_distance2(&r.anchors[i as usize], x0, y0, side) <= (4 * h * h) as f64
-            })
+            let reach = (2 * h) as f64 + 2.0 * bend(r.kernel);
+            near.iter()
+                .any(|&i| tile_distance2(&r.anchors[i as usize], x0, y0, side) <= reach * reach)
         });
         // No anchor within reach: the map is smooth on the tile's scale,
         // where the grid's error follows its order (see `predicted`).
@@ -1402,6 +1405,16 @@ fn near_anchors(
     match among {
         Some(c) => c.iter().copied().filter(near).collect(),
         None => (0..r.anchors.len() as u32).filter(near).collect(),
+    }
+}
+
+/// The distance over which `k` bends from its behaviour near the anchor to
+/// its behaviour far from it: `c` for the multiquadric and the shifted
+/// log, 0 for the kernels singular at the anchor.
+fn bend(k: Kernel) -> f64 {
+    match k {
+        Kernel::Multiquadric { c, .. } | Kernel::ShiftedLog { c } => c.abs(),
+        _ => 0.0,
     }
 }
 
@@ -1978,7 +1991,12 @@ mod tests {
         for kernel in [
             Kernel::ThinPlate,
             Kernel::Multiquadric { alpha: 0.5, c: 1.0 },
+            Kernel::Multiquadric {
+                alpha: 0.5,
+                c: 10.0,
+            },
             Kernel::ShiftedLog { c: 1.0 },
+            Kernel::ShiftedLog { c: 10.0 },
             Kernel::Power { alpha: 1.5 },
         ] {
             let worst = worst_cluster_error(kernel, &opts);
