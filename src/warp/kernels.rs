@@ -51,6 +51,10 @@ pub(crate) enum Batch {
     Gaussian,
     /// `½ ln(r² + c²)`, with `c²`.
     ShiftedLog(f64),
+    /// `√(r² + c²)`, with `c²`: the multiquadric at its default α = ½.
+    MultiquadricHalf(f64),
+    /// `r^{3/2} = √r · √√r²`: the power kernel at its default α = 3/2.
+    PowerThreeHalves,
     /// Any other kernel: scalar, through [`Kernel::eval_r2`].
     Scalar(Kernel),
 }
@@ -61,8 +65,21 @@ impl Batch {
             Kernel::ThinPlate => Batch::ThinPlate,
             Kernel::Gaussian => Batch::Gaussian,
             Kernel::ShiftedLog { c } => Batch::ShiftedLog(c * c),
+            // Square roots instead of `powf` (which does not vectorise and
+            // costs tens of ns): within an ulp or two of it.
+            Kernel::Multiquadric { alpha: 0.5, c } => Batch::MultiquadricHalf(c * c),
+            Kernel::Power { alpha: 1.5 } => Batch::PowerThreeHalves,
             k => Batch::Scalar(k),
         }
+    }
+
+    /// Whether the explicit AVX2 / AVX-512 kernels serve this kernel; the
+    /// others take the lane code.
+    fn vectorised(self) -> bool {
+        matches!(
+            self,
+            Batch::ThinPlate | Batch::Gaussian | Batch::ShiftedLog(_)
+        )
     }
 }
 
@@ -288,6 +305,21 @@ fn kernel4(b: Batch, r2: [f64; L], is2: f64) -> [f64; L] {
             let mut g = [0.0; L];
             for k in 0..L {
                 g[k] = 0.5 * l[k];
+            }
+            g
+        }
+        Batch::MultiquadricHalf(c2) => {
+            let mut g = [0.0; L];
+            for k in 0..L {
+                g[k] = (r2[k] + c2).sqrt();
+            }
+            g
+        }
+        Batch::PowerThreeHalves => {
+            let mut g = [0.0; L];
+            for k in 0..L {
+                let r = r2[k].sqrt();
+                g[k] = r * r.sqrt();
             }
             g
         }
@@ -571,7 +603,7 @@ mod avx2 {
             Batch::Gaussian => terms_k4::<1, V, I>(0.0, a, idx, x, y),
             Batch::ShiftedLog(c2) => terms_k4::<2, V, I>(c2, a, idx, x, y),
             // Not reached: the caller takes the lane code for these.
-            Batch::Scalar(_) => ([_mm256_setzero_pd(); V], [_mm256_setzero_pd(); V]),
+            _ => ([_mm256_setzero_pd(); V], [_mm256_setzero_pd(); V]),
         }
     }
 
@@ -917,7 +949,7 @@ mod avx512 {
             Batch::Gaussian => exp8(_mm512_mul_pd(r2, c(-is2))),
             Batch::ShiftedLog(c2) => half_ln8(_mm512_add_pd(r2, c(c2))),
             // Not reached: the caller takes the lane code for these.
-            Batch::Scalar(_) => _mm512_setzero_pd(),
+            _ => _mm512_setzero_pd(),
         }
     }
 
@@ -938,7 +970,7 @@ mod avx512 {
             Batch::Gaussian => terms_k8::<1, V, I>(0.0, a, idx, x, y),
             Batch::ShiftedLog(c2) => terms_k8::<2, V, I>(c2, a, idx, x, y),
             // Not reached: the caller takes the lane code for these.
-            Batch::Scalar(_) => ([_mm512_setzero_pd(); V], [_mm512_setzero_pd(); V]),
+            _ => ([_mm512_setzero_pd(); V], [_mm512_setzero_pd(); V]),
         }
     }
 
@@ -1078,20 +1110,38 @@ pub(crate) fn accumulate(
     v: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if !matches!(b, Batch::Scalar(_)) && std::arch::is_x86_feature_detected!("avx512f") {
+    if b.vectorised() && std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F (checked just above).
         unsafe { avx512::accumulate(b, a, which, px, py, u, v) };
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if !matches!(b, Batch::Scalar(_))
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("fma")
-    {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if b.vectorised() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
+        } else {
+            // SAFETY: as above.
+            unsafe { lanes_avx2(b, a, which, px, py, u, v) };
+        }
         return;
     }
+    accumulate_body(b, a, which, px, py, u, v)
+}
+
+/// The lane code compiled for AVX2 and FMA: four-lane square roots for the
+/// kernels of [`Batch::MultiquadricHalf`] and [`Batch::PowerThreeHalves`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn lanes_avx2(
+    b: Batch,
+    a: &Anchors,
+    which: Option<&[u32]>,
+    px: &[f64],
+    py: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+) {
     accumulate_body(b, a, which, px, py, u, v)
 }
 
@@ -1365,8 +1415,14 @@ mod tests {
             Kernel::Gaussian,
             Kernel::ShiftedLog { c: 2.0 },
             Kernel::Multiquadric { alpha: 0.5, c: 3.0 },
+            Kernel::Multiquadric { alpha: 0.3, c: 3.0 },
             Kernel::Power { alpha: 1.5 },
+            Kernel::Power { alpha: 1.2 },
         ];
+        // The default exponents take the square-root batches.
+        assert_eq!(Batch::of(kernels[3]), Batch::MultiquadricHalf(9.0));
+        assert_eq!(Batch::of(kernels[5]), Batch::PowerThreeHalves);
+        assert!(matches!(Batch::of(kernels[4]), Batch::Scalar(_)));
         // Every implementation this CPU can run, not only the one chosen.
         type Imp = fn(Batch, &Anchors, Option<&[u32]>, &[f64], &[f64], &mut [f64], &mut [f64]);
         let mut imps: Vec<(&str, Imp)> = vec![("dispatch", accumulate), ("lanes", accumulate_body)];
@@ -1395,7 +1451,7 @@ mod tests {
             for np in [11, 37] {
                 let (px, py) = (&px[..np], &py[..np]);
                 for k in kernels {
-                    if matches!(Batch::of(k), Batch::Scalar(_)) && name.starts_with("avx") {
+                    if !Batch::of(k).vectorised() && name.starts_with("avx") {
                         continue; // the vector code serves only the batched kernels
                     }
                     // Subsets of 0 to 4 anchors: every fill and drain of
