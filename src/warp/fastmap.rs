@@ -13,7 +13,8 @@
 //! a time); a tile whose estimate there (the x pass's largest error plus the
 //! y pass's) exceeds 0.3 of the bound (a safety factor for the points in
 //! between), or that has an anchor within two cells of it (where a kernel
-//! is singular or bends within a few px) and no local correction, is split
+//! is singular; 2c further for a multiquadric or shifted log, which bend
+//! over c px) and no local correction, is split
 //! into four tiles of half the size, each with its own 4 × 4 grid, down to
 //! cells of 4 px, below which
 //! a tile is evaluated exactly per pixel. The test points are evaluated in
@@ -26,7 +27,8 @@
 //! within reach, where the map is smooth, is accepted without test points
 //! when its parent's error at its quadrant, divided by 8 (the grid is third
 //! order), is below a quarter of the bound. Where no anchor lies within
-//! two cells, a grid whose nodes' third differences predict an error well
+//! two cells (and 2c more for a kernel that bends over c px), a grid whose
+//! nodes' third differences predict an error well
 //! within the target (0.4 of it) is accepted without test points too.
 //! Exact values are memoised per root tile, so a refined tile reuses its
 //! parent's nodes.
@@ -948,8 +950,9 @@ fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
 /// in y (the sum of the two passes, as the test points measure it). On a
 /// cubic `f`, Catmull-Rom's error in a cell is `f‴h³·t(2t − 1)(t − 1)/6`,
 /// whose peak is `f‴h³·√3/108`, and `Δ³ = f‴h³`. Where no anchor lies
-/// within two cells of the tile this tracks the test points' estimate
-/// closely (see [`PREDICT_ACCEPT`]).
+/// within the reach that makes a tile singular (two cells, see
+/// [`Builder::build`]) this tracks the test points' estimate closely (see
+/// [`PREDICT_ACCEPT`]).
 fn third_difference_error(nodes: &[[f64; 2]]) -> f64 {
     const PEAK: f64 = 0.016_037_507_477_489_603; // √3 / 108
     let d3 = |a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]| {
@@ -1203,7 +1206,8 @@ impl Builder<'_> {
         };
         // The grid's error predicted from its nodes alone, where the map is
         // smooth on the cell's scale: a single radial map (whose anchors are
-        // known) with none within two cells. A prediction well within the
+        // known) with none within the reach that makes a tile singular
+        // (two cells, and a bending kernel's 2c more). A prediction well within the
         // target accepts the tile without test points; one far above it
         // sends a tile that may be corrected to the correction's prediction
         // first (its nodes are needed for its tests anyway).
