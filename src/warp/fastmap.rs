@@ -521,8 +521,10 @@ pub struct FieldStats {
     pub untested_tiles: usize,
     /// Smallest cell side used, in px (0 when no grid is used).
     pub min_cell: usize,
-    /// Largest error found at the test points, in px (an estimate of the
-    /// true maximum, which [`map_error`] measures).
+    /// Largest error found at the test points or predicted for an
+    /// accepted tile (from its parent's error or its nodes' third
+    /// differences), in px: an estimate of the true maximum, which
+    /// [`map_error`] measures.
     pub estimated_error: f64,
 }
 
