@@ -877,7 +877,7 @@ fn leaf_row_body<const FMA: bool>(
     ys: &mut [f64],
     wt: &[[f64; 4]],
 ) {
-    let madd = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
+    let madd = madd::<FMA>;
     let h = leaf.h;
     let ry = y - leaf.y0;
     let wy = wt[ry % h];
@@ -908,6 +908,17 @@ fn leaf_row_body<const FMA: bool>(
             *ox = madd(t, madd(t, madd(t, pu[3], pu[2]), pu[1]), pu[0]);
             *oy = madd(t, madd(t, madd(t, pv[3], pv[2]), pv[1]), pv[0]);
         }
+    }
+}
+
+/// `a·b + c`, fused where `FMA` (in code compiled for it; the compiler
+/// does not contract the two operations by itself).
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
     }
 }
 

@@ -207,7 +207,7 @@ impl GaussRows {
     /// not contract by itself.
     #[inline(always)]
     fn row_body<const FMA: bool>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        let madd = |a: f64, b: f64, c: f64| if FMA { a.mul_add(b, c) } else { a * b + c };
+        let madd = super::madd::<FMA>;
         let a = &self.affine;
         let yf = y as f64;
         let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);

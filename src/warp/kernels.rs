@@ -774,7 +774,9 @@ mod avx2 {
         }
     }
 
-    /// [`super::accumulate`] for the vectorised kernels.
+    /// [`super::accumulate`] with AVX2 and FMA: the explicit kernels for the
+    /// vectorised batches, the lane code compiled for these features for
+    /// the others.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn accumulate(
         b: Batch,
@@ -785,6 +787,11 @@ mod avx2 {
         u: &mut [f64],
         v: &mut [f64],
     ) {
+        if !b.vectorised() {
+            // The lane code, compiled here for AVX2: four-lane square
+            // roots for the multiquadric and power batches.
+            return accumulate_body(b, a, which, px, py, u, v);
+        }
         // Measured on Zen 1 (182 anchors): one vector per step, fewer live
         // registers and no spills, is 4% faster than two; with few anchors
         // the two make no difference.
@@ -1117,31 +1124,10 @@ pub(crate) fn accumulate(
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        if b.vectorised() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
-        } else {
-            // SAFETY: as above.
-            unsafe { lanes_avx2(b, a, which, px, py, u, v) };
-        }
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
         return;
     }
-    accumulate_body(b, a, which, px, py, u, v)
-}
-
-/// The lane code compiled for AVX2 and FMA: four-lane square roots for the
-/// kernels of [`Batch::MultiquadricHalf`] and [`Batch::PowerThreeHalves`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn lanes_avx2(
-    b: Batch,
-    a: &Anchors,
-    which: Option<&[u32]>,
-    px: &[f64],
-    py: &[f64],
-    u: &mut [f64],
-    v: &mut [f64],
-) {
     accumulate_body(b, a, which, px, py, u, v)
 }
 
@@ -1451,8 +1437,8 @@ mod tests {
             for np in [11, 37] {
                 let (px, py) = (&px[..np], &py[..np]);
                 for k in kernels {
-                    if !Batch::of(k).vectorised() && name.starts_with("avx") {
-                        continue; // the vector code serves only the batched kernels
+                    if !Batch::of(k).vectorised() && name == "avx512" {
+                        continue; // the AVX-512 code serves only the batched kernels
                     }
                     // Subsets of 0 to 4 anchors: every fill and drain of
                     // the AVX2 code's three-stage pipeline (99 is skipped).
