@@ -683,8 +683,11 @@ impl Report {
     /// The table and the ratios as Markdown.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{} threads, {}² canvas, pipeline rows over {} faces; times are ms per image, median of the runs\n\n",
-            self.threads, self.size, self.images
+            "{} threads, {}² canvas, pipeline rows over {} faces, {} kernels; times are ms per image, median of the runs\n\n",
+            self.threads,
+            self.size,
+            self.images,
+            crate::simd::level().name()
         );
         s += "| what | median ms | min–max ms | runs | anchors | max map error px |\n|---|---:|---:|---:|---:|---:|\n";
         for r in &self.rows {

@@ -940,7 +940,7 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
         .zip(data.chunks(w * C))
         .for_each(|(s, d)| {
             #[cfg(target_arch = "x86_64")]
-            if C == 4 && L == 4 && std::arch::is_x86_feature_detected!("avx2") {
+            if C == 4 && L == 4 && crate::simd::avx2() {
                 // SAFETY: the CPU has AVX2 (checked just above).
                 unsafe { avx2::add_rgba_rows(s, [d]) };
                 return;
@@ -959,7 +959,7 @@ fn add_rows_narrow<const C: usize, const NC: usize, const L: usize>(
 /// `w` pixels into four-lane sums): one pass over the sums for both.
 fn add_rows_pair(narrow: &mut [u32], a: &[u8], b: &[u8], w: usize) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         for ((s, ra), rb) in narrow
             .chunks_mut(w * 4)
             .zip(a.chunks(w * 4))

@@ -16,6 +16,7 @@ pub mod fsutil;
 pub mod landmarks;
 pub mod mem;
 pub mod pipeline;
+pub mod simd;
 pub mod synth;
 pub mod template;
 pub mod tools;

@@ -834,13 +834,13 @@ impl MapField {
 #[inline]
 fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::simd::avx512() {
         // SAFETY: the CPU has AVX-512F (checked just above).
         unsafe { leaf_row_avx512(leaf, y, xs, ys, wt) };
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         unsafe { leaf_row_avx2(leaf, y, xs, ys, wt) };
         return;

@@ -183,8 +183,7 @@ impl GaussRows {
     /// Row `y` into `xs`, `ys` (one entry per canvas column).
     pub(super) fn row(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if crate::simd::avx2() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             unsafe { self.row_avx2(y, xs, ys) };
             return;

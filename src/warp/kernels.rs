@@ -1117,13 +1117,13 @@ pub(crate) fn accumulate(
     v: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if b.vectorised() && std::arch::is_x86_feature_detected!("avx512f") {
+    if b.vectorised() && crate::simd::avx512() {
         // SAFETY: the CPU has AVX-512F (checked just above).
         unsafe { avx512::accumulate(b, a, which, px, py, u, v) };
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         unsafe { avx2::accumulate(b, a, which, px, py, u, v) };
         return;
@@ -1146,7 +1146,7 @@ pub(crate) fn accumulate_jacobian(
     jac: &mut [[f64; 4]],
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if crate::simd::avx2() {
         // SAFETY (both): the CPU has AVX2 and FMA (checked just above).
         match b {
             Batch::ThinPlate => unsafe { avx2::accumulate_jacobian::<0>(a, px, py, jac) },
@@ -1226,11 +1226,10 @@ mod tests {
     fn table_ln_matches_std_to_ten_ulp_of_max_1_ln() {
         type Ln = unsafe fn([f64; 8]) -> [f64; 8];
         let mut imps: Vec<(&str, Ln)> = Vec::new();
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if crate::simd::detected() >= crate::simd::Level::Avx2 {
             imps.push(("avx2", avx2::ln_array));
         }
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if crate::simd::detected() >= crate::simd::Level::Avx512 {
             imps.push(("avx512", avx512::ln_array));
         }
         if imps.is_empty() {
@@ -1272,7 +1271,7 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn avx512_exp_matches_std_to_a_few_ulp() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
+        if crate::simd::detected() < crate::simd::Level::Avx512 {
             println!("skipped: this CPU has no AVX-512F");
             return;
         }
@@ -1414,15 +1413,13 @@ mod tests {
         let mut imps: Vec<(&str, Imp)> = vec![("dispatch", accumulate), ("lanes", accumulate_body)];
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
+            if crate::simd::detected() >= crate::simd::Level::Avx2 {
                 // SAFETY: the CPU has AVX2 and FMA (checked just above).
                 imps.push(("avx2", |b, a, w, px, py, u, v| unsafe {
                     avx2::accumulate(b, a, w, px, py, u, v)
                 }));
             }
-            if std::arch::is_x86_feature_detected!("avx512f") {
+            if crate::simd::detected() >= crate::simd::Level::Avx512 {
                 // SAFETY: the CPU has AVX-512F (checked just above).
                 imps.push(("avx512", |b, a, w, px, py, u, v| unsafe {
                     avx512::accumulate(b, a, w, px, py, u, v)

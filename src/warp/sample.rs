@@ -397,21 +397,13 @@ fn bilinear_u8<const C: usize, const CO: usize, P: Coords>(
     out: &mut [u8],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if (C == 3 || C == 4)
-        && CO == 4
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-    {
+    if (C == 3 || C == 4) && CO == 4 && crate::simd::avx512() {
         // SAFETY: the CPU has AVX-512F and BW (checked just above).
         unsafe { avx512::bilinear_rgba::<C, CO, P>(src, pts, out) };
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if (C == 3 || C == 4)
-        && CO == 4
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("fma")
-    {
+    if (C == 3 || C == 4) && CO == 4 && crate::simd::avx2() {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         unsafe { avx2::bilinear_rgba::<C, CO, P>(src, pts, out) };
         return;
@@ -714,17 +706,22 @@ mod avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     //! The 8-bit bilinear kernel with AVX-512 (F + BW): sixteen output
-    //! pixels per step, the tap rows fetched by gathers, with the scalar
+    //! pixels per step, laid out as the AVX2 kernel's eight, with the scalar
     //! loop's arithmetic, so that the results are identical.
     use super::{bilinear_u8_scalar, Coords, Src};
     use std::arch::x86_64::*;
 
     /// Samples the run `pts` into `out` (RGBA8), as
-    /// [`super::avx2::bilinear_rgba`] does eight pixels at a time.
+    /// [`super::avx2::bilinear_rgba`] does eight pixels at a time. Pixel
+    /// `k + 4j` of a block sits in 128-bit lane `j` of the `k`-th vector, so
+    /// that weights broadcast within lanes and the packs leave the pixels in
+    /// order; the tap rows are loaded 8 bytes at a time into their lanes
+    /// (gathers, which the first AVX-512 kernel used, made it 1.7× slower
+    /// than the AVX2 kernel on Zen 5).
     ///
     /// # Safety
-    /// The CPU must support AVX-512F and AVX-512BW.
-    #[target_feature(enable = "avx512f,avx512bw")]
+    /// The CPU must support AVX-512F, AVX-512BW, AVX2 and FMA.
+    #[target_feature(enable = "avx512f,avx512bw,avx2,fma")]
     pub(super) unsafe fn bilinear_rgba<const C: usize, const CO: usize, P: Coords>(
         src: &Src<'_, u8, C>,
         pts: &P,
@@ -751,64 +748,26 @@ mod avx512 {
         let minus1 = _mm512_set1_epi32(-1);
         let c256 = _mm512_set1_pd(256.0);
         let half = _mm512_set1_pd(0.5);
-        let zero = _mm512_setzero_pd();
+        let sign = _mm512_set1_epi64(i64::MIN);
         let m255 = _mm512_set1_epi32(255);
         let i256 = _mm512_set1_epi32(256);
         let vstride = _mm512_set1_epi32(stride as i32);
         let round = _mm512_set1_epi32(1 << 15);
         let alpha = _mm512_set1_epi32(0xff00_0000u32 as i32);
-        // After widening, each 128-bit lane holds one pixel's tap row as
-        // 16-bit values: [c0 c1 c2 c3](x0) [c0 c1 c2 c3](x0 + 1) for four
-        // channels, [c0 c1 c2](x0) [c0 c1 c2](x0 + 1) for three. The shuffle
-        // pairs them channel by channel for madd; a missing fourth channel
-        // is zero (alpha is set afterwards).
-        let lane: [i8; 16] = if C == 4 {
-            [0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15]
+        // The AVX2 kernel's channel pairing, in every 128-bit lane.
+        let shuf = _mm512_broadcast_i32x4(if C == 4 {
+            _mm_setr_epi8(
+                0, -128, 4, -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128,
+            )
         } else {
-            [0, 1, 6, 7, 2, 3, 8, 9, 4, 5, 10, 11, -128, -128, -128, -128]
-        };
-        let mut pattern = [0i8; 64];
-        for (k, p) in pattern.iter_mut().enumerate() {
-            *p = lane[k % 16];
-        }
-        // SAFETY: 64 bytes.
-        let shuf = _mm512_loadu_si512(pattern.as_ptr().cast());
-        // Lane selectors: pixel 4g + l of a group into 128-bit lane l.
-        let sel: [__m512i; 4] = std::array::from_fn(|g| {
-            let g = 4 * g as i32;
-            _mm512_setr_epi32(
-                g,
-                g,
-                g,
-                g,
-                g + 1,
-                g + 1,
-                g + 1,
-                g + 1,
-                g + 2,
-                g + 2,
-                g + 2,
-                g + 2,
-                g + 3,
-                g + 3,
-                g + 3,
-                g + 3,
+            _mm_setr_epi8(
+                0, -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
             )
         });
-        // After the packs, 32-bit pixels come in the order
-        // 0 4 8 12 1 5 9 13 2 6 10 14 3 7 11 15.
-        let unzip = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
+        let fix = |a: __m512d| _mm512_cvttpd_epi32(_mm512_fmadd_pd(a, c256, half));
+        let join =
+            |lo: __m256i, hi: __m256i| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
         let base = data.as_ptr();
-        // X = ⌊256·s + ½⌋ (the scalar loop's mul then add; out-of-range
-        // values convert to i32::MIN).
-        let fix = |a: __m512d| -> __m256i {
-            _mm512_cvttpd_epi32(_mm512_roundscale_pd::<
-                { _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC },
-            >(_mm512_add_pd(_mm512_mul_pd(a, c256), half)))
-        };
-        let join = |lo: __m256i, hi: __m256i| -> __m512i {
-            _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi)
-        };
         let mut i = 0;
         while i + 16 <= n {
             let (xa, ya) = pts.at8(i);
@@ -817,11 +776,16 @@ mod avx512 {
             let sx1 = _mm512_loadu_pd(xb.as_ptr());
             let sy0 = _mm512_loadu_pd(ya.as_ptr());
             let sy1 = _mm512_loadu_pd(yb.as_ptr());
-            // sx, sy ≥ 0 (false for NaN).
-            let ge = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sx0, zero)
-                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sy0, zero)
-                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sx1, zero)
-                & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(sy1, zero);
+            // As in the AVX2 kernel: any sign bit set sends the block to the
+            // scalar loop; FMA then truncation is ⌊256·s + ½⌋ for s ≥ 0, and
+            // NaN or out-of-range values convert to i32::MIN.
+            let neg = _mm512_test_epi64_mask(
+                _mm512_or_si512(
+                    _mm512_or_si512(_mm512_castpd_si512(sx0), _mm512_castpd_si512(sy0)),
+                    _mm512_or_si512(_mm512_castpd_si512(sx1), _mm512_castpd_si512(sy1)),
+                ),
+                sign,
+            );
             let fx = join(fix(sx0), fix(sx1));
             let fy = join(fix(sy0), fix(sy1));
             let x0 = _mm512_srai_epi32::<8>(fx);
@@ -839,69 +803,92 @@ mod avx512 {
                 & _mm512_cmpgt_epi32_mask(fy, minus1)
                 & _mm512_cmpgt_epi32_mask(yl, fy)
                 & _mm512_cmpgt_epi32_mask(kmax1, k);
-            if ge != 0xff || inside != 0xffff {
+            if neg != 0 || inside != 0xffff {
                 bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 16, out);
                 i += 16;
                 continue;
             }
+            let mut ks = [0i32; 16];
+            _mm512_storeu_si512(ks.as_mut_ptr().cast(), k);
             let wx = _mm512_and_si512(fx, m255);
             let wy = _mm512_and_si512(fy, m255);
-            // [256 − wx, wx] as two i16 per pixel, for madd.
             let wxp = _mm512_or_si512(_mm512_sub_epi32(i256, wx), _mm512_slli_epi32::<16>(wx));
-            let iy = _mm512_sub_epi32(i256, wy);
-            let kb = _mm512_add_epi32(k, vstride);
-            // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 (checked in `inside`),
-            // so every 8-byte gather at k and k + stride lies inside `data`.
-            let rows = [
-                _mm512_i32gather_epi64::<1>(_mm512_castsi512_si256(k), base.cast()),
-                _mm512_i32gather_epi64::<1>(_mm512_extracti64x4_epi64::<1>(k), base.cast()),
-            ];
-            let rows_b = [
-                _mm512_i32gather_epi64::<1>(_mm512_castsi512_si256(kb), base.cast()),
-                _mm512_i32gather_epi64::<1>(_mm512_extracti64x4_epi64::<1>(kb), base.cast()),
-            ];
-            let mut res = [_mm512_setzero_si512(); 4];
-            for (g, r) in res.iter_mut().enumerate() {
-                // Group g: pixels 4g..4g + 4, one per 128-bit lane.
-                let pick = |v: &[__m512i; 2]| -> __m256i {
-                    let q = v[g / 2];
-                    if g % 2 == 0 {
-                        _mm512_castsi512_si256(q)
-                    } else {
-                        _mm512_extracti64x4_epi64::<1>(q)
-                    }
-                };
-                let w = _mm512_permutexvar_epi32(sel[g], wxp);
-                let t = _mm512_shuffle_epi8(_mm512_cvtepu8_epi16(pick(&rows)), shuf);
-                let b = _mm512_shuffle_epi8(_mm512_cvtepu8_epi16(pick(&rows_b)), shuf);
-                let top = _mm512_madd_epi16(t, w);
-                let bot = _mm512_madd_epi16(b, w);
-                let v = _mm512_add_epi32(
-                    _mm512_add_epi32(
-                        _mm512_mullo_epi32(top, _mm512_permutexvar_epi32(sel[g], iy)),
-                        _mm512_mullo_epi32(bot, _mm512_permutexvar_epi32(sel[g], wy)),
-                    ),
-                    round,
-                );
-                *r = _mm512_srli_epi32::<16>(v);
-            }
-            let p = _mm512_packus_epi16(
-                _mm512_packus_epi32(res[0], res[1]),
-                _mm512_packus_epi32(res[2], res[3]),
+            // The AVX2 kernel's prefetch of the rows four below.
+            _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[0] as usize + 4 * stride).cast());
+            _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[15] as usize + 4 * stride).cast());
+            let taps = Taps {
+                base,
+                stride,
+                ks: &ks,
+                shuf,
+                wxp,
+                wy,
+                round,
+            };
+            // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 for every offset
+            // (checked in `inside`), so all the 8-byte loads lie in `data`.
+            let mut p = _mm512_packus_epi16(
+                _mm512_packus_epi32(quad::<0x00>(&taps), quad::<0x55>(&taps)),
+                _mm512_packus_epi32(quad::<0xaa>(&taps), quad::<0xff>(&taps)),
             );
-            let mut p = _mm512_permutexvar_epi32(unzip, p);
             if C == 3 {
                 p = _mm512_or_si512(p, alpha);
             } else {
                 // Pixels whose alpha is 0 are all zero.
-                let opaque = _mm512_test_epi32_mask(p, alpha);
-                p = _mm512_maskz_mov_epi32(opaque, p);
+                p = _mm512_maskz_mov_epi32(_mm512_test_epi32_mask(p, alpha), p);
             }
             // SAFETY: i + 16 ≤ n ≤ out.len() / 4, so 64 bytes fit at 4·i.
             _mm512_storeu_si512(out.as_mut_ptr().add(4 * i).cast(), p);
             i += 16;
         }
         bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
+    }
+
+    /// What [`quad`] reads for one block.
+    struct Taps<'a> {
+        /// The source's first byte and row stride.
+        base: *const u8,
+        stride: usize,
+        /// The block's tap offsets.
+        ks: &'a [i32; 16],
+        /// The channel pairing shuffle.
+        shuf: __m512i,
+        /// `[256 − wx, wx]` as two i16 per pixel, and `wy`, per pixel.
+        wxp: __m512i,
+        wy: __m512i,
+        /// 2¹⁵, per lane.
+        round: __m512i,
+    }
+
+    /// Pixels `k`, `k + 4`, `k + 8`, `k + 12` of a block (128-bit lanes 0-3),
+    /// `k` from `S = k·0x55`, as four 32-bit channels each, by the AVX2
+    /// kernel's `pair` arithmetic.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F and BW, and 8 bytes at each of the
+    /// offsets and at offset + stride must lie inside the source.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx2,fma")]
+    unsafe fn quad<const S: i32>(t: &Taps<'_>) -> __m512i {
+        let k = (S & 3) as usize;
+        let at = |j: usize, d: usize| -> __m128i {
+            // SAFETY: the caller's.
+            unsafe { _mm_loadl_epi64(t.base.add(t.ks[k + 4 * j] as usize + d).cast()) }
+        };
+        let row = |d: usize| -> __m512i {
+            let lo = _mm256_inserti128_si256::<1>(_mm256_castsi128_si256(at(0, d)), at(1, d));
+            let hi = _mm256_inserti128_si256::<1>(_mm256_castsi128_si256(at(2, d)), at(3, d));
+            _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi)
+        };
+        let (r0, r1) = (row(0), row(t.stride));
+        let w = _mm512_shuffle_epi32::<S>(t.wxp);
+        let top = _mm512_madd_epi16(_mm512_shuffle_epi8(r0, t.shuf), w);
+        let bot = _mm512_madd_epi16(_mm512_shuffle_epi8(r1, t.shuf), w);
+        let v = _mm512_add_epi32(
+            _mm512_slli_epi32::<8>(top),
+            _mm512_mullo_epi32(_mm512_sub_epi32(bot, top), _mm512_shuffle_epi32::<S>(t.wy)),
+        );
+        _mm512_srli_epi32::<16>(_mm512_add_epi32(v, t.round))
     }
 }
 
@@ -1048,9 +1035,7 @@ mod tests {
         let mut got = vec![0u8; ix.len() * 4];
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
+            if crate::simd::detected() >= crate::simd::Level::Avx2 {
                 // SAFETY: the CPU has AVX2 and FMA (checked just above).
                 unsafe { avx2::bilinear_rgba::<3, 4, _>(&s3, &ipts, &mut got) };
                 assert!(got == want3, "avx2, 3 channels");
@@ -1058,9 +1043,7 @@ mod tests {
                 unsafe { avx2::bilinear_rgba::<4, 4, _>(&s4, &ipts, &mut got) };
                 assert!(got == want4, "avx2, 4 channels");
             }
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512bw")
-            {
+            if crate::simd::detected() >= crate::simd::Level::Avx512 {
                 // SAFETY: the CPU has AVX-512F and BW (checked just above).
                 unsafe { avx512::bilinear_rgba::<3, 4, _>(&s3, &ipts, &mut got) };
                 assert!(got == want3, "avx512, 3 channels");
