@@ -183,12 +183,26 @@ impl GaussRows {
     /// Row `y` into `xs`, `ys` (one entry per canvas column).
     pub(super) fn row(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx512() {
+            // SAFETY: the CPU has AVX-512F and FMA (checked just above).
+            unsafe { self.row_avx512(y, xs, ys) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
         if crate::simd::avx2() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             unsafe { self.row_avx2(y, xs, ys) };
             return;
         }
         self.row_body::<false>(y, xs, ys);
+    }
+
+    /// [`GaussRows::row_body`] compiled for AVX-512F: eight columns per
+    /// vector.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn row_avx512(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        self.row_body::<true>(y, xs, ys);
     }
 
     /// [`GaussRows::row_body`] compiled for AVX2 and FMA: the per-anchor
