@@ -881,32 +881,38 @@ fn leaf_row_body<const FMA: bool>(
     let h = leaf.h;
     let ry = y - leaf.y0;
     let wy = wt[ry % h];
-    let rows = &leaf.nodes[(ry / h) * NODES..(ry / h + 4) * NODES];
-    let mut col = [[0.0f64; 2]; NODES];
+    // The y pass over the node rows as flat [u, v] pairs: every node
+    // column at once, which vectorises (the four cells' coefficients below
+    // too; per row and leaf these were half the work of a 16 px cell).
+    let rows = leaf.nodes[(ry / h) * NODES..(ry / h + 4) * NODES].as_flattened();
+    const W: usize = 2 * NODES;
+    let mut col = [0.0f64; W];
     for (k, c) in col.iter_mut().enumerate() {
-        let (a, b, cc, d) = (
-            rows[k],
-            rows[NODES + k],
-            rows[2 * NODES + k],
-            rows[3 * NODES + k],
-        );
-        *c = [0, 1].map(|q| {
+        *c = madd(
+            wy[3],
+            rows[3 * W + k],
             madd(
-                wy[3],
-                d[q],
-                madd(wy[2], cc[q], madd(wy[1], b[q], wy[0] * a[q])),
-            )
-        });
+                wy[2],
+                rows[2 * W + k],
+                madd(wy[1], rows[W + k], wy[0] * rows[k]),
+            ),
+        );
+    }
+    // Power-form coefficients of each cell's cubic in x, [u, v] pairs per
+    // cell: lane `l` of cell `l / 2` reads columns `l`, `l + 2`, `l + 4`,
+    // `l + 6` (its four nodes).
+    const L: usize = 2 * CELLS;
+    let (mut c0, mut c1, mut c2, mut c3) = ([0.0; L], [0.0; L], [0.0; L], [0.0; L]);
+    for l in 0..L {
+        [c0[l], c1[l], c2[l], c3[l]] = cubic(col[l], col[l + 2], col[l + 4], col[l + 6]);
     }
     let inv = 1.0 / h as f64;
     for (k, (cx, cy)) in xs.chunks_mut(h).zip(ys.chunks_mut(h)).enumerate() {
-        let [a, b, c, d] = [col[k], col[k + 1], col[k + 2], col[k + 3]];
-        let pu = cubic(a[0], b[0], c[0], d[0]);
-        let pv = cubic(a[1], b[1], c[1], d[1]);
+        let (u, v) = (2 * k, 2 * k + 1);
         for (i, (ox, oy)) in cx.iter_mut().zip(cy.iter_mut()).enumerate() {
             let t = i as f64 * inv;
-            *ox = madd(t, madd(t, madd(t, pu[3], pu[2]), pu[1]), pu[0]);
-            *oy = madd(t, madd(t, madd(t, pv[3], pv[2]), pv[1]), pv[0]);
+            *ox = madd(t, madd(t, madd(t, c3[u], c2[u]), c1[u]), c0[u]);
+            *oy = madd(t, madd(t, madd(t, c3[v], c2[v]), c1[v]), c0[v]);
         }
     }
 }
