@@ -384,6 +384,25 @@ pub fn run(opts: &Options) -> Result<Report> {
         if std::env::var_os("FACENORM_BENCH_STATS").is_some() {
             let f = warp::MapField::new(&map, size, size, &wopts)?;
             eprintln!("{key}: {:?}", f.stats());
+            // The two halves of a fast warp's map work, timed apart (min
+            // of 20): building the field (on the bench's threads), then
+            // every row of it on this thread.
+            let time = |f: &mut dyn FnMut() -> Result<()>| -> Result<f64> {
+                let mut best = f64::INFINITY;
+                for _ in 0..20 {
+                    let t = Instant::now();
+                    f()?;
+                    best = best.min(t.elapsed().as_secs_f64() * 1e3);
+                }
+                Ok(best)
+            };
+            let build = time(&mut || warp::MapField::new(&map, size, size, &wopts).map(drop))?;
+            let (mut xs, mut ys) = (vec![0.0; size as usize], vec![0.0; size as usize]);
+            let rows = time(&mut || {
+                (0..size).for_each(|y| f.row(y, &mut xs, &mut ys));
+                Ok(())
+            })?;
+            eprintln!("{key}: field build {build:.3} ms, rows {rows:.3} ms (min of 20)");
         }
         maps.push((m, key, map));
     }
