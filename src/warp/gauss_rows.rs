@@ -33,6 +33,11 @@ const ROUNDING_ULPS: f64 = 400.0;
 /// larger than the canvas with many anchors).
 const MAX_TABLE: usize = 1 << 22;
 
+/// The x tables span whole blocks of this many columns (zero outside the
+/// support), so that a row is summed block by block: every block of the
+/// widest kernel ([`GaussRows::row`]) lies in one factor's table or none.
+const PAD: usize = 64;
+
 /// One anchor's factors over its support.
 #[derive(Debug, Clone)]
 struct Factor {
@@ -43,9 +48,13 @@ struct Factor {
     is2: f64,
     /// `ln(|w|/eps)`: the term is kept where `(dx² + dy²)/σ² < log_ratio`.
     log_ratio: f64,
-    /// Columns `x0..x1` with x factors at `table[xoff..]`.
+    /// Columns `x0..x1` where the x factor is kept; the table holds
+    /// columns `bx0..bx1` (whole blocks of [`PAD`], zero outside
+    /// `x0..x1`) from `table[xoff..]`.
     x0: usize,
     x1: usize,
+    bx0: usize,
+    bx1: usize,
     xoff: usize,
     /// Rows `y0..y1` with y factors at `table[yoff..]`.
     y0: usize,
@@ -131,8 +140,10 @@ impl GaussRows {
                 // Below eps everywhere on the canvas.
                 continue;
             }
+            let bx0 = x0 / PAD * PAD;
+            let bx1 = x1.next_multiple_of(PAD);
             let xoff = size;
-            let yoff = xoff + (x1 - x0);
+            let yoff = xoff + (bx1 - bx0);
             size = yoff + (y1 - y0);
             if size > MAX_TABLE {
                 return None;
@@ -146,6 +157,8 @@ impl GaussRows {
                 log_ratio,
                 x0,
                 x1,
+                bx0,
+                bx1,
                 xoff,
                 y0,
                 y1,
@@ -154,12 +167,8 @@ impl GaussRows {
         }
         let mut table = vec![0.0; size];
         for f in &factors {
-            profile(
-                f.cx,
-                f.is2,
-                f.x0,
-                &mut table[f.xoff..f.xoff + (f.x1 - f.x0)],
-            );
+            let at = f.xoff + (f.x0 - f.bx0);
+            profile(f.cx, f.is2, f.x0, &mut table[at..at + (f.x1 - f.x0)]);
             profile(
                 f.cy,
                 f.is2,
@@ -194,7 +203,7 @@ impl GaussRows {
             unsafe { self.row_avx2(y, xs, ys) };
             return;
         }
-        self.row_body::<false>(y, xs, ys);
+        self.row_body::<false, 4>(y, xs, ys);
     }
 
     /// [`GaussRows::row_body`] compiled for AVX-512F: eight columns per
@@ -202,7 +211,7 @@ impl GaussRows {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     fn row_avx512(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        self.row_body::<true>(y, xs, ys);
+        self.row_body::<true, 64>(y, xs, ys);
     }
 
     /// [`GaussRows::row_body`] compiled for AVX2 and FMA: the per-anchor
@@ -212,48 +221,92 @@ impl GaussRows {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn row_avx2(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        self.row_body::<true>(y, xs, ys);
+        self.row_body::<true, 16>(y, xs, ys);
     }
 
     /// The arithmetic of [`GaussRows::row`]; with `FMA` (callers compiled
     /// for it) each term is one fused multiply-add, which the compiler does
-    /// not contract by itself.
+    /// not contract by itself. The row is summed in blocks of `B` columns
+    /// (`B` divides [`PAD`]) held in registers across the anchors: summed
+    /// anchor by anchor over the whole row, each term also loaded and
+    /// stored the sums, three memory operations per multiply-add pair.
+    /// Per pixel the terms are added in the same order. A block takes an
+    /// anchor's whole table there, so terms below `eps` at the edge of a
+    /// row's support are kept (closer to the reference, not farther).
     #[inline(always)]
-    fn row_body<const FMA: bool>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+    fn row_body<const FMA: bool, const B: usize>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
         let madd = super::madd::<FMA>;
         let a = &self.affine;
         let yf = y as f64;
         let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
         let (du, dv) = (a[0][1], a[1][1]);
-        for (i, (ox, oy)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
-            let fi = i as f64;
-            *ox = u0 + du * fi;
-            *oy = v0 + dv * fi;
-        }
         let n = xs.len().min(ys.len());
-        for f in &self.factors {
-            if y < f.y0 || y >= f.y1 {
-                continue;
+        // The anchors that reach this row, in order, a group at a time: (x
+        // table start, its first column, the row's block range, weights
+        // times the y factor).
+        type Active = (usize, usize, usize, usize, f64, f64);
+        const GROUP: usize = 128;
+        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
+        let mut factors = self.factors.iter().peekable();
+        let mut first = true;
+        while first || factors.peek().is_some() {
+            let mut m = 0;
+            for f in factors.by_ref() {
+                if y < f.y0 || y >= f.y1 {
+                    continue;
+                }
+                let dy = yf - f.cy;
+                // Columns where (dx² + dy²)/σ² < log_ratio; elsewhere in
+                // this row the term is at most eps.
+                let rem = f.log_ratio - dy * dy * f.is2;
+                if rem <= 0.0 {
+                    continue;
+                }
+                let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
+                let (lo, hi) = (lo.max(f.x0), hi.min(f.x1));
+                if hi <= lo {
+                    continue;
+                }
+                let ey = self.table[f.yoff + (y - f.y0)];
+                let (blo, bhi) = (lo / B * B, hi.next_multiple_of(B).min(f.bx1));
+                active[m] = (f.xoff, f.bx0, blo, bhi, f.wu * ey, f.wv * ey);
+                m += 1;
+                if m == GROUP {
+                    break;
+                }
             }
-            let dy = yf - f.cy;
-            // Columns where (dx² + dy²)/σ² < log_ratio; elsewhere in this
-            // row the term is at most eps.
-            let rem = f.log_ratio - dy * dy * f.is2;
-            if rem <= 0.0 {
-                continue;
+            let active: &[Active] = &active[..m];
+            for (b, (cx, cy)) in xs[..n].chunks_mut(B).zip(ys[..n].chunks_mut(B)).enumerate() {
+                let x0 = b * B;
+                let (mut su, mut sv) = ([0.0; B], [0.0; B]);
+                if first {
+                    for k in 0..B {
+                        let fi = (x0 + k) as f64;
+                        su[k] = u0 + du * fi;
+                        sv[k] = v0 + dv * fi;
+                    }
+                } else {
+                    su[..cx.len()].copy_from_slice(cx);
+                    sv[..cy.len()].copy_from_slice(cy);
+                }
+                for &(off, bx0, blo, bhi, au, av) in active {
+                    if x0 < blo || x0 >= bhi {
+                        continue;
+                    }
+                    // blo ≤ x0 < bhi ≤ bx1, all multiples of B: a whole
+                    // block of the table.
+                    let Some(t) = self.table[off + (x0 - bx0)..].first_chunk::<B>() else {
+                        continue;
+                    };
+                    for k in 0..B {
+                        su[k] = madd(au, t[k], su[k]);
+                        sv[k] = madd(av, t[k], sv[k]);
+                    }
+                }
+                cx.copy_from_slice(&su[..cx.len()]);
+                cy.copy_from_slice(&sv[..cy.len()]);
             }
-            let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
-            let (lo, hi) = (lo.max(f.x0), hi.min(f.x1));
-            if hi <= lo {
-                continue;
-            }
-            let ey = self.table[f.yoff + (y - f.y0)];
-            let (au, av) = (f.wu * ey, f.wv * ey);
-            let tx = &self.table[f.xoff + (lo - f.x0)..f.xoff + (hi - f.x0)];
-            for ((ox, oy), &t) in xs[lo..hi].iter_mut().zip(ys[lo..hi].iter_mut()).zip(tx) {
-                *ox = madd(au, t, *ox);
-                *oy = madd(av, t, *oy);
-            }
+            first = false;
         }
     }
 }
