@@ -245,11 +245,10 @@ impl GaussRows {
         let (du, dv) = (a[0][1], a[1][1]);
         let n = xs.len().min(ys.len());
         // The anchors that reach this row, in order, a group at a time: (x
-        // table start, its first column, its block range, weights times
-        // the y factor).
-        type Active = (usize, usize, usize, usize, f64, f64);
+        // table start, the table's columns, weights times the y factor).
+        type Active = (usize, usize, usize, f64, f64);
         const GROUP: usize = 128;
-        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
+        let mut active = [(0, 0, 0, 0.0, 0.0); GROUP];
         let mut factors = self.factors.iter().peekable();
         let mut first = true;
         while first || factors.peek().is_some() {
@@ -266,8 +265,7 @@ impl GaussRows {
                     continue;
                 }
                 let ey = self.table[f.yoff + (y - f.y0)];
-                let (blo, bhi) = (f.bx0, f.bx1);
-                active[m] = (f.xoff, f.bx0, blo, bhi, f.wu * ey, f.wv * ey);
+                active[m] = (f.xoff, f.bx0, f.bx1, f.wu * ey, f.wv * ey);
                 m += 1;
                 if m == GROUP {
                     break;
@@ -287,12 +285,12 @@ impl GaussRows {
                     su[..cx.len()].copy_from_slice(cx);
                     sv[..cy.len()].copy_from_slice(cy);
                 }
-                for &(off, bx0, blo, bhi, au, av) in active {
-                    if x0 < blo || x0 >= bhi {
+                for &(off, bx0, bx1, au, av) in active {
+                    if x0 < bx0 || x0 >= bx1 {
                         continue;
                     }
-                    // blo ≤ x0 < bhi ≤ bx1, all multiples of B: a whole
-                    // block of the table.
+                    // bx0 ≤ x0 < bx1, all multiples of B: a whole block
+                    // of the table.
                     let Some(t) = self.table[off + (x0 - bx0)..].first_chunk::<B>() else {
                         continue;
                     };
