@@ -508,13 +508,31 @@ impl Interior {
     }
 }
 
+/// What a vector bilinear kernel's per-group step reads for one block of
+/// `N` pixels, with vectors of type `V`.
+#[cfg(target_arch = "x86_64")]
+struct Taps<'a, V, const N: usize> {
+    /// The source's first byte and row stride.
+    base: *const u8,
+    stride: usize,
+    /// The block's tap offsets.
+    ks: &'a [i32; N],
+    /// The channel pairing shuffle.
+    shuf: V,
+    /// `[256 − wx, wx]` as two i16 per pixel, and `wy`, per pixel.
+    wxp: V,
+    wy: V,
+    /// 2¹⁵, per lane.
+    round: V,
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     //! The 8-bit bilinear kernel for 3- and 4-channel sources with AVX2 and
     //! FMA: eight output pixels per step, with the scalar loop's arithmetic
     //! (fixed-point position, 8-bit weights, exact rounding), so that the
     //! results are identical.
-    use super::{bilinear_u8_scalar, Coords, Src};
+    use super::{bilinear_u8_scalar, Coords, Src, Taps};
     use std::arch::x86_64::*;
 
     /// Samples the run `pts` into `out` (RGBA8). Blocks of eight pixels that
@@ -630,12 +648,20 @@ mod avx2 {
             // their weights are broadcast within the halves (vpshufd) rather
             // than across them (vpermd: four times the throughput cost on
             // Zen 1), and the two packs leave the pixels in order.
-            let taps = (base, stride, &ks, shuf, wxp, wy, round);
+            let taps = Taps {
+                base,
+                stride,
+                ks: &ks,
+                shuf,
+                wxp,
+                wy,
+                round,
+            };
             // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 for every offset
             // (checked in `inside`), so all the 8-byte loads lie in `data`.
             let mut p = _mm256_packus_epi16(
-                _mm256_packus_epi32(pair::<0x00>(taps), pair::<0x55>(taps)),
-                _mm256_packus_epi32(pair::<0xaa>(taps), pair::<0xff>(taps)),
+                _mm256_packus_epi32(pair::<0x00>(&taps), pair::<0x55>(&taps)),
+                _mm256_packus_epi32(pair::<0xaa>(&taps), pair::<0xff>(&taps)),
             );
             if C == 3 {
                 p = _mm256_or_si256(p, alpha);
@@ -652,19 +678,6 @@ mod avx2 {
         bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
     }
 
-    /// What [`pair`] reads: the source's base and stride, a block's tap
-    /// offsets, the channel shuffle, and the block's x weight pairs, y
-    /// weights and rounding term.
-    type Taps<'a> = (
-        *const u8,
-        usize,
-        &'a [i32; 8],
-        __m256i,
-        __m256i,
-        __m256i,
-        __m256i,
-    );
-
     /// Pixels `k` (low half) and `k + 4` (high half) of a block, `k` from
     /// `S = k·0x55` (the broadcast's shuffle control), as four 32-bit
     /// channels each: `(top·256 + (bottom − top)·wy + 2¹⁵) >> 16`, which is
@@ -676,7 +689,16 @@ mod avx2 {
     /// offsets (`k`, `k + stride`) must lie inside the source.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn pair<const S: i32>((base, stride, ks, shuf, wxp, wy, round): Taps<'_>) -> __m256i {
+    unsafe fn pair<const S: i32>(t: &Taps<'_, __m256i, 8>) -> __m256i {
+        let Taps {
+            base,
+            stride,
+            ks,
+            shuf,
+            wxp,
+            wy,
+            round,
+        } = *t;
         let k = (S & 3) as usize;
         let (a, b) = (ks[k] as usize, ks[k + 4] as usize);
         // SAFETY: the caller's.
@@ -708,7 +730,7 @@ mod avx512 {
     //! The 8-bit bilinear kernel with AVX-512 (F + BW): sixteen output
     //! pixels per step, laid out as the AVX2 kernel's eight, with the scalar
     //! loop's arithmetic, so that the results are identical.
-    use super::{bilinear_u8_scalar, Coords, Src};
+    use super::{bilinear_u8_scalar, Coords, Src, Taps};
     use std::arch::x86_64::*;
 
     /// Samples the run `pts` into `out` (RGBA8), as
@@ -844,22 +866,6 @@ mod avx512 {
         bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
     }
 
-    /// What [`quad`] reads for one block.
-    struct Taps<'a> {
-        /// The source's first byte and row stride.
-        base: *const u8,
-        stride: usize,
-        /// The block's tap offsets.
-        ks: &'a [i32; 16],
-        /// The channel pairing shuffle.
-        shuf: __m512i,
-        /// `[256 − wx, wx]` as two i16 per pixel, and `wy`, per pixel.
-        wxp: __m512i,
-        wy: __m512i,
-        /// 2¹⁵, per lane.
-        round: __m512i,
-    }
-
     /// Pixels `k`, `k + 4`, `k + 8`, `k + 12` of a block (128-bit lanes 0-3),
     /// `k` from `S = k·0x55`, as four 32-bit channels each, by the AVX2
     /// kernel's `pair` arithmetic.
@@ -869,7 +875,7 @@ mod avx512 {
     /// offsets and at offset + stride must lie inside the source.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx2,fma")]
-    unsafe fn quad<const S: i32>(t: &Taps<'_>) -> __m512i {
+    unsafe fn quad<const S: i32>(t: &Taps<'_, __m512i, 16>) -> __m512i {
         let k = (S & 3) as usize;
         let at = |j: usize, d: usize| -> __m128i {
             // SAFETY: the caller's.
