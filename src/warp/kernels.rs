@@ -1081,6 +1081,60 @@ mod avx512 {
         }
     }
 
+    /// [`super::accumulate_jacobian`] for the thin-plate (`K = 0`) and
+    /// Gaussian (`K = 1`) kernels, eight points per vector: `Σ w·∇g` with
+    /// `∇g = (dx, dy)·h(r²)`, `h = ln r² + 1` (thin-plate; `r² = 0` gives a
+    /// finite `h` times `dx = dy = 0`) or `−2·e^{−r²/σ²}/σ²` (Gaussian), as
+    /// the AVX2 kernel computes it.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn accumulate_jacobian<const K: u8>(
+        a: &Anchors,
+        px: &[f64],
+        py: &[f64],
+        jac: &mut [[f64; 4]],
+    ) {
+        let n = px.len().min(py.len()).min(jac.len());
+        let mut k = 0;
+        while k < n {
+            // The last step repeats its last point; the extra lanes are dropped.
+            let m = (n - k).min(8);
+            let lane = |s: &[f64]| -> [f64; 8] { std::array::from_fn(|l| s[k + l.min(m - 1)]) };
+            let (lx, ly) = (lane(px), lane(py));
+            // SAFETY: eight f64 each.
+            let (x, y) = unsafe { (_mm512_loadu_pd(lx.as_ptr()), _mm512_loadu_pd(ly.as_ptr())) };
+            let mut j = [_mm512_setzero_pd(); 4];
+            for i in 0..a.len() {
+                let (dx, dy) = (_mm512_sub_pd(x, c(a.x[i])), _mm512_sub_pd(y, c(a.y[i])));
+                let r2 = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
+                let h = match K {
+                    0 => _mm512_fmadd_pd(
+                        half_ln8_normal(_mm512_max_pd(r2, c(f64::MIN_POSITIVE))),
+                        c(2.0),
+                        c(1.0),
+                    ),
+                    _ => _mm512_mul_pd(exp8(_mm512_mul_pd(r2, c(-a.is2[i]))), c(-2.0 * a.is2[i])),
+                };
+                let (hx, hy) = (_mm512_mul_pd(h, dx), _mm512_mul_pd(h, dy));
+                let (wu, wv) = (c(a.wu[i]), c(a.wv[i]));
+                j[0] = _mm512_fmadd_pd(wu, hx, j[0]);
+                j[1] = _mm512_fmadd_pd(wu, hy, j[1]);
+                j[2] = _mm512_fmadd_pd(wv, hx, j[2]);
+                j[3] = _mm512_fmadd_pd(wv, hy, j[3]);
+            }
+            let mut out = [[0.0; 8]; 4];
+            for (e, o) in j.iter().zip(&mut out) {
+                // SAFETY: eight f64 out.
+                unsafe { _mm512_storeu_pd(o.as_mut_ptr(), *e) };
+            }
+            for l in 0..m {
+                for e in 0..4 {
+                    jac[k + l][e] += out[e][l];
+                }
+            }
+            k += m;
+        }
+    }
+
     /// `ln` of eight values (twice `half_ln8`: exact), for the tests.
     #[cfg(test)]
     #[target_feature(enable = "avx512f")]
@@ -1145,6 +1199,16 @@ pub(crate) fn accumulate_jacobian(
     py: &[f64],
     jac: &mut [[f64; 4]],
 ) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx512() {
+        // SAFETY (both): the CPU has AVX-512F (checked just above).
+        match b {
+            Batch::ThinPlate => unsafe { avx512::accumulate_jacobian::<0>(a, px, py, jac) },
+            Batch::Gaussian => unsafe { avx512::accumulate_jacobian::<1>(a, px, py, jac) },
+            _ => return false,
+        }
+        return true;
+    }
     #[cfg(target_arch = "x86_64")]
     if crate::simd::avx2() {
         // SAFETY (both): the CPU has AVX2 and FMA (checked just above).
@@ -1327,40 +1391,79 @@ mod tests {
             is2: all.is2[..n].to_vec(),
         };
         // Point 0 sits on anchor 0: the thin-plate gradient there is 0.
-        let px: Vec<f64> = (0..9).map(|i| -5.0 + i as f64 * 2.3).collect();
-        let py: Vec<f64> = (0..9).map(|i| i as f64 * i as f64 * 0.4).collect();
-        for kernel in [Kernel::ThinPlate, Kernel::Gaussian] {
-            // 0, 1 and 2 anchors fill and drain the pipeline; 1 to 9
-            // points leave every tail of the four-point steps.
-            for na in [0, 1, 2, 11] {
-                let a = first(na);
-                for np in 1..=9 {
-                    let mut jac = vec![[1.0, 2.0, 3.0, 4.0]; np];
-                    if !accumulate_jacobian(Batch::of(kernel), &a, &px[..np], &py[..np], &mut jac) {
-                        println!("skipped: no vector Jacobian on this CPU");
-                        return;
+        let px: Vec<f64> = (0..17).map(|i| -5.0 + i as f64 * 2.3).collect();
+        let py: Vec<f64> = (0..17).map(|i| i as f64 * i as f64 * 0.4).collect();
+        // The dispatched function and every kernel this CPU has.
+        type Jac = fn(Batch, &Anchors, &[f64], &[f64], &mut [[f64; 4]]) -> bool;
+        let mut imps: Vec<(&str, Jac)> = vec![("dispatched", accumulate_jacobian)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            use crate::simd::{detected, Level};
+            if detected() >= Level::Avx2 {
+                imps.push(("avx2", |b, a, px, py, jac| {
+                    // SAFETY: the CPU has AVX2 and FMA (checked above).
+                    match b {
+                        Batch::ThinPlate => unsafe {
+                            avx2::accumulate_jacobian::<0>(a, px, py, jac)
+                        },
+                        Batch::Gaussian => unsafe {
+                            avx2::accumulate_jacobian::<1>(a, px, py, jac)
+                        },
+                        _ => return false,
                     }
-                    for (j, got) in jac.iter().enumerate() {
-                        let mut want = [1.0, 2.0, 3.0, 4.0];
-                        for i in 0..na {
-                            let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
-                            let r2 = dx * dx + dy * dy;
-                            // h = 2·dg/dr², so that ∇g = h·(dx, dy).
-                            let h = match kernel {
-                                Kernel::ThinPlate if r2 == 0.0 => 0.0,
-                                Kernel::ThinPlate => r2.ln() + 1.0,
-                                _ => -2.0 * a.is2[i] * (-r2 * a.is2[i]).exp(),
-                            };
-                            want[0] += a.wu[i] * h * dx;
-                            want[1] += a.wu[i] * h * dy;
-                            want[2] += a.wv[i] * h * dx;
-                            want[3] += a.wv[i] * h * dy;
+                    true
+                }));
+            }
+            if detected() >= Level::Avx512 {
+                imps.push(("avx512", |b, a, px, py, jac| {
+                    // SAFETY: the CPU has AVX-512F (checked above).
+                    match b {
+                        Batch::ThinPlate => unsafe {
+                            avx512::accumulate_jacobian::<0>(a, px, py, jac)
+                        },
+                        Batch::Gaussian => unsafe {
+                            avx512::accumulate_jacobian::<1>(a, px, py, jac)
+                        },
+                        _ => return false,
+                    }
+                    true
+                }));
+            }
+        }
+        'imps: for (name, f) in imps {
+            for kernel in [Kernel::ThinPlate, Kernel::Gaussian] {
+                // 0, 1 and 2 anchors fill and drain the pipeline; 1 to 17
+                // points leave every tail of the four- and eight-point steps.
+                for na in [0, 1, 2, 11] {
+                    let a = first(na);
+                    for np in 1..=17 {
+                        let mut jac = vec![[1.0, 2.0, 3.0, 4.0]; np];
+                        if !f(Batch::of(kernel), &a, &px[..np], &py[..np], &mut jac) {
+                            println!("{name}: no vector Jacobian at this SIMD level");
+                            continue 'imps;
                         }
-                        for e in 0..4 {
-                            assert!(
+                        for (j, got) in jac.iter().enumerate() {
+                            let mut want = [1.0, 2.0, 3.0, 4.0];
+                            for i in 0..na {
+                                let (dx, dy) = (px[j] - a.x[i], py[j] - a.y[i]);
+                                let r2 = dx * dx + dy * dy;
+                                // h = 2·dg/dr², so that ∇g = h·(dx, dy).
+                                let h = match kernel {
+                                    Kernel::ThinPlate if r2 == 0.0 => 0.0,
+                                    Kernel::ThinPlate => r2.ln() + 1.0,
+                                    _ => -2.0 * a.is2[i] * (-r2 * a.is2[i]).exp(),
+                                };
+                                want[0] += a.wu[i] * h * dx;
+                                want[1] += a.wu[i] * h * dy;
+                                want[2] += a.wv[i] * h * dx;
+                                want[3] += a.wv[i] * h * dy;
+                            }
+                            for e in 0..4 {
+                                assert!(
                                 (got[e] - want[e]).abs() < 1e-13 * (1.0 + want[e].abs()),
-                                "{kernel:?}, {na} anchors, point {j}: {got:?} against {want:?}"
+                                "{name}, {kernel:?}, {na} anchors, point {j}: {got:?} against {want:?}"
                             );
+                            }
                         }
                     }
                 }
