@@ -751,27 +751,18 @@ mod avx2 {
         py: &[f64],
         jac: &mut [[f64; 4]],
     ) {
-        let n = px.len().min(py.len()).min(jac.len());
-        let mut k = 0;
-        while k < n {
-            // The last step repeats its last point; the extra lanes are dropped.
-            let m = (n - k).min(4);
-            let at = |s: &[f64], l: usize| s[k + l.min(m - 1)];
-            let x = _mm256_setr_pd(at(px, 0), at(px, 1), at(px, 2), at(px, 3));
-            let y = _mm256_setr_pd(at(py, 0), at(py, 1), at(py, 2), at(py, 3));
+        // The closure inherits this function's target features.
+        jacobian_in_steps::<4>(px, py, jac, |x, y| {
+            // SAFETY: four f64 in each.
+            let (x, y) = unsafe { (_mm256_loadu_pd(x.as_ptr()), _mm256_loadu_pd(y.as_ptr())) };
             let g = gradient_k4::<K>(a, x, y);
             let mut out = [[0.0; 4]; 4];
             for (e, o) in g.iter().zip(&mut out) {
                 // SAFETY: four f64 out.
                 unsafe { _mm256_storeu_pd(o.as_mut_ptr(), *e) };
             }
-            for l in 0..m {
-                for e in 0..4 {
-                    jac[k + l][e] += out[e][l];
-                }
-            }
-            k += m;
-        }
+            out
+        });
     }
 
     /// [`super::accumulate`] with AVX2 and FMA: the explicit kernels for the
@@ -1093,15 +1084,10 @@ mod avx512 {
         py: &[f64],
         jac: &mut [[f64; 4]],
     ) {
-        let n = px.len().min(py.len()).min(jac.len());
-        let mut k = 0;
-        while k < n {
-            // The last step repeats its last point; the extra lanes are dropped.
-            let m = (n - k).min(8);
-            let lane = |s: &[f64]| -> [f64; 8] { std::array::from_fn(|l| s[k + l.min(m - 1)]) };
-            let (lx, ly) = (lane(px), lane(py));
-            // SAFETY: eight f64 each.
-            let (x, y) = unsafe { (_mm512_loadu_pd(lx.as_ptr()), _mm512_loadu_pd(ly.as_ptr())) };
+        // The closure inherits this function's target features.
+        jacobian_in_steps::<8>(px, py, jac, |x, y| {
+            // SAFETY: eight f64 in each.
+            let (x, y) = unsafe { (_mm512_loadu_pd(x.as_ptr()), _mm512_loadu_pd(y.as_ptr())) };
             let mut j = [_mm512_setzero_pd(); 4];
             for i in 0..a.len() {
                 let (dx, dy) = (_mm512_sub_pd(x, c(a.x[i])), _mm512_sub_pd(y, c(a.y[i])));
@@ -1126,13 +1112,8 @@ mod avx512 {
                 // SAFETY: eight f64 out.
                 unsafe { _mm512_storeu_pd(o.as_mut_ptr(), *e) };
             }
-            for l in 0..m {
-                for e in 0..4 {
-                    jac[k + l][e] += out[e][l];
-                }
-            }
-            k += m;
-        }
+            out
+        });
     }
 
     /// `ln` of eight values (twice `half_ln8`: exact), for the tests.
@@ -1190,8 +1171,8 @@ pub(crate) fn accumulate(
 /// into `jac[j]`, analytically: one kernel evaluation per term instead of
 /// the four of central differences. Returns `false`, and leaves `jac` as
 /// it was, where there is no vector derivative for this kernel or CPU (the
-/// thin-plate and Gaussian kernels with AVX2 and FMA have one); the caller
-/// then takes differences of [`accumulate`].
+/// thin-plate and Gaussian kernels with AVX2 and FMA, or AVX-512, have
+/// one); the caller then takes differences of [`accumulate`].
 pub(crate) fn accumulate_jacobian(
     b: Batch,
     a: &Anchors,
@@ -1199,27 +1180,70 @@ pub(crate) fn accumulate_jacobian(
     py: &[f64],
     jac: &mut [[f64; 4]],
 ) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx512() {
-        // SAFETY (both): the CPU has AVX-512F (checked just above).
-        match b {
-            Batch::ThinPlate => unsafe { avx512::accumulate_jacobian::<0>(a, px, py, jac) },
-            Batch::Gaussian => unsafe { avx512::accumulate_jacobian::<1>(a, px, py, jac) },
-            _ => return false,
+    jacobian_at(crate::simd::level(), b, a, px, py, jac)
+}
+
+/// The Jacobian kernels' loop: `step` takes `L` points (the last group
+/// repeats its last point; the extra lanes are dropped) and gives their
+/// `[∂u/∂x, ∂u/∂y, ∂v/∂x, ∂v/∂y]` by lanes, which are added into `jac`.
+#[inline(always)]
+fn jacobian_in_steps<const L: usize>(
+    px: &[f64],
+    py: &[f64],
+    jac: &mut [[f64; 4]],
+    mut step: impl FnMut(&[f64; L], &[f64; L]) -> [[f64; L]; 4],
+) {
+    let n = px.len().min(py.len()).min(jac.len());
+    let mut k = 0;
+    while k < n {
+        let m = (n - k).min(L);
+        let lanes = |s: &[f64]| -> [f64; L] { std::array::from_fn(|l| s[k + l.min(m - 1)]) };
+        let out = step(&lanes(px), &lanes(py));
+        for (l, j) in jac[k..k + m].iter_mut().enumerate() {
+            for (e, je) in j.iter_mut().enumerate() {
+                *je += out[e][l];
+            }
         }
-        return true;
+        k += m;
     }
+}
+
+/// [`accumulate_jacobian`] with the kernels of level `level` at most (and
+/// of the CPU's), so that the tests can run each.
+fn jacobian_at(
+    level: crate::simd::Level,
+    b: Batch,
+    a: &Anchors,
+    px: &[f64],
+    py: &[f64],
+    jac: &mut [[f64; 4]],
+) -> bool {
+    let gaussian = match b {
+        Batch::ThinPlate => false,
+        Batch::Gaussian => true,
+        _ => return false,
+    };
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx2() {
-        // SAFETY (both): the CPU has AVX2 and FMA (checked just above).
-        match b {
-            Batch::ThinPlate => unsafe { avx2::accumulate_jacobian::<0>(a, px, py, jac) },
-            Batch::Gaussian => unsafe { avx2::accumulate_jacobian::<1>(a, px, py, jac) },
-            _ => return false,
+    {
+        use crate::simd::Level;
+        let level = level.min(crate::simd::detected());
+        // SAFETY (all four): the CPU has the level's features (`detected`).
+        if level >= Level::Avx512 {
+            match gaussian {
+                false => unsafe { avx512::accumulate_jacobian::<0>(a, px, py, jac) },
+                true => unsafe { avx512::accumulate_jacobian::<1>(a, px, py, jac) },
+            }
+            return true;
         }
-        return true;
+        if level >= Level::Avx2 {
+            match gaussian {
+                false => unsafe { avx2::accumulate_jacobian::<0>(a, px, py, jac) },
+                true => unsafe { avx2::accumulate_jacobian::<1>(a, px, py, jac) },
+            }
+            return true;
+        }
     }
-    let _ = (b, a, px, py, jac);
+    let _ = (level, gaussian, a, px, py, jac);
     false
 }
 
@@ -1393,42 +1417,18 @@ mod tests {
         // Point 0 sits on anchor 0: the thin-plate gradient there is 0.
         let px: Vec<f64> = (0..17).map(|i| -5.0 + i as f64 * 2.3).collect();
         let py: Vec<f64> = (0..17).map(|i| i as f64 * i as f64 * 0.4).collect();
-        // The dispatched function and every kernel this CPU has.
-        type Jac = fn(Batch, &Anchors, &[f64], &[f64], &mut [[f64; 4]]) -> bool;
-        let mut imps: Vec<(&str, Jac)> = vec![("dispatched", accumulate_jacobian)];
-        #[cfg(target_arch = "x86_64")]
+        // The dispatched function and every level this CPU has.
+        use crate::simd::{detected, Level};
+        type Jac = Box<dyn Fn(Batch, &Anchors, &[f64], &[f64], &mut [[f64; 4]]) -> bool>;
+        let mut imps: Vec<(&str, Jac)> = vec![("dispatched", Box::new(accumulate_jacobian))];
+        for l in [Level::Avx2, Level::Avx512]
+            .into_iter()
+            .filter(|&l| l <= detected())
         {
-            use crate::simd::{detected, Level};
-            if detected() >= Level::Avx2 {
-                imps.push(("avx2", |b, a, px, py, jac| {
-                    // SAFETY: the CPU has AVX2 and FMA (checked above).
-                    match b {
-                        Batch::ThinPlate => unsafe {
-                            avx2::accumulate_jacobian::<0>(a, px, py, jac)
-                        },
-                        Batch::Gaussian => unsafe {
-                            avx2::accumulate_jacobian::<1>(a, px, py, jac)
-                        },
-                        _ => return false,
-                    }
-                    true
-                }));
-            }
-            if detected() >= Level::Avx512 {
-                imps.push(("avx512", |b, a, px, py, jac| {
-                    // SAFETY: the CPU has AVX-512F (checked above).
-                    match b {
-                        Batch::ThinPlate => unsafe {
-                            avx512::accumulate_jacobian::<0>(a, px, py, jac)
-                        },
-                        Batch::Gaussian => unsafe {
-                            avx512::accumulate_jacobian::<1>(a, px, py, jac)
-                        },
-                        _ => return false,
-                    }
-                    true
-                }));
-            }
+            imps.push((
+                l.name(),
+                Box::new(move |b, a, px, py, j| jacobian_at(l, b, a, px, py, j)),
+            ));
         }
         'imps: for (name, f) in imps {
             for kernel in [Kernel::ThinPlate, Kernel::Gaussian] {
