@@ -5,9 +5,12 @@
 //! what the CPU supports, capped by the environment variable
 //! `FACENORM_SIMD` (`scalar`, `avx2` or `avx512`). The cap can only lower the
 //! level, never enable an instruction set the CPU lacks; it exists to measure
-//! one path against another on the same machine (on AMD Zen 5 the AVX2
-//! bilinear kernel was the faster) and to test the lower paths. Every path
-//! gives the same values.
+//! one path against another on the same machine (on AMD Zen 5 it showed the
+//! first AVX-512 bilinear kernel, with gathers, 1.7× slower than the AVX2
+//! one) and to test the lower paths. The paths
+//! compute the same arithmetic: the 8-bit bilinear sampler's bytes are
+//! identical on all of them, and the radial kernels' sums agree within a
+//! few ulp per term (their `ln` and `exp` differ in the last bits).
 
 use std::sync::OnceLock;
 
