@@ -61,15 +61,27 @@ pub fn detected() -> Level {
 }
 
 /// The level the kernels use: [`detected`], capped by `FACENORM_SIMD` (an
-/// unknown value leaves it uncapped). Read once per process.
+/// unknown value leaves it uncapped; see [`requested`]). Read once per
+/// process.
 pub fn level() -> Level {
     static LEVEL: OnceLock<Level> = OnceLock::new();
-    *LEVEL.get_or_init(|| {
-        let cap = std::env::var("FACENORM_SIMD")
-            .ok()
-            .and_then(|s| Level::parse(s.trim()))
-            .unwrap_or(Level::Avx512);
-        detected().min(cap)
+    *LEVEL.get_or_init(|| detected().min(requested().ok().flatten().unwrap_or(Level::Avx512)))
+}
+
+/// The cap `FACENORM_SIMD` asks for: `Ok(None)` when it is unset or empty,
+/// `Err` with a message naming the accepted values when it is not one of
+/// them (for the command line to warn about; [`level`] then ignores it).
+pub fn requested() -> Result<Option<Level>, String> {
+    let Some(v) = std::env::var_os("FACENORM_SIMD") else {
+        return Ok(None);
+    };
+    let v = v.to_string_lossy();
+    let v = v.trim();
+    if v.is_empty() {
+        return Ok(None);
+    }
+    Level::parse(v).map(Some).ok_or_else(|| {
+        format!("FACENORM_SIMD={v:?} is not one of scalar, avx2, avx512; it is ignored")
     })
 }
 

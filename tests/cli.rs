@@ -551,3 +551,40 @@ fn mean_template_with_every_image_missing_exits_1_with_a_report() {
         .unwrap();
     common::assert_exit(&o, 2);
 }
+
+#[test]
+fn facenorm_simd_caps_the_kernels_and_a_bad_value_is_named() {
+    // The main job on the shipped synthetic faces, once through the scalar
+    // paths and once with a value that is not a level: both succeed, and
+    // the second says which value it ignored.
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    for (value, warned) in [("scalar", false), ("avx-2", true)] {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = bin()
+            .env("FACENORM_SIMD", value)
+            .args([
+                "-q",
+                "run",
+                "--mode",
+                "tps",
+                "--size",
+                "64x64",
+                "--landmarks",
+            ])
+            .arg(data.join("landmarks.csv"))
+            .arg("--template")
+            .arg(data.join("template.csv"))
+            .arg("--out")
+            .arg(tmp.path().join("out"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{value}: {err}");
+        assert_eq!(
+            err.contains("FACENORM_SIMD=\"avx-2\" is not one of scalar, avx2, avx512"),
+            warned,
+            "{value}: {err}"
+        );
+        assert!(tmp.path().join("out/composite.png").exists(), "{value}");
+    }
+}

@@ -129,6 +129,9 @@ pub fn main() -> ExitCode {
         }
     }
     limit_malloc_arenas(rayon::current_num_threads() + 1);
+    if let Err(m) = facenorm::simd::requested() {
+        eprintln!("warning: {m}");
+    }
     let progress = !cli.quiet;
     let result = match cli.command {
         Command::Map(a) => map::run(a),
