@@ -526,13 +526,41 @@ struct Taps<'a, V, const N: usize> {
     round: V,
 }
 
+/// The largest tap offset at which the vector kernels may load 8 bytes of
+/// both tap rows (`k + stride + 8 ≤ len`), with offsets in i32; `None` for
+/// sources that do not fit (too large, or under 2 × 2 pixels), which take
+/// the scalar loop.
+#[cfg(target_arch = "x86_64")]
+fn vector_kmax<const C: usize>(src: &Src<'_, u8, C>) -> Option<i32> {
+    let (len, stride) = (src.data.len(), src.stride);
+    (len < i32::MAX as usize && len >= stride + 8 && src.w >= 2 && src.h >= 2)
+        .then(|| (len - stride - 8) as i32)
+}
+
+/// The vector kernels' channel pairing for one 128-bit lane: the two
+/// pixels of a tap row interleaved channel by channel as 16-bit lanes
+/// `[c(x0), c(x0 + 1)]` (−128: zero); for 3 channels the fourth pair is
+/// zero (alpha is set afterwards).
+#[cfg(target_arch = "x86_64")]
+const fn pairing(c: usize) -> [i8; 16] {
+    if c == 4 {
+        [
+            0, -128, 4, -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128,
+        ]
+    } else {
+        [
+            0, -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
+        ]
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     //! The 8-bit bilinear kernel for 3- and 4-channel sources with AVX2 and
     //! FMA: eight output pixels per step, with the scalar loop's arithmetic
     //! (fixed-point position, 8-bit weights, exact rounding), so that the
     //! results are identical.
-    use super::{bilinear_u8_scalar, Coords, Src, Taps};
+    use super::{bilinear_u8_scalar, pairing, vector_kmax, Coords, Src, Taps};
     use std::arch::x86_64::*;
 
     /// Samples the run `pts` into `out` (RGBA8). Blocks of eight pixels that
@@ -550,19 +578,10 @@ mod avx2 {
         let n = pts.len().min(out.len() / CO);
         let data: &[u8] = &src.data;
         let stride = src.stride;
-        // Offsets are computed in i32 and every 8-byte tap-row load must
-        // stay inside `data`: k + stride + 8 ≤ len. Sources too large for
-        // that take the scalar loop.
-        let fits = CO == 4
-            && data.len() < i32::MAX as usize
-            && data.len() >= stride + 8
-            && src.w >= 2
-            && src.h >= 2;
-        if !fits {
+        let Some(kmax) = vector_kmax(src).filter(|_| CO == 4) else {
             bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
             return;
-        }
-        let kmax = (data.len() - stride - 8) as i32;
+        };
         let xl = _mm256_set1_epi32((256 * (src.w - 1)) as i32);
         let yl = _mm256_set1_epi32((256 * (src.h - 1)) as i32);
         let kmax1 = _mm256_set1_epi32(kmax + 1);
@@ -574,21 +593,20 @@ mod avx2 {
         let vstride = _mm256_set1_epi32(stride as i32);
         let round = _mm256_set1_epi32(1 << 15);
         let alpha = _mm256_set1_epi32(0xff00_0000u32 as i32);
-        // Interleaves the two pixels of a tap row channel by channel as
-        // 16-bit lanes [c(x0), c(x0 + 1)] (0x80: zero); for 3 channels the
-        // fourth pair is zero (alpha is set afterwards).
-        let shuf = if C == 4 {
-            _mm256_setr_epi8(
-                0, -128, 4, -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128, 0, -128, 4,
-                -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128,
-            )
-        } else {
-            _mm256_setr_epi8(
-                0, -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128, 0,
-                -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
-            )
-        };
+        // SAFETY: 16 bytes.
+        let shuf =
+            _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(pairing(C).as_ptr().cast()) });
         let base = data.as_ptr();
+        // What every block's `pair` reads besides its own offsets and weights.
+        let run = Taps {
+            base,
+            stride,
+            ks: &[0; 8],
+            shuf,
+            wxp: round,
+            wy: round,
+            round,
+        };
         let mut i = 0;
         while i + 8 <= n {
             let (xs, ys) = pts.at8(i);
@@ -649,13 +667,10 @@ mod avx2 {
             // than across them (vpermd: four times the throughput cost on
             // Zen 1), and the two packs leave the pixels in order.
             let taps = Taps {
-                base,
-                stride,
                 ks: &ks,
-                shuf,
                 wxp,
                 wy,
-                round,
+                ..run
             };
             // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 for every offset
             // (checked in `inside`), so all the 8-byte loads lie in `data`.
@@ -730,7 +745,7 @@ mod avx512 {
     //! The 8-bit bilinear kernel with AVX-512 (F + BW): sixteen output
     //! pixels per step, laid out as the AVX2 kernel's eight, with the scalar
     //! loop's arithmetic, so that the results are identical.
-    use super::{bilinear_u8_scalar, Coords, Src, Taps};
+    use super::{bilinear_u8_scalar, pairing, vector_kmax, Coords, Src, Taps};
     use std::arch::x86_64::*;
 
     /// Samples the run `pts` into `out` (RGBA8), as
@@ -752,18 +767,10 @@ mod avx512 {
         let n = pts.len().min(out.len() / CO);
         let data: &[u8] = &src.data;
         let stride = src.stride;
-        // As for AVX2: i32 offsets, and every 8-byte tap-row load inside
-        // `data` (k + stride + 8 ≤ len).
-        let fits = CO == 4
-            && data.len() < i32::MAX as usize
-            && data.len() >= stride + 8
-            && src.w >= 2
-            && src.h >= 2;
-        if !fits {
+        let Some(kmax) = vector_kmax(src).filter(|_| CO == 4) else {
             bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
             return;
-        }
-        let kmax = (data.len() - stride - 8) as i32;
+        };
         let xl = _mm512_set1_epi32((256 * (src.w - 1)) as i32);
         let yl = _mm512_set1_epi32((256 * (src.h - 1)) as i32);
         let kmax1 = _mm512_set1_epi32(kmax + 1);
@@ -776,20 +783,22 @@ mod avx512 {
         let vstride = _mm512_set1_epi32(stride as i32);
         let round = _mm512_set1_epi32(1 << 15);
         let alpha = _mm512_set1_epi32(0xff00_0000u32 as i32);
-        // The AVX2 kernel's channel pairing, in every 128-bit lane.
-        let shuf = _mm512_broadcast_i32x4(if C == 4 {
-            _mm_setr_epi8(
-                0, -128, 4, -128, 1, -128, 5, -128, 2, -128, 6, -128, 3, -128, 7, -128,
-            )
-        } else {
-            _mm_setr_epi8(
-                0, -128, 3, -128, 1, -128, 4, -128, 2, -128, 5, -128, -128, -128, -128, -128,
-            )
-        });
+        // SAFETY: 16 bytes.
+        let shuf = _mm512_broadcast_i32x4(unsafe { _mm_loadu_si128(pairing(C).as_ptr().cast()) });
         let fix = |a: __m512d| _mm512_cvttpd_epi32(_mm512_fmadd_pd(a, c256, half));
         let join =
             |lo: __m256i, hi: __m256i| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
         let base = data.as_ptr();
+        // What every block's `quad` reads besides its own offsets and weights.
+        let run = Taps {
+            base,
+            stride,
+            ks: &[0; 16],
+            shuf,
+            wxp: round,
+            wy: round,
+            round,
+        };
         let mut i = 0;
         while i + 16 <= n {
             let (xa, ya) = pts.at8(i);
@@ -839,13 +848,10 @@ mod avx512 {
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[0] as usize + 4 * stride).cast());
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[15] as usize + 4 * stride).cast());
             let taps = Taps {
-                base,
-                stride,
                 ks: &ks,
-                shuf,
                 wxp,
                 wy,
-                round,
+                ..run
             };
             // SAFETY: 0 ≤ k ≤ kmax = len − stride − 8 for every offset
             // (checked in `inside`), so all the 8-byte loads lie in `data`.
