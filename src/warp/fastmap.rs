@@ -74,6 +74,11 @@ struct Memo {
     known: Vec<bool>,
 }
 
+thread_local! {
+    /// Each thread's [`Memo`], reused by the root tiles it builds.
+    static MEMO: std::cell::Cell<Memo> = std::cell::Cell::new(Memo::default());
+}
+
 /// The largest cell, the nodes' reach beyond a root tile.
 const HALO: usize = ROOT_TILE / CELLS;
 
@@ -612,9 +617,14 @@ impl MapField {
             let max_cell = exact.max_cell();
             let built: Vec<(Tile, FieldStats)> = (0..roots_x * roots_y)
                 .into_par_iter()
-                // One memo per rayon job, reset per root tile.
-                .map_init(Memo::default, |memo, r| {
+                .map(|r| {
                     let (x0, y0) = ((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE);
+                    // The thread's memo, reset per root tile and kept
+                    // across fields: a fresh one per rayon job (~160 KB)
+                    // was page-faulted in again at every build. Taken, not
+                    // borrowed, so that a nested use would only start an
+                    // empty one.
+                    let mut memo = MEMO.take();
                     memo.reset(x0, y0);
                     let mut b = Builder {
                         exact: &exact,
@@ -624,11 +634,13 @@ impl MapField {
                         target,
                         untested: bound * UNTESTED_SHARE,
                         max_cell,
-                        memo,
+                        memo: &mut memo,
                         stats: FieldStats::default(),
                     };
                     let t = b.build(x0, y0, ROOT_TILE, 0.0, None);
-                    (t, b.stats)
+                    let stats = b.stats;
+                    MEMO.set(memo);
+                    (t, stats)
                 })
                 .collect();
             let mut roots = Vec::with_capacity(built.len());
