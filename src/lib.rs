@@ -8,6 +8,7 @@
 
 #![deny(missing_docs)]
 
+pub mod alloc;
 pub mod bench;
 pub mod compare;
 pub mod composite;
