@@ -230,12 +230,14 @@ impl GaussRows {
     /// (`B` divides [`PAD`]) held in registers across the anchors: summed
     /// anchor by anchor over the whole row, each term also loaded and
     /// stored the sums, three memory operations per multiply-add pair.
-    /// Per pixel the terms are added in the same order. A row takes every
-    /// block of the tables of the anchors whose support reaches it, not
-    /// only the columns of the row's chord of the support circle: the
-    /// terms beyond it are below `eps` and kept (closer to the reference,
-    /// not farther), and per row and anchor this saves a square root and
-    /// the bounds (single-thread rows 2.5 -> 2.1 ms, min of 100).
+    /// Per pixel the terms are added in the same order. A row takes the
+    /// whole blocks of an anchor's table that the row's chord of its
+    /// support circle meets: the terms beyond the chord in those blocks
+    /// are below `eps` and kept (closer to the reference, not farther),
+    /// which costs less than bounds per column (single-thread rows 2.5 ->
+    /// 2.1 ms, min of 100, against the chord's columns); the blocks beyond
+    /// the chord are skipped (about a fifth of the block terms on a circle;
+    /// rows 1.82 -> 1.74 ms, min of 6 interleaved).
     #[inline(always)]
     fn row_body<const FMA: bool, const B: usize>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
         let madd = super::madd::<FMA>;
@@ -246,9 +248,9 @@ impl GaussRows {
         let n = xs.len().min(ys.len());
         // The anchors that reach this row, in order, a group at a time: (x
         // table start, the table's columns, weights times the y factor).
-        type Active = (usize, usize, usize, f64, f64);
+        type Active = (usize, usize, usize, usize, f64, f64);
         const GROUP: usize = 128;
-        let mut active = [(0, 0, 0, 0.0, 0.0); GROUP];
+        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
         let mut factors = self.factors.iter().peekable();
         let mut first = true;
         while first || factors.peek().is_some() {
@@ -265,7 +267,16 @@ impl GaussRows {
                     continue;
                 }
                 let ey = self.table[f.yoff + (y - f.y0)];
-                active[m] = (f.xoff, f.bx0, f.bx1, f.wu * ey, f.wv * ey);
+                // The blocks that the row's chord of the support meets:
+                // the terms in the table's other blocks are below eps.
+                let hw = (rem / f.is2).sqrt();
+                let lo = ((f.cx - hw).floor().max(0.0) as usize) / B * B;
+                let hi = (((f.cx + hw).ceil() + 1.0).max(0.0) as usize).next_multiple_of(B);
+                let (b0, b1) = (lo.max(f.bx0), hi.min(f.bx1));
+                if b0 >= b1 {
+                    continue;
+                }
+                active[m] = (f.xoff, f.bx0, b0, b1, f.wu * ey, f.wv * ey);
                 m += 1;
                 if m == GROUP {
                     break;
@@ -285,8 +296,8 @@ impl GaussRows {
                     su[..cx.len()].copy_from_slice(cx);
                     sv[..cy.len()].copy_from_slice(cy);
                 }
-                for &(off, bx0, bx1, au, av) in active {
-                    if x0 < bx0 || x0 >= bx1 {
+                for &(off, bx0, b0, b1, au, av) in active {
+                    if x0 < b0 || x0 >= b1 {
                         continue;
                     }
                     // bx0 ≤ x0 < bx1, all multiples of B: a whole block
