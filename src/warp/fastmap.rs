@@ -1044,8 +1044,9 @@ const ORDER_GAIN: f64 = 8.0;
 /// Reach of the local correction, in tile sides (see [`near_anchors`]).
 const NEAR_DISTANCE: f64 = 2.0;
 
-/// Widest reach of the local correction of the smallest tiles.
-const MAX_NEAR_DISTANCE: f64 = 8.0;
+/// Widenings of the local correction of the smallest tiles, by √2 each,
+/// from [`NEAR_DISTANCE`] up to 8 tile sides.
+const MAX_WIDENINGS: i32 = 4;
 
 /// Largest cost of a corrected tile, in exact radial terms per field pass
 /// per anchor of the map: about what one more level of refinement costs,
@@ -1317,7 +1318,7 @@ impl Builder<'_> {
         // Local correction: leave the anchors near the tile out of the grid
         // (their terms make the map rough there) and add them per pixel.
         if let Some(mut near) = near {
-            let mut reach = NEAR_DISTANCE;
+            let mut widenings = 0;
             loop {
                 let corrected = match first.take() {
                     Some(c) => c,
@@ -1329,15 +1330,20 @@ impl Builder<'_> {
                 }
                 // The smallest tiles would be evaluated exactly when split.
                 // A wider correction costs less per pixel while it takes at
-                // most half the anchors (on the London 182-anchor map it
-                // left no tile exact).
-                reach *= 2.0;
+                // most half the anchors. Its error need not fall as the
+                // reach grows (the anchors left in the grid no longer
+                // cancel as the whole set does), so the reach grows by √2
+                // at a time, not 2: the first that passes is often the
+                // smaller one (London 182-anchor map: 28 → 4 exact tiles,
+                // near terms per pass 2.03 → 1.71 M, field rows −6%).
+                widenings += 1;
                 let Some(r) = self
                     .rbf
-                    .filter(|_| h == MIN_CELL && reach <= MAX_NEAR_DISTANCE)
+                    .filter(|_| h == MIN_CELL && widenings <= MAX_WIDENINGS)
                 else {
                     break;
                 };
+                let reach = NEAR_DISTANCE * std::f64::consts::SQRT_2.powi(widenings);
                 let wider = near_anchors(r, x0, y0, side, reach, None);
                 if 2 * wider.len() > r.anchors.len() {
                     break;
