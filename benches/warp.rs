@@ -5,6 +5,11 @@
 use facenorm::bench::{run, Options};
 use std::path::PathBuf;
 
+/// The allocator of the `facenorm` binary, so that this table is the one
+/// `facenorm bench` prints.
+#[global_allocator]
+static GLOBAL: facenorm::alloc::Allocator = facenorm::alloc::Allocator;
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let faces = std::env::var_os("FACENORM_FACES")

@@ -4,7 +4,8 @@
 //! Building a thin-plate map's adaptive grid makes and drops thousands of
 //! small vectors per face (node tables, anchor lists, test points), and
 //! glibc's `malloc` and `free` took about a fifth of the build; with
-//! mimalloc the build is 15–23% faster (fifteenth session, BENCHMARKS.md).
+//! mimalloc the build is 6–16% faster (side by side on two cores /
+//! interleaved; fifteenth session, BENCHMARKS.md).
 //! Large blocks (decoded photographs, canvases, the sums) stay with the
 //! system allocator, which hands them back to the kernel when they are
 //! freed and whose pages [`crate::mem`] advises for huge pages: mimalloc
@@ -23,8 +24,8 @@
 use mimalloc::MiMalloc;
 use std::alloc::{GlobalAlloc, Layout, System};
 
-/// Blocks of at least this many bytes go to the system allocator. Far
-/// above the small vectors that churn (a tile's nodes are 784 bytes, a row
+/// Blocks of at least this many bytes go to the system allocator: above
+/// the small vectors that churn (a tile's nodes are 784 bytes, a row
 /// of coordinates 8 KiB), below the image buffers (a 1024-px band of 16
 /// rows is 64 KiB; a decoded photograph 5.5 MB).
 pub const LARGE: usize = 32 << 10;

@@ -247,7 +247,8 @@ impl GaussRows {
         let (du, dv) = (a[0][1], a[1][1]);
         let n = xs.len().min(ys.len());
         // The anchors that reach this row, in order, a group at a time: (x
-        // table start, the table's columns, weights times the y factor).
+        // table start, its first column, the blocks of the row's chord,
+        // weights times the y factor).
         type Active = (usize, usize, usize, usize, f64, f64);
         const GROUP: usize = 128;
         let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
