@@ -41,6 +41,18 @@ fn is_large(size: usize) -> bool {
     size >= LARGE
 }
 
+/// `$method($args)` on the allocator that a block of `$size` bytes belongs
+/// to: the system's for large blocks, mimalloc's for the others.
+macro_rules! by_size {
+    ($size:expr, $method:ident($($arg:expr),*)) => {
+        if is_large($size) {
+            System.$method($($arg),*)
+        } else {
+            MiMalloc.$method($($arg),*)
+        }
+    };
+}
+
 // SAFETY: every call is forwarded to one of two allocators that uphold the
 // `GlobalAlloc` contract, chosen by the block's size, which the caller
 // passes unchanged to `dealloc` and `realloc`; a `realloc` that crosses
@@ -49,36 +61,18 @@ fn is_large(size: usize) -> bool {
 unsafe impl GlobalAlloc for Allocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         // SAFETY: the caller's layout has a non-zero size (GlobalAlloc's contract).
-        unsafe {
-            if is_large(layout.size()) {
-                System.alloc(layout)
-            } else {
-                MiMalloc.alloc(layout)
-            }
-        }
+        unsafe { by_size!(layout.size(), alloc(layout)) }
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         // SAFETY: as for `alloc`.
-        unsafe {
-            if is_large(layout.size()) {
-                System.alloc_zeroed(layout)
-            } else {
-                MiMalloc.alloc_zeroed(layout)
-            }
-        }
+        unsafe { by_size!(layout.size(), alloc_zeroed(layout)) }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         // SAFETY: `ptr` was allocated with `layout`, so by the allocator
         // that its size picks.
-        unsafe {
-            if is_large(layout.size()) {
-                System.dealloc(ptr, layout)
-            } else {
-                MiMalloc.dealloc(ptr, layout)
-            }
-        }
+        unsafe { by_size!(layout.size(), dealloc(ptr, layout)) }
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
