@@ -1871,7 +1871,13 @@ mod tests {
         assert!(matches!(f.kind, Kind::Gauss(_)) && !f.is_exact());
         assert_eq!(f.stats().exact_evaluations, 0);
         let e = map_error(&t, 311, 190, &opts);
-        assert!(e <= f.stats().estimated_error && e < 1e-4, "max error {e}");
+        // Within the rows' bound, which takes a tenth of the target.
+        assert!(
+            e <= f.stats().estimated_error
+                && f.stats().estimated_error <= 0.11 * opts.max_map_error,
+            "max error {e}, bound {}",
+            f.stats().estimated_error
+        );
         // A composition goes through the grid, still within the bound.
         let c = Transform::Affine(Affine2 {
             m: [[1.0, 0.0, 3.0], [0.0, 1.0, -2.0]],

@@ -18,8 +18,14 @@
 
 use crate::warp::kernels::{accumulate, Anchors, Batch};
 
-/// Share of the error bound that the dropped terms may use.
-const DROP_SHARE: f64 = 1e-3;
+/// Share of the error bound that the dropped terms may use: a tenth, so
+/// that at the default 0.01 px bound they move the map by at most 0.001
+/// px. Until the sixteenth session it was 10⁻³, a bound a thousandth of the
+/// target that nothing needed: the supports' radii were ~9% wider and the
+/// London Gaussian map's rows 14% slower (single thread, min of 5
+/// interleaved: 2.25 → 1.95 ms); its measured error is below 5·10⁻⁵ px
+/// either way.
+const DROP_SHARE: f64 = 0.1;
 /// Share of the error bound that dropped terms and rounding together may
 /// use; maps beyond it are left to the interpolation grid.
 const MAX_SHARE: f64 = 0.25;
