@@ -50,7 +50,7 @@
 #[path = "gauss_rows.rs"]
 mod gauss_rows;
 
-use super::kernels::{accumulate, accumulate_jacobian, Anchors, Batch};
+use super::kernels::{accumulate, accumulate_jacobian, accumulate_row, Anchors, Batch};
 use super::WarpOptions;
 use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
@@ -785,17 +785,8 @@ impl MapField {
     /// Adds the near anchors' exact terms of a corrected leaf to the
     /// interpolated pixels `x0..x0 + xs.len()` of row `y`.
     fn add_near(&self, near: &[u32], x0: usize, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        let Some(r) = self.exact.single_rbf() else {
-            return;
-        };
-        let py = [y as f64; BATCH];
-        let mut px = [0.0; BATCH];
-        for (c, (cx, cy)) in xs.chunks_mut(BATCH).zip(ys.chunks_mut(BATCH)).enumerate() {
-            let n = cx.len();
-            for (k, p) in px[..n].iter_mut().enumerate() {
-                *p = (x0 + c * BATCH + k) as f64;
-            }
-            r.add_terms(near, &px[..n], &py[..n], cx, cy);
+        if let Some(r) = self.exact.single_rbf() {
+            accumulate_row(r.batch, &r.soa, near, x0 as f64, y as f64, xs, ys);
         }
     }
 

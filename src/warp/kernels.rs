@@ -397,22 +397,38 @@ fn in_steps<const S: usize>(
     mut sums: impl FnMut(&[f64; S], &[f64; S], &mut [f64; S], &mut [f64; S]),
 ) {
     let n = px.len().min(py.len()).min(u.len()).min(v.len());
-    let mut j = 0;
-    while j < n {
-        let m = (n - j).min(S);
+    let (mut su, mut sv);
+    // Whole steps read the points in place: copying them lane by lane
+    // into a step's array stalled its vector loads (stores that cannot
+    // forward to a wider load).
+    let whole = n / S * S;
+    for j in (0..whole).step_by(S) {
+        let (Some(xs), Some(ys)) = (px[j..].first_chunk::<S>(), py[j..].first_chunk::<S>()) else {
+            break;
+        };
+        (su, sv) = ([0.0; S], [0.0; S]);
+        sums(xs, ys, &mut su, &mut sv);
+        for (o, s) in u[j..j + S].iter_mut().zip(&su) {
+            *o += s;
+        }
+        for (o, s) in v[j..j + S].iter_mut().zip(&sv) {
+            *o += s;
+        }
+    }
+    if whole < n {
+        let m = n - whole;
         let (mut xs, mut ys) = ([0.0; S], [0.0; S]);
         for k in 0..S {
-            let q = j + k.min(m - 1);
+            let q = whole + k.min(m - 1);
             xs[k] = px[q];
             ys[k] = py[q];
         }
-        let (mut su, mut sv) = ([0.0; S], [0.0; S]);
+        (su, sv) = ([0.0; S], [0.0; S]);
         sums(&xs, &ys, &mut su, &mut sv);
         for k in 0..m {
-            u[j + k] += su[k];
-            v[j + k] += sv[k];
+            u[whole + k] += su[k];
+            v[whole + k] += sv[k];
         }
-        j += m;
     }
 }
 
@@ -1116,6 +1132,65 @@ mod avx512 {
         });
     }
 
+    /// [`super::accumulate_row`] for the vectorised kernels: the points'
+    /// coordinates made in registers (`x0 + j`, `y`), the sums added into
+    /// `u`, `v` in place, the tail masked. No staging arrays: the generic
+    /// path's scalar copies in and out cost more per call than a short
+    /// near list's terms (see [`super::accumulate_row`]).
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn accumulate_row(
+        b: Batch,
+        a: &Anchors,
+        which: &[u32],
+        x0: f64,
+        y: f64,
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = u.len().min(v.len());
+        let iota = _mm512_set_pd(7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0);
+        let yv = [c(y); 2];
+        let idx = || which.iter().map(|&i| i as usize).filter(|&i| i < a.len());
+        let (pu, pv) = (u.as_mut_ptr(), v.as_mut_ptr());
+        let mut j = 0;
+        // Sixteen points per step (two independent vectors: a short near
+        // list's polynomial latency shows otherwise), then eight at a time.
+        while j + 16 <= n {
+            let x = [
+                _mm512_add_pd(c(x0 + j as f64), iota),
+                _mm512_add_pd(c(x0 + (j + 8) as f64), iota),
+            ];
+            let (tu, tv) = terms8::<2, _>(b, a, idx(), x, yv);
+            for k in 0..2 {
+                // SAFETY: j + 16 ≤ n, inside both slices.
+                unsafe {
+                    let (qu, qv) = (pu.add(j + 8 * k), pv.add(j + 8 * k));
+                    _mm512_storeu_pd(qu, _mm512_add_pd(_mm512_loadu_pd(qu), tu[k]));
+                    _mm512_storeu_pd(qv, _mm512_add_pd(_mm512_loadu_pd(qv), tv[k]));
+                }
+            }
+            j += 16;
+        }
+        while j < n {
+            let m: __mmask8 = if n - j >= 8 {
+                0xff
+            } else {
+                (1u8 << (n - j)) - 1
+            };
+            let x = [_mm512_add_pd(c(x0 + j as f64), iota)];
+            let (tu, tv) = terms8::<1, _>(b, a, idx(), x, [yv[0]]);
+            // SAFETY: the mask covers only the lanes below n.
+            unsafe {
+                let (qu, qv) = (pu.add(j), pv.add(j));
+                let su = _mm512_add_pd(_mm512_maskz_loadu_pd(m, qu), tu[0]);
+                let sv = _mm512_add_pd(_mm512_maskz_loadu_pd(m, qv), tv[0]);
+                _mm512_mask_storeu_pd(qu, m, su);
+                _mm512_mask_storeu_pd(qv, m, sv);
+            }
+            j += 8;
+        }
+    }
+
     /// `ln` of eight values (twice `half_ln8`: exact), for the tests.
     #[cfg(test)]
     #[target_feature(enable = "avx512f")]
@@ -1164,6 +1239,36 @@ pub(crate) fn accumulate(
         return;
     }
     accumulate_body(b, a, which, px, py, u, v)
+}
+
+/// Adds the terms of the anchors `which` into `(u[j], v[j])` at the points
+/// `(x0 + j, y)` of one row: [`accumulate`] for a run of pixels, as the
+/// fast map's local corrections add them.
+pub(crate) fn accumulate_row(
+    b: Batch,
+    a: &Anchors,
+    which: &[u32],
+    x0: f64,
+    y: f64,
+    u: &mut [f64],
+    v: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if b.vectorised() && crate::simd::avx512() {
+        // SAFETY: the CPU has AVX-512F (checked just above).
+        unsafe { avx512::accumulate_row(b, a, which, x0, y, u, v) };
+        return;
+    }
+    const S: usize = 64;
+    let py = [y; S];
+    let mut px = [0.0; S];
+    for (c, (cu, cv)) in u.chunks_mut(S).zip(v.chunks_mut(S)).enumerate() {
+        let n = cu.len().min(cv.len());
+        for (k, p) in px[..n].iter_mut().enumerate() {
+            *p = x0 + (c * S + k) as f64;
+        }
+        accumulate(b, a, Some(which), &px[..n], &py[..n], cu, cv);
+    }
 }
 
 /// Adds the Jacobian of the radial sum `Σ_i w_i · g(|p − c_i|²)`,
@@ -1582,5 +1687,49 @@ mod tests {
         };
         accumulate(Batch::ThinPlate, &one, None, &[1.0], &[1.0], &mut u, &mut v);
         assert_eq!((u[0], v[0]), (0.0, 0.0));
+    }
+
+    #[test]
+    fn row_accumulation_equals_the_batched_points() {
+        // The fast map's corrections add a row run's terms through
+        // `accumulate_row`; it must give the same bits as `accumulate` on
+        // the same points, for every run length around its step widths
+        // (16 and 8 points, masked tails), every kernel and anchor subset.
+        let a = Anchors {
+            x: vec![3.0, 40.5, 17.25, -6.0, 25.0, 9.75, 31.0, 12.5, 2.25],
+            y: vec![5.0, -2.0, 7.5, 3.25, 11.0, 6.0, -4.5, 8.75, 5.5],
+            wu: vec![0.3, -0.2, 0.05, 1.5, -0.7, 0.8, -0.45, 0.1, -1.2],
+            wv: vec![-0.1, 0.4, 0.9, -1.1, 0.2, -0.3, 0.7, -0.85, 0.15],
+            is2: [25.0, 9.0, 100.0, 4.0, 49.0, 16.0, 36.0, 64.0, 1.0]
+                .map(|s2: f64| 1.0 / s2)
+                .to_vec(),
+        };
+        let kernels = [
+            Kernel::ThinPlate,
+            Kernel::Gaussian,
+            Kernel::ShiftedLog { c: 2.0 },
+            Kernel::Multiquadric { alpha: 0.5, c: 3.0 },
+        ];
+        let all: Vec<u32> = (0..a.len() as u32).collect();
+        let subsets: [&[u32]; 4] = [&[], &[4], &[1, 3, 99], &all];
+        for k in kernels {
+            let b = Batch::of(k);
+            for which in subsets {
+                for n in 0..=41 {
+                    let (x0, y) = (-3.0, 5.0);
+                    let px: Vec<f64> = (0..n).map(|j| x0 + j as f64).collect();
+                    let py = vec![y; n];
+                    let (mut eu, mut ev) = (vec![1.5; n], vec![-2.5; n]);
+                    accumulate(b, &a, Some(which), &px, &py, &mut eu, &mut ev);
+                    let (mut u, mut v) = (vec![1.5; n], vec![-2.5; n]);
+                    accumulate_row(b, &a, which, x0, y, &mut u, &mut v);
+                    assert!(
+                        u.iter().zip(&eu).all(|(p, q)| p.to_bits() == q.to_bits())
+                            && v.iter().zip(&ev).all(|(p, q)| p.to_bits() == q.to_bits()),
+                        "{k:?}, anchors {which:?}, {n} points: {u:?} {v:?} against {eu:?} {ev:?}"
+                    );
+                }
+            }
+        }
     }
 }
