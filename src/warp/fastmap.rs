@@ -851,11 +851,130 @@ fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4
     leaf_row_body::<false>(leaf, y, xs, ys, wt);
 }
 
-/// [`leaf_row_body`] compiled for AVX-512F (eight pixels per vector).
+/// [`leaf_row_body`] in AVX-512F intrinsics, the same operations in the
+/// same order (the same bits): the y pass as two vectors of node columns,
+/// the four cells' power-form coefficients from lane shifts of them, and
+/// the x pass eight pixels per vector, masked at a cell's or the row's
+/// end; 4 px cells take two cells per vector. The compiled
+/// [`leaf_row_body`] spent most of a short leaf row on loop control and on
+/// moving coefficients between vectors and scalars.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn leaf_row_avx512(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
-    leaf_row_body::<true>(leaf, y, xs, ys, wt);
+    use std::arch::x86_64::*;
+    const W: usize = 2 * NODES;
+    let h = leaf.h;
+    let ry = y - leaf.y0;
+    let wy = wt[ry % h];
+    let rows = &leaf.nodes[(ry / h) * NODES..(ry / h + 4) * NODES].as_flattened()[..4 * W];
+    let p = rows.as_ptr();
+    // SAFETY: `rows` holds 4·W f64; each row's first load reads its first
+    // eight, the masked one the other six.
+    let (lo, hi) = unsafe {
+        let tail: __mmask8 = (1 << (W - 8)) - 1;
+        let load = |r: usize| {
+            (
+                _mm512_loadu_pd(p.add(r * W)),
+                _mm512_maskz_loadu_pd(tail, p.add(r * W + 8)),
+            )
+        };
+        let w = |k: usize| _mm512_set1_pd(wy[k]);
+        let (l0, h0) = load(0);
+        let (mut lo, mut hi) = (_mm512_mul_pd(w(0), l0), _mm512_mul_pd(w(0), h0));
+        for r in 1..4 {
+            let (l, hr) = load(r);
+            lo = _mm512_fmadd_pd(w(r), l, lo);
+            hi = _mm512_fmadd_pd(w(r), hr, hi);
+        }
+        (lo, hi)
+    };
+    // Lane l of cell l / 2 reads node columns l, l + 2, l + 4, l + 6.
+    let a = lo;
+    let b = _mm512_castsi512_pd(_mm512_alignr_epi64::<2>(
+        _mm512_castpd_si512(hi),
+        _mm512_castpd_si512(lo),
+    ));
+    let c = _mm512_castsi512_pd(_mm512_alignr_epi64::<4>(
+        _mm512_castpd_si512(hi),
+        _mm512_castpd_si512(lo),
+    ));
+    let d = _mm512_castsi512_pd(_mm512_alignr_epi64::<6>(
+        _mm512_castpd_si512(hi),
+        _mm512_castpd_si512(lo),
+    ));
+    let k = |v: f64| _mm512_set1_pd(v);
+    // `cubic`, operation for operation.
+    let c0 = b;
+    let c1 = _mm512_mul_pd(k(0.5), _mm512_sub_pd(c, a));
+    let c2 = _mm512_sub_pd(
+        _mm512_add_pd(
+            _mm512_sub_pd(a, _mm512_mul_pd(k(2.5), b)),
+            _mm512_mul_pd(k(2.0), c),
+        ),
+        _mm512_mul_pd(k(0.5), d),
+    );
+    let c3 = _mm512_add_pd(
+        _mm512_mul_pd(k(0.5), _mm512_sub_pd(d, a)),
+        _mm512_mul_pd(k(1.5), _mm512_sub_pd(b, c)),
+    );
+    let inv = 1.0 / h as f64;
+    let n = xs.len().min(ys.len()).min(CELLS * h);
+    let iota = _mm512_set_pd(7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0);
+    let (px, py) = (xs.as_mut_ptr(), ys.as_mut_ptr());
+    // Eight pixels from `x` (masked to `m`), lanes reading the coefficient
+    // lanes `iu` (u) and `iu + 1` (v), at `t`.
+    let put = |x: usize, m: __mmask8, iu: __m512i, t: __m512d| {
+        let iv = _mm512_add_epi64(iu, _mm512_set1_epi64(1));
+        let e = |idx: __m512i| {
+            let q = |cj: __m512d| _mm512_permutexvar_pd(idx, cj);
+            _mm512_fmadd_pd(
+                t,
+                _mm512_fmadd_pd(t, _mm512_fmadd_pd(t, q(c3), q(c2)), q(c1)),
+                q(c0),
+            )
+        };
+        // SAFETY: the mask keeps the lanes below n.
+        unsafe {
+            _mm512_mask_storeu_pd(px.add(x), m, e(iu));
+            _mm512_mask_storeu_pd(py.add(x), m, e(iv));
+        }
+    };
+    let mask = |x: usize, end: usize| -> __mmask8 {
+        if end >= x + 8 {
+            0xff
+        } else {
+            ((1u32 << (end - x)) - 1) as __mmask8
+        }
+    };
+    if h == 4 {
+        // Two cells per vector: lanes 0..4 cell 2j, lanes 4..8 cell 2j + 1.
+        let t = _mm512_mul_pd(
+            _mm512_set_pd(3.0, 2.0, 1.0, 0.0, 3.0, 2.0, 1.0, 0.0),
+            k(inv),
+        );
+        for j in 0..2 {
+            let x = 8 * j;
+            if x >= n {
+                break;
+            }
+            let (c0i, c1i) = (4 * j as i64, 4 * j as i64 + 2);
+            let iu = _mm512_set_epi64(c1i, c1i, c1i, c1i, c0i, c0i, c0i, c0i);
+            put(x, mask(x, n), iu, t);
+        }
+    } else {
+        for cell in 0..CELLS {
+            let start = cell * h;
+            if start >= n {
+                break;
+            }
+            let end = (start + h).min(n);
+            let iu = _mm512_set1_epi64(2 * cell as i64);
+            for i in (0..end - start).step_by(8) {
+                let t = _mm512_mul_pd(_mm512_add_pd(k(i as f64), iota), k(inv));
+                put(start + i, mask(start + i, end), iu, t);
+            }
+        }
+    }
 }
 
 /// [`leaf_row_body`] compiled for AVX2 and FMA.
@@ -1616,6 +1735,50 @@ mod tests {
             sigma: vec![],
             weights: weights.to_vec(),
             affine: [[1.0, 1.0, 0.0], [-2.0, 0.0, 1.0]],
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_leaf_rows_equal_the_compiled_ones_bit_for_bit() {
+        if !crate::simd::avx512() {
+            eprintln!("skipped: no AVX-512 on this CPU");
+            return;
+        }
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let wt = weight_tables();
+        for h in [4, 8, 16, 32, 64] {
+            let leaf = Leaf {
+                x0: 3 * h,
+                y0: 5 * h,
+                h,
+                nodes: (0..NODES * NODES)
+                    .map(|_| [1000.0 * rnd() - 300.0, 800.0 * rnd() + 50.0])
+                    .collect(),
+                near: Vec::new(),
+            };
+            // Every row of the tile, the row whole and clipped at every
+            // length (a tile at the canvas's right edge).
+            for ry in 0..CELLS * h {
+                let y = leaf.y0 + ry;
+                for n in 1..=CELLS * h {
+                    let (mut ex, mut ey) = (vec![0.0; n], vec![0.0; n]);
+                    leaf_row_body::<true>(&leaf, y, &mut ex, &mut ey, &wt[h]);
+                    let (mut gx, mut gy) = (vec![0.0; n], vec![0.0; n]);
+                    // SAFETY: the CPU has AVX-512F (checked above).
+                    unsafe { leaf_row_avx512(&leaf, y, &mut gx, &mut gy, &wt[h]) };
+                    let same = |a: &[f64], b: &[f64]| {
+                        a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits())
+                    };
+                    assert!(same(&gx, &ex) && same(&gy, &ey), "h {h}, row {ry}, {n} px");
+                }
+            }
         }
     }
 
