@@ -506,6 +506,72 @@ enum Tile {
     Split(Box<[Tile; 4]>),
 }
 
+/// Rows per band of a [`Root`]: the side of the smallest tiles (exact
+/// ones, quadrants of a tile of [`MIN_CELL`] px cells), so that the tiles a
+/// row crosses are the same in every row of a band.
+const BAND: usize = MIN_CELL * CELLS / 2;
+
+/// One root tile's quadtree, flattened for evaluation by rows: its leaves,
+/// and per band of [`BAND`] rows the tiles that cross it, left to right.
+/// Walking the tree down to the leaves at every row was an eighth of a
+/// thin-plate field's rows.
+#[derive(Debug, Clone)]
+struct Root {
+    leaves: Vec<Leaf>,
+    bands: Vec<Vec<Span>>,
+}
+
+/// A tile's columns `x0..x1` (clipped to the canvas) in a band: leaf
+/// `leaf` of its [`Root`], or evaluated exactly where there is no such leaf.
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    x0: u32,
+    x1: u32,
+    leaf: u32,
+}
+
+impl Root {
+    /// Flattens the tree `t` of the root tile at `(x0, y0)` on a `w × h`
+    /// canvas.
+    fn new(t: Tile, x0: usize, y0: usize, w: usize, h: usize) -> Root {
+        let mut root = Root {
+            leaves: Vec::new(),
+            bands: vec![Vec::new(); ROOT_TILE / BAND],
+        };
+        root.add(t, x0, y0, ROOT_TILE, y0, w, h);
+        root
+    }
+
+    /// Adds tile `t` at `(x, y)`, side `side`, depth first: quadrants in
+    /// [`Tile::Split`]'s order, so each band's spans come left to right.
+    #[allow(clippy::too_many_arguments)]
+    fn add(&mut self, t: Tile, x: usize, y: usize, side: usize, y0: usize, w: usize, h: usize) {
+        let leaf = match t {
+            Tile::Outside => return,
+            Tile::Split(q) => {
+                let s = side / 2;
+                for (i, t) in (*q).into_iter().enumerate() {
+                    self.add(t, x + (i % 2) * s, y + (i / 2) * s, s, y0, w, h);
+                }
+                return;
+            }
+            Tile::Exact => u32::MAX,
+            Tile::Grid(l) => {
+                self.leaves.push(l);
+                self.leaves.len() as u32 - 1
+            }
+        };
+        let span = Span {
+            x0: x as u32,
+            x1: (x + side).min(w) as u32,
+            leaf,
+        };
+        for band in (y - y0) / BAND..((y + side).min(h) - y0).div_ceil(BAND) {
+            self.bands[band].push(span);
+        }
+    }
+}
+
 /// Counts describing how a [`MapField`] was built.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct FieldStats {
@@ -541,7 +607,7 @@ enum Kind {
     Gauss(GaussRows),
     Grid {
         /// Root tiles, row-major, `roots_x` per row.
-        roots: Vec<Tile>,
+        roots: Vec<Root>,
         roots_x: usize,
         /// Catmull-Rom weights per cell side: `weights[h][i]` for the pixel
         /// `i` px into a cell of side `h` (index `h` in a table up to [`ROOT_TILE`]/4).
@@ -615,7 +681,7 @@ impl MapField {
             let roots_y = h.div_ceil(ROOT_TILE);
             let target = bound * SAFETY;
             let max_cell = exact.max_cell();
-            let built: Vec<(Tile, FieldStats)> = (0..roots_x * roots_y)
+            let built: Vec<(Root, FieldStats)> = (0..roots_x * roots_y)
                 .into_par_iter()
                 .map(|r| {
                     let (x0, y0) = ((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE);
@@ -640,7 +706,7 @@ impl MapField {
                     let t = b.build(x0, y0, ROOT_TILE, 0.0, None);
                     let stats = b.stats;
                     MEMO.set(memo);
-                    (t, stats)
+                    (Root::new(t, x0, y0, w, h), stats)
                 })
                 .collect();
             let mut roots = Vec::with_capacity(built.len());
@@ -751,19 +817,21 @@ impl MapField {
                 weights,
             } => {
                 let ry = y / ROOT_TILE;
-                for (rx, tile) in roots[ry * roots_x..(ry + 1) * roots_x].iter().enumerate() {
-                    let x0 = rx * ROOT_TILE;
-                    let x1 = (x0 + ROOT_TILE).min(self.width);
-                    self.tile_row(
-                        tile,
-                        x0,
-                        ry * ROOT_TILE,
-                        ROOT_TILE,
-                        y,
-                        &mut xs[x0..x1],
-                        &mut ys[x0..x1],
-                        weights,
-                    );
+                let band = (y % ROOT_TILE) / BAND;
+                for root in &roots[ry * roots_x..(ry + 1) * roots_x] {
+                    for s in &root.bands[band] {
+                        let (a, b) = (s.x0 as usize, s.x1 as usize);
+                        let (xs, ys) = (&mut xs[a..b], &mut ys[a..b]);
+                        match root.leaves.get(s.leaf as usize) {
+                            Some(leaf) => {
+                                leaf_row(leaf, y, xs, ys, &weights[leaf.h]);
+                                if !leaf.near.is_empty() {
+                                    self.add_near(&leaf.near, a, y, xs, ys);
+                                }
+                            }
+                            None => self.exact_run(a, y, xs, ys),
+                        }
+                    }
                 }
             }
         }
@@ -787,47 +855,6 @@ impl MapField {
     fn add_near(&self, near: &[u32], x0: usize, y: usize, xs: &mut [f64], ys: &mut [f64]) {
         if let Some(r) = self.exact.single_rbf() {
             accumulate_row(r.batch, &r.soa, near, x0 as f64, y as f64, xs, ys);
-        }
-    }
-
-    /// Row `y` of the part of tile `t` (at `(tx, ty)`, side `side`) inside
-    /// the canvas; `xs` and `ys` cover exactly that part of the row.
-    #[allow(clippy::too_many_arguments)]
-    fn tile_row(
-        &self,
-        t: &Tile,
-        tx: usize,
-        ty: usize,
-        side: usize,
-        y: usize,
-        xs: &mut [f64],
-        ys: &mut [f64],
-        weights: &[Vec<[f64; 4]>],
-    ) {
-        match t {
-            Tile::Outside => {}
-            Tile::Exact => self.exact_run(tx, y, xs, ys),
-            Tile::Grid(leaf) => {
-                leaf_row(leaf, y, xs, ys, &weights[leaf.h]);
-                if !leaf.near.is_empty() {
-                    self.add_near(&leaf.near, tx, y, xs, ys);
-                }
-            }
-            Tile::Split(q) => {
-                let half = side / 2;
-                let (top, cy) = if y < ty + half {
-                    (0, ty)
-                } else {
-                    (2, ty + half)
-                };
-                let n = half.min(xs.len());
-                let (xl, xr) = xs.split_at_mut(n);
-                let (yl, yr) = ys.split_at_mut(n);
-                self.tile_row(&q[top], tx, cy, half, y, xl, yl, weights);
-                if !xr.is_empty() {
-                    self.tile_row(&q[top + 1], tx + half, cy, half, y, xr, yr, weights);
-                }
-            }
         }
     }
 }
@@ -2161,22 +2188,14 @@ mod tests {
             panic!("not a grid")
         };
         // Corrected leaves whose near anchors go beyond the first reach.
-        fn widened(r: &RbfEval, t: &Tile, x0: usize, y0: usize, side: usize) -> usize {
-            match t {
-                Tile::Split(q) => {
-                    let h = side / 2;
-                    (0..4)
-                        .map(|i| widened(r, &q[i], x0 + (i % 2) * h, y0 + (i / 2) * h, h))
-                        .sum()
-                }
-                Tile::Grid(l) => {
-                    let first = near_anchors(r, x0, y0, side, NEAR_DISTANCE, None).len();
-                    usize::from(l.near.len() > first)
-                }
-                _ => 0,
-            }
-        }
-        let n = widened(&r, &roots[0], 0, 0, ROOT_TILE);
+        let n = roots[0]
+            .leaves
+            .iter()
+            .filter(|l| {
+                let first = near_anchors(&r, l.x0, l.y0, CELLS * l.h, NEAR_DISTANCE, None).len();
+                l.near.len() > first
+            })
+            .count();
         assert!(n > 0, "no tile took a wider correction");
         let e = map_error(&t, 256, 256, &opts);
         assert!(e <= opts.max_map_error, "max error {e}");
