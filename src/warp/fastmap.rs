@@ -493,7 +493,8 @@ struct Leaf {
     near: Vec<u32>,
 }
 
-/// The adaptive quadtree of one root tile.
+/// The adaptive quadtree of one root tile while it is built; [`Root`] is
+/// its flattened form for the rows.
 #[derive(Debug, Clone)]
 enum Tile {
     /// Lies outside the canvas.
