@@ -1773,13 +1773,7 @@ mod tests {
             eprintln!("skipped: no AVX-512 on this CPU");
             return;
         }
-        let mut s = 99u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::synth::SplitMix(99);
         let wt = weight_tables();
         for h in [4, 8, 16, 32, 64] {
             let leaf = Leaf {
@@ -1787,7 +1781,7 @@ mod tests {
                 y0: 5 * h,
                 h,
                 nodes: (0..NODES * NODES)
-                    .map(|_| [1000.0 * rnd() - 300.0, 800.0 * rnd() + 50.0])
+                    .map(|_| [rng.range(-300.0, 700.0), rng.range(50.0, 850.0)])
                     .collect(),
                 near: Vec::new(),
             };
