@@ -1329,8 +1329,10 @@ impl Builder<'_> {
         // the near terms out of the grid.
         let singular = self.rbf.zip(near_all.as_deref()).is_some_and(|(r, near)| {
             let reach = (2 * h) as f64 + 2.0 * bend(r.kernel);
-            near.iter()
-                .any(|&i| tile_distance2(&r.anchors[i as usize], x0, y0, side) <= reach * reach)
+            near.iter().any(|&i| {
+                let a = &r.anchors[i as usize];
+                tile_distance2(a.x, a.y, x0, y0, side) <= reach * reach
+            })
         });
         // No anchor within reach: the map is smooth on the tile's scale,
         // where the grid's error follows its order (see `predicted`).
@@ -1580,11 +1582,23 @@ fn near_anchors(
 ) -> Vec<u32> {
     let d = reach * side as f64;
     let d2 = d * d;
-    let near = |&i: &u32| tile_distance2(&r.anchors[i as usize], x0, y0, side) <= d2;
+    let (ax, ay) = (&r.soa.x, &r.soa.y);
+    // Each candidate written and kept by the test's outcome, from the
+    // structure of arrays: no branch per anchor (a filtered collect here
+    // was a tenth of a thin-plate field's build).
+    let mut out = vec![0u32; among.map_or(ax.len(), <[u32]>::len)];
+    let mut n = 0;
+    let mut keep = |i: u32| {
+        let k = i as usize;
+        out[n] = i;
+        n += usize::from(tile_distance2(ax[k], ay[k], x0, y0, side) <= d2);
+    };
     match among {
-        Some(c) => c.iter().copied().filter(near).collect(),
-        None => (0..r.anchors.len() as u32).filter(near).collect(),
+        Some(c) => c.iter().for_each(|&i| keep(i)),
+        None => (0..ax.len() as u32).for_each(keep),
     }
+    out.truncate(n);
+    out
 }
 
 /// The distance over which `k` bends from its behaviour near the anchor to
@@ -1597,13 +1611,13 @@ fn bend(k: Kernel) -> f64 {
     }
 }
 
-/// Squared distance from anchor `a` to the nearest pixel centre of the
-/// tile at `(x0, y0)` (side `side`).
-fn tile_distance2(a: &Anchor, x0: usize, y0: usize, side: usize) -> f64 {
+/// Squared distance from the point `(ax, ay)` (an anchor) to the nearest
+/// pixel centre of the tile at `(x0, y0)` (side `side`).
+fn tile_distance2(ax: f64, ay: f64, x0: usize, y0: usize, side: usize) -> f64 {
     let (lx, ly) = (x0 as f64, y0 as f64);
     let (hx, hy) = (lx + side as f64 - 1.0, ly + side as f64 - 1.0);
-    let dx = (lx - a.x).max(a.x - hx).max(0.0);
-    let dy = (ly - a.y).max(a.y - hy).max(0.0);
+    let dx = (lx - ax).max(ax - hx).max(0.0);
+    let dy = (ly - ay).max(ay - hy).max(0.0);
     dx * dx + dy * dy
 }
 
