@@ -276,10 +276,8 @@ impl GaussRows {
                 let ey = self.table[f.yoff + (y - f.y0)];
                 // The blocks that the row's chord of the support meets:
                 // the terms in the table's other blocks are below eps.
-                let hw = (rem / f.is2).sqrt();
-                let lo = ((f.cx - hw).floor().max(0.0) as usize) / B * B;
-                let hi = (((f.cx + hw).ceil() + 1.0).max(0.0) as usize).next_multiple_of(B);
-                let (b0, b1) = (lo.max(f.bx0), hi.min(f.bx1));
+                let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
+                let (b0, b1) = ((lo / B * B).max(f.bx0), hi.next_multiple_of(B).min(f.bx1));
                 if b0 >= b1 {
                     continue;
                 }
