@@ -396,7 +396,8 @@ pub fn run(opts: &Options) -> Result<Report> {
                 }
                 Ok(best)
             };
-            let build = time(&mut || warp::MapField::new(&map, size, size, &wopts).map(drop))?;
+            let build =
+                time(&mut || warp::MapField::new(&map, size, size, &wopts).map(|f| f.build_all()))?;
             let (mut xs, mut ys) = (vec![0.0; size as usize], vec![0.0; size as usize]);
             let rows = time(&mut || {
                 (0..size).for_each(|y| f.row(y, &mut xs, &mut ys));

@@ -56,6 +56,7 @@ use crate::error::{Error, Result};
 use crate::transform::{Kernel, RbfMap, Transform};
 use gauss_rows::GaussRows;
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 /// Exact values at the points that a root tile's grids can share: the
 /// lattice of [`MIN_CELL`] px over the root tile and a halo of its largest
@@ -607,19 +608,34 @@ enum Kind {
     /// A Gaussian map, exact per pixel through separability.
     Gauss(GaussRows),
     Grid {
-        /// Root tiles, row-major, `roots_x` per row.
-        roots: Vec<Root>,
+        /// Root tiles, row-major, `roots_x` per row, each with the counts
+        /// of its build, built on first use ([`MapField::root`]).
+        roots: Vec<OnceLock<(Root, FieldStats)>>,
         roots_x: usize,
+        plan: Plan,
         /// Catmull-Rom weights per cell side: `weights[h][i]` for the pixel
         /// `i` px into a cell of side `h` (index `h` in a table up to [`ROOT_TILE`]/4).
         weights: Vec<Vec<[f64; 4]>>,
     },
 }
 
+/// What the root tiles of an interpolated field are built to.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    /// The error each tile's test points must meet ([`SAFETY`] of the bound).
+    target: f64,
+    /// [`UNTESTED_SHARE`] of the bound.
+    untested: f64,
+    /// Cells larger than this (px) are split untested ([`Exact::max_cell`]).
+    max_cell: f64,
+}
+
 /// A map prepared for evaluation at every pixel centre `(x, y)`, `x` in
 /// `0..width`, `y` in `0..height`, row by row: exact for affine maps, exact
 /// per pixel when `max_map_error` is 0, otherwise interpolated from an
-/// adaptive grid within (an estimate of) `max_map_error`.
+/// adaptive grid within (an estimate of) `max_map_error`. The grid's root
+/// tiles are built when a row first crosses them (or by
+/// [`MapField::build_all`]), so rows evaluated in parallel share the build.
 #[derive(Debug, Clone)]
 pub struct MapField {
     width: usize,
@@ -680,53 +696,14 @@ impl MapField {
         } else {
             let roots_x = w.div_ceil(ROOT_TILE);
             let roots_y = h.div_ceil(ROOT_TILE);
-            let target = bound * SAFETY;
-            let max_cell = exact.max_cell();
-            let built: Vec<(Root, FieldStats)> = (0..roots_x * roots_y)
-                .into_par_iter()
-                .map(|r| {
-                    let (x0, y0) = ((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE);
-                    // The thread's memo, reset per root tile and kept
-                    // across fields: a fresh one per rayon job (~160 KB)
-                    // was page-faulted in again at every build. Taken, not
-                    // borrowed, so that a nested use would only start an
-                    // empty one.
-                    let mut memo = MEMO.take();
-                    memo.reset(x0, y0);
-                    let mut b = Builder {
-                        exact: &exact,
-                        rbf: exact.single_rbf().filter(|_| exact.fast),
-                        w,
-                        h,
-                        target,
-                        untested: bound * UNTESTED_SHARE,
-                        max_cell,
-                        memo: &mut memo,
-                        stats: FieldStats::default(),
-                    };
-                    let t = b.build(x0, y0, ROOT_TILE, 0.0, None);
-                    let stats = b.stats;
-                    MEMO.set(memo);
-                    (Root::new(t, x0, y0, w, h), stats)
-                })
-                .collect();
-            let mut roots = Vec::with_capacity(built.len());
-            for (t, s) in built {
-                stats.exact_evaluations += s.exact_evaluations;
-                stats.grid_tiles += s.grid_tiles;
-                stats.exact_tiles += s.exact_tiles;
-                stats.corrected_tiles += s.corrected_tiles;
-                stats.near_terms += s.near_terms;
-                stats.untested_tiles += s.untested_tiles;
-                if s.min_cell > 0 && (stats.min_cell == 0 || s.min_cell < stats.min_cell) {
-                    stats.min_cell = s.min_cell;
-                }
-                stats.estimated_error = stats.estimated_error.max(s.estimated_error);
-                roots.push(t);
-            }
             Kind::Grid {
-                roots,
+                roots: (0..roots_x * roots_y).map(|_| OnceLock::new()).collect(),
                 roots_x,
+                plan: Plan {
+                    target: bound * SAFETY,
+                    untested: bound * UNTESTED_SHARE,
+                    max_cell: exact.max_cell(),
+                },
                 weights: weight_tables(),
             }
         };
@@ -749,9 +726,80 @@ impl MapField {
         self.height as u32
     }
 
-    /// How the field was built.
+    /// How the field was built (building every root tile not yet built).
     pub fn stats(&self) -> FieldStats {
-        self.stats
+        let mut stats = self.stats;
+        if let Kind::Grid { roots, .. } = &self.kind {
+            self.build_all();
+            for s in roots.iter().filter_map(|r| r.get()).map(|(_, s)| s) {
+                stats.exact_evaluations += s.exact_evaluations;
+                stats.grid_tiles += s.grid_tiles;
+                stats.exact_tiles += s.exact_tiles;
+                stats.corrected_tiles += s.corrected_tiles;
+                stats.near_terms += s.near_terms;
+                stats.untested_tiles += s.untested_tiles;
+                if s.min_cell > 0 && (stats.min_cell == 0 || s.min_cell < stats.min_cell) {
+                    stats.min_cell = s.min_cell;
+                }
+                stats.estimated_error = stats.estimated_error.max(s.estimated_error);
+            }
+        }
+        stats
+    }
+
+    /// Builds every root tile of an interpolated field that is not built
+    /// yet, in parallel. Rows build the tiles they cross on first use, so
+    /// this is needed only to time or count the build apart from the rows.
+    pub fn build_all(&self) {
+        if let Kind::Grid { roots, .. } = &self.kind {
+            (0..roots.len()).into_par_iter().for_each(|r| {
+                self.root(r);
+            });
+        }
+    }
+
+    /// Root tile `r` (row-major) of an interpolated field, built on first
+    /// use. Lazily, so that rows rendered in parallel start on the root
+    /// tiles built first while others are still being built: building all
+    /// of them before any row left a thread idle at the end of the build
+    /// and put both threads on the kernel sums at once.
+    fn root(&self, r: usize) -> &Root {
+        let Kind::Grid {
+            roots,
+            roots_x,
+            plan,
+            ..
+        } = &self.kind
+        else {
+            unreachable!("MapField::root on a field without root tiles")
+        };
+        &roots[r]
+            .get_or_init(|| {
+                let (x0, y0) = ((r % roots_x) * ROOT_TILE, (r / roots_x) * ROOT_TILE);
+                // The thread's memo, reset per root tile and kept across
+                // fields: a fresh one per tile (~160 KB) was page-faulted in
+                // again at every build. Taken, not borrowed, so that a
+                // nested use would only start an empty one.
+                let mut memo = MEMO.take();
+                memo.reset(x0, y0);
+                let exact = &self.exact;
+                let mut b = Builder {
+                    exact,
+                    rbf: exact.single_rbf().filter(|_| exact.fast),
+                    w: self.width,
+                    h: self.height,
+                    target: plan.target,
+                    untested: plan.untested,
+                    max_cell: plan.max_cell,
+                    memo: &mut memo,
+                    stats: FieldStats::default(),
+                };
+                let t = b.build(x0, y0, ROOT_TILE, 0.0, None);
+                let stats = b.stats;
+                MEMO.set(memo);
+                (Root::new(t, x0, y0, self.width, self.height), stats)
+            })
+            .0
     }
 
     /// True when every pixel is evaluated with the exact map (affine maps
@@ -813,13 +861,12 @@ impl MapField {
             Kind::Exact => self.exact_run(0, y, xs, ys),
             Kind::Gauss(g) => g.row(y, xs, ys),
             Kind::Grid {
-                roots,
-                roots_x,
-                weights,
+                roots_x, weights, ..
             } => {
                 let ry = y / ROOT_TILE;
                 let band = (y % ROOT_TILE) / BAND;
-                for root in &roots[ry * roots_x..(ry + 1) * roots_x] {
+                for r in ry * roots_x..(ry + 1) * roots_x {
+                    let root = self.root(r);
                     for s in &root.bands[band] {
                         let (a, b) = (s.x0 as usize, s.x1 as usize);
                         let (xs, ys) = (&mut xs[a..b], &mut ys[a..b]);
@@ -2193,11 +2240,10 @@ mod tests {
         let r = RbfEval::new(map).unwrap();
         let opts = WarpOptions::default();
         let f = MapField::new(&t, 256, 256, &opts).unwrap();
-        let Kind::Grid { roots, .. } = &f.kind else {
-            panic!("not a grid")
-        };
+        assert!(matches!(f.kind, Kind::Grid { .. }), "not a grid");
         // Corrected leaves whose near anchors go beyond the first reach.
-        let n = roots[0]
+        let n = f
+            .root(0)
             .leaves
             .iter()
             .filter(|l| {
