@@ -1439,3 +1439,26 @@ fn broken_corpus_never_panics_and_each_file_is_reported() {
         }
     }
 }
+
+#[test]
+fn single_image_commands_refuse_a_truncated_jpeg() {
+    // `warp` (and `compare`, `overlay`, ...) decoded through a path that
+    // skipped the pipeline's truncation check, and wrote a grey image.
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    let ids = copy_london(&src, &dir, 2);
+    let jpg = dir.join(format!("{}.jpg", ids[0]));
+    let full = bytes(&jpg);
+    std::fs::write(&jpg, &full[..full.len() / 3]).unwrap();
+    let out = tmp.path().join("w.png");
+    let tem = |i: usize| dir.join(format!("{}.tem", ids[i]));
+    let mut a: Vec<OsString> = vec!["warp".into(), jpg.clone().into(), "--from".into()];
+    a.extend([tem(0).into(), "--to".into(), tem(1).into(), "--out".into()]);
+    a.push(out.clone().into());
+    let r = facenorm(a);
+    assert_ne!(r.code, 0, "{r}");
+    assert!(r.stderr.contains("truncated JPEG"), "{r}");
+    assert!(r.stderr.contains(&format!("{}.jpg", ids[0])), "{r}");
+    assert!(!out.exists(), "{r}");
+}

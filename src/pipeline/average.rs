@@ -152,7 +152,7 @@ pub fn average(
         .filter_map(|p| {
             let r = (|| -> Result<()> {
                 let (img, _) =
-                    crate::pipeline::load_checked(p, &image_io::LoadOptions::default())?;
+                    image_io::load(p, &image_io::LoadOptions::default())?;
                 if (img.width(), img.height()) != (w, h) {
                     return Err(Error::image(
                         p,

@@ -43,15 +43,21 @@ pub fn read(path: &Path) -> Result<Vec<u8>> {
 
 /// Reads and decodes an image with size limits, applying its EXIF
 /// orientation unless told not to. Returns the image and whether an
-/// orientation was applied.
+/// orientation was applied. A JPEG whose data stops before its
+/// end-of-image marker is refused (see [`decode`]).
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
     decode(path, &read(path)?, opts)
 }
 
 /// Decodes the image file `path` whose contents are `bytes`, as [`load`]
 /// does. The format is guessed from the contents, else taken from the
-/// extension.
+/// extension. A truncated JPEG is an error
+/// ([`checks::jpeg_incomplete`](super::checks::jpeg_incomplete)): the
+/// decoder would fill the missing part with grey and report nothing.
 pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicImage, bool)> {
+    if let Some(m) = super::checks::jpeg_incomplete(bytes) {
+        return Err(Error::image(path, m));
+    }
     let mut reader = ImageReader::new(std::io::Cursor::new(bytes));
     if let Ok(f) = ImageFormat::from_path(path) {
         reader.set_format(f);

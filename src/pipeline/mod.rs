@@ -562,7 +562,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             .image
             .as_ref()
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
-        let (img, rotated) = load_checked(image_path, &job.load)?;
+        let (img, rotated) = image_io::load(image_path, &job.load)?;
         let mut notes = Vec::new();
         if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
             return Err(Error::parse(face.source.clone(), format!(
@@ -933,21 +933,6 @@ fn orientation_warning(
         "warning: the landmarks fit the image's {frame} frame much better (roll {:.0}° against {:.0}°, residual {:.3} against {:.3}): were they found in that frame? (try {fix})",
         other.1, used.1, other.0, used.0
     ))
-}
-
-/// Reads and decodes an input image (see [`image_io::decode`]) from one
-/// read of its file, refusing a JPEG whose data stops before its
-/// end-of-image marker (see [`checks::jpeg_incomplete`]): the decoder
-/// would fill the missing part with grey without an error.
-pub(crate) fn load_checked(
-    path: &Path,
-    opts: &image_io::LoadOptions,
-) -> Result<(image::DynamicImage, bool)> {
-    let bytes = image_io::read(path)?;
-    if let Some(m) = checks::jpeg_incomplete(&bytes) {
-        return Err(Error::image(path, m));
-    }
-    image_io::decode(path, &bytes, opts)
 }
 
 /// Writes the mean of the aligned landmarks beside the composite, in the
