@@ -96,14 +96,26 @@ pub struct Pool {
 
 impl Pool {
     /// An empty pool of `width × height` accumulators with `channels`
-    /// channels (see [`Accumulator::new`]).
-    pub fn new(width: u32, height: u32, channels: usize) -> Self {
-        Pool {
+    /// channels (see [`Accumulator::new`]). Fails as that does, and when
+    /// one accumulator per worker thread (the most a pool makes) would not
+    /// fit in the memory available ([`crate::mem::check_fits`]): once, up
+    /// front, not at every face.
+    pub fn new(width: u32, height: u32, channels: usize) -> Result<Self> {
+        Accumulator::check(width, height, channels)?;
+        // What an accumulator of 8-bit images touches: narrow sums and a
+        // held image.
+        let touched = (width as u64 * height as u64) * (4 * (channels as u64 + 1) + 4);
+        let workers = rayon::current_num_threads() as u64;
+        crate::mem::check_fits(
+            touched * workers,
+            &format!("a {width}×{height} composite on {workers} worker threads"),
+        )?;
+        Ok(Pool {
             width,
             height,
             channels,
             accs: Mutex::new(Vec::new()),
-        }
+        })
     }
 
     fn poisoned() -> Error {
@@ -305,18 +317,10 @@ const NARROW_MAX: u32 = 65536;
 impl Accumulator {
     /// An empty accumulator for `width × height` images with 1 (grey) or
     /// 3 (RGB) channels. Fails with [`Error::Invalid`] for another channel
-    /// count or an empty canvas.
+    /// count, an empty canvas, or one too large for the memory available
+    /// ([`crate::mem::check_fits`]).
     pub fn new(width: u32, height: u32, channels: usize) -> Result<Self> {
-        if channels != 1 && channels != 3 {
-            return Err(Error::Invalid(format!(
-                "a composite has 1 or 3 channels, not {channels}"
-            )));
-        }
-        if width == 0 || height == 0 {
-            return Err(Error::Invalid(format!(
-                "composite canvas is {width}×{height}; both sides must be > 0"
-            )));
-        }
+        Self::check(width, height, channels)?;
         let n = width as usize * height as usize;
         Ok(Accumulator {
             width,
@@ -331,6 +335,29 @@ impl Accumulator {
             wide_used: false,
             count: 0,
         })
+    }
+
+    /// The errors of [`Accumulator::new`], without allocating.
+    fn check(width: u32, height: u32, channels: usize) -> Result<()> {
+        if channels != 1 && channels != 3 {
+            return Err(Error::Invalid(format!(
+                "a composite has 1 or 3 channels, not {channels}"
+            )));
+        }
+        if width == 0 || height == 0 {
+            return Err(Error::Invalid(format!(
+                "composite canvas is {width}×{height}; both sides must be > 0"
+            )));
+        }
+        let n = width as usize * height as usize;
+        // The wide sums, the narrow ones and a held image: the wide ones
+        // stay untouched for 8-bit images, but an allocation that large
+        // would abort, not fail.
+        let per_px = 8 * (channels + 1) + 4 * (channels + 1) + 4;
+        crate::mem::check_fits(
+            n as u64 * per_px as u64,
+            &format!("a {width}×{height} composite"),
+        )
     }
 
     /// Canvas width in px.
@@ -1295,7 +1322,7 @@ mod tests {
         got.write_to(&mut bytes).unwrap();
         assert_eq!(Accumulator::read_from(&mut bytes.as_slice()).unwrap(), want);
         // A pool's drained total holds nothing back (checkpoints write it).
-        let pool = Pool::new(w, h, 3);
+        let pool = Pool::new(w, h, 3).unwrap();
         for img in &imgs {
             pool.add(img).unwrap();
         }

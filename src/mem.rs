@@ -10,6 +10,46 @@
 //! pages where the kernel has them. Elsewhere, and on other systems, they
 //! are plain vectors.
 
+use crate::error::{Error, Result};
+
+/// Fails with [`Error::Invalid`] when `bytes` of new buffers for `what`
+/// (say, "a 38400×38400 composite") are more than the memory this machine
+/// has available (Linux: `MemAvailable` plus free swap), so that an
+/// oversized canvas is an error a user can act on, not an aborted
+/// allocation or a process killed for memory minutes later. Where the
+/// available memory is unknown, nothing is checked.
+pub fn check_fits(bytes: u64, what: &str) -> Result<()> {
+    match available() {
+        Some(free) if bytes > free => Err(Error::Invalid(format!(
+            "{what} needs about {} of memory, more than the {} this machine has available: choose a smaller --size (or fewer --threads)",
+            gigabytes(bytes),
+            gigabytes(free)
+        ))),
+        _ => Ok(()),
+    }
+}
+
+fn gigabytes(b: u64) -> String {
+    format!("{:.1} GB", b as f64 / 1e9)
+}
+
+/// Bytes of memory available for new buffers: `MemAvailable` plus
+/// `SwapFree` from `/proc/meminfo`; `None` elsewhere.
+fn available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let field = |name: &str| -> Option<u64> {
+        let line = text.lines().find(|l| l.starts_with(name))?;
+        let kb: u64 = line[name.len()..]
+            .trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse()
+            .ok()?;
+        Some(kb * 1024)
+    };
+    Some(field("MemAvailable:")? + field("SwapFree:").unwrap_or(0))
+}
+
 /// Buffers smaller than a huge page are left alone.
 const HUGE_PAGE: usize = 2 << 20;
 
@@ -85,6 +125,19 @@ fn advise_huge<T>(v: &mut Vec<T>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn buffers_beyond_the_machine_are_refused_by_name() {
+        assert!(check_fits(1 << 20, "a small canvas").is_ok());
+        if available().is_none() {
+            eprintln!("skipped the refusal: available memory unknown here");
+            return;
+        }
+        let e = check_fits(u64::MAX / 2, "a 4000000×4000000 composite").unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("a 4000000×4000000 composite needs about"), "{m}");
+        assert!(m.contains("--size"), "{m}");
+    }
 
     #[test]
     fn zeroed_vectors_are_zeros_of_the_length_asked() {

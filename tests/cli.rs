@@ -588,3 +588,31 @@ fn facenorm_simd_caps_the_kernels_and_a_bad_value_is_named() {
         assert!(tmp.path().join("out/composite.png").exists(), "{value}");
     }
 }
+
+#[test]
+fn a_canvas_beyond_the_machines_memory_is_an_error_not_an_abort() {
+    // 65536² composites need ~220 GB: the allocation used to abort the
+    // process (SIGABRT, a backtrace) before any face was read.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "65536x65536", "--mode", "similarity", "--out"])
+        .arg(tmp.path().join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        matches!(out.status.code(), Some(1 | 2)),
+        "{:?}: {err}",
+        out.status
+    );
+    assert!(err.contains("65536×65536 composite needs about"), "{err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
+}

@@ -410,7 +410,9 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     }
 
     // Pass 2: images.
-    let pools: Vec<Pool> = (0..nm).map(|_| Pool::new(w, h, 3)).collect();
+    let pools = (0..nm)
+        .map(|_| Pool::new(w, h, 3))
+        .collect::<Result<Vec<Pool>>>()?;
     let thumbs_dir = job.out.join("thumbs");
     let pb = pipeline::progress::bar(faces.len() as u64, job.progress, "comparing");
     type PassOut = (

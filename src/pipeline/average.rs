@@ -145,7 +145,7 @@ pub fn average(
             failed,
         });
     };
-    let pool = Pool::new(w, h, 3);
+    let pool = Pool::new(w, h, 3)?;
     let pb = progress::bar(images.len() as u64, show_progress, "averaging");
     let failures: Vec<(PathBuf, Error)> = images
         .par_iter()

@@ -553,7 +553,7 @@ pub fn run(job: &Job) -> Result<Summary> {
     let (mut done, mut master) = resumed.unwrap_or_default();
     let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
 
-    let pool = Pool::new(w, h, 3);
+    let pool = Pool::new(w, h, 3)?;
     // Backward radial-basis fits share the template's anchors: one
     // factorisation serves every face.
     let systems = SystemCache::default();

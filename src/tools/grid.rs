@@ -49,6 +49,8 @@ pub fn pattern(w: u32, h: u32, pattern: Pattern, margin: u32) -> Result<RgbImage
         }
         _ => {}
     }
+    // The pattern, then its warp (4 bytes per pixel).
+    crate::mem::check_fits(w as u64 * h as u64 * 7, &format!("a {w}×{h} grid"))?;
     let mut img = RgbImage::from_pixel(w, h, Rgb([MARGIN_GREY; 3]));
     for y in margin..h - margin {
         let yy = y - margin;

@@ -303,6 +303,12 @@ impl Rows<'_> {
             .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{} is too large", self.h)))?;
         let src = Src::<T, C>::new(data, sw, sh);
         if out.len() != len || matches!(self.job, Job::Forward(..)) {
+            if out.capacity() < len {
+                crate::mem::check_fits(
+                    (len * std::mem::size_of::<T>()) as u64,
+                    &format!("a {w}×{} warped image", self.h),
+                )?;
+            }
             out.clear(); // then all zeros, which forward splatting needs
             crate::mem::resize_for_overwrite(&mut out, len);
         }
