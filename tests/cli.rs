@@ -616,3 +616,63 @@ fn a_canvas_beyond_the_machines_memory_is_an_error_not_an_abort() {
         "{err}"
     );
 }
+
+#[test]
+fn aligned_images_whose_names_collide_are_all_kept() {
+    // `a.png` and `a.ppm` both became `aligned/a.png`: "2 aligned", one
+    // file, and at 2 threads a random failure. Each keeps its extension.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let inp = tmp.path().join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    std::fs::copy(d.join("copy00.png"), inp.join("a.png")).unwrap();
+    image::open(d.join("copy01.png"))
+        .unwrap()
+        .to_rgb8()
+        .save(inp.join("a.ppm"))
+        .unwrap();
+    let text = std::fs::read_to_string(d.join("landmarks.csv")).unwrap();
+    let header = text.lines().next().unwrap();
+    let row = |name: &str, from: &str| {
+        let l = text.lines().find(|l| l.starts_with(from)).unwrap();
+        format!("{name}{}", &l[from.len()..])
+    };
+    let csv = format!(
+        "{header}\n{}\n{}\n",
+        row("a.png", "copy00.png"),
+        row("a.ppm", "copy01.png")
+    );
+    std::fs::write(inp.join("lm.csv"), csv).unwrap();
+    let out = tmp.path().join("out");
+    let o = bin()
+        .args(["--quiet", "--threads", "2", "align", "--landmarks"])
+        .arg(inp.join("lm.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "64x64", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let aligned = out.join("aligned");
+    for f in ["a.png.png", "a.ppm.png"] {
+        assert!(aligned.join(f).is_file(), "{f} missing");
+    }
+    assert!(!aligned.join("a.png").exists());
+    // Their landmarks name the aligned images, and `composite` finds them.
+    let names: Vec<String> = wide_rows(&aligned.join("landmarks.csv"))
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    assert_eq!(names, ["a.png.png", "a.ppm.png"]);
+    let o = bin()
+        .args(["--quiet", "composite"])
+        .arg(&aligned)
+        .arg("--out")
+        .arg(tmp.path().join("c.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("2 averaged, 0 failed"));
+    assert!(tmp.path().join("c.csv").is_file());
+}

@@ -200,6 +200,68 @@ pub fn output_stem(name: &str) -> PathBuf {
     out
 }
 
+/// The aligned image (relative to `aligned/`, with extension `ext`) of
+/// every face name in `names`: its [`output_stem`], unless names share
+/// one (`a.png` and `a.ppm`, `x.png` and `../x.png`, or names that differ
+/// only in letter case, which share a file where the file system ignores
+/// case). Then each of them keeps its own extension (`a.png.png`,
+/// `a.ppm.png`), and those still shared get `~2`, `~3`, … in name order,
+/// so that no aligned image overwrites another.
+pub fn output_paths<'a>(
+    names: impl IntoIterator<Item = &'a str>,
+    ext: &str,
+) -> std::collections::HashMap<String, PathBuf> {
+    let mut names: Vec<&str> = names.into_iter().collect();
+    names.sort_unstable();
+    names.dedup();
+    let key = |p: &Path| p.to_string_lossy().to_lowercase();
+    let mut shared: std::collections::HashMap<String, usize> = Default::default();
+    for n in &names {
+        *shared.entry(key(&output_stem(n))).or_default() += 1;
+    }
+    let mut taken = HashSet::new();
+    let mut out = std::collections::HashMap::with_capacity(names.len());
+    for n in names {
+        let plain = output_stem(n);
+        let stem = if shared[&key(&plain)] > 1 {
+            relative_name(n)
+        } else {
+            plain
+        };
+        let mut s = stem.clone();
+        for k in 2.. {
+            if taken.insert(key(&s)) {
+                break;
+            }
+            s = with_suffix(&stem, &format!("~{k}"));
+        }
+        out.insert(n.to_string(), with_suffix(&s, &format!(".{ext}")));
+    }
+    out
+}
+
+/// `name`'s folders and file name, its absolute prefix and `..` dropped.
+fn relative_name(name: &str) -> PathBuf {
+    let mut out: PathBuf = Path::new(name)
+        .components()
+        .filter_map(|c| match c {
+            Component::Normal(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    if out.as_os_str().is_empty() {
+        out.push("face");
+    }
+    out
+}
+
+/// `p` with `suffix` appended to its file name.
+fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
+    let mut s = p.as_os_str().to_owned();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
 /// The landmark format of the inputs, used for the composite's own
 /// landmark file.
 fn input_format(job: &Job, set: &LandmarkSet) -> Format {
@@ -534,6 +596,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         AlignedFormat::Png => "png",
         AlignedFormat::Jpg => "jpg",
     };
+    let aligned_paths = output_paths(set.faces.iter().map(|f| f.name.as_str()), ext);
 
     // Outliers: faces whose shape fits the set's Procrustes mean far worse
     // than the others (robust z-score).
@@ -671,9 +734,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             image_io::recycle(img);
             let coverage = report::coverage(&out);
             if job.write_aligned {
-                let path = aligned_dir
-                    .join(output_stem(&face.name))
-                    .with_extension(ext);
+                let path = aligned_dir.join(&aligned_paths[&face.name]);
                 image_io::save(&path, &out, job.jpeg_quality)?;
             }
             if job.composite.is_some() {
@@ -770,7 +831,14 @@ pub fn run(job: &Job) -> Result<Summary> {
         rows.push(d.row());
         let included = d.status == "ok" || (d.status == "outlier" && job.keep_outliers);
         if let (Some(c), Some(face), true) = (d.carried(), by_name.get(d.name.as_str()), included) {
+            // Named by its aligned image, which is what the landmarks now
+            // lie on (and what `composite` matches them with).
+            let name = match aligned_paths.get(&d.name) {
+                Some(p) if job.write_aligned => p.to_string_lossy().into_owned(),
+                _ => face.name.clone(),
+            };
             carried_faces.push(Face {
+                name,
                 shape: c,
                 image: None,
                 ..(*face).clone()
@@ -985,6 +1053,40 @@ pub(crate) fn write_mean_landmarks(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn aligned_paths_never_collide() {
+        let p = output_paths(
+            [
+                "a.png",
+                "a.ppm",
+                "x.png",
+                "../x.png",
+                "B.jpg",
+                "b.jpg",
+                "id1/0001.jpg",
+                "id2/0001.jpg",
+                "c.d",
+            ],
+            "png",
+        );
+        let get = |n: &str| p[n].to_string_lossy().into_owned();
+        assert_eq!(get("a.png"), "a.png.png");
+        assert_eq!(get("a.ppm"), "a.ppm.png");
+        // Sorted: "../x.png" comes first and keeps the name.
+        assert_eq!(get("../x.png"), "x.png.png");
+        assert_eq!(get("x.png"), "x.png~2.png");
+        assert_eq!(get("B.jpg"), "B.jpg.png");
+        assert_eq!(get("b.jpg"), "b.jpg~2.png");
+        assert_eq!(get("id1/0001.jpg"), "id1/0001.png");
+        assert_eq!(get("id2/0001.jpg"), "id2/0001.png");
+        assert_eq!(get("c.d"), "c.d.png");
+        let lower: HashSet<String> = p
+            .values()
+            .map(|v| v.to_string_lossy().to_lowercase())
+            .collect();
+        assert_eq!(lower.len(), p.len());
+    }
 
     #[test]
     fn output_stems_mirror_folders() {
