@@ -1462,3 +1462,23 @@ fn single_image_commands_refuse_a_truncated_jpeg() {
     assert!(r.stderr.contains(&format!("{}.jpg", ids[0])), "{r}");
     assert!(!out.exists(), "{r}");
 }
+
+#[test]
+fn an_earlier_output_inside_the_input_folder_is_not_read_back_as_faces() {
+    // The first run's composite.png + composite.tem (and its aligned
+    // images with landmarks) lie inside the folder walked by the second.
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("nest");
+    copy_london(&src, &dir, 3);
+    let first = run_frl(&dir, &dir.join("out"), &["--keep-aligned"]);
+    assert_eq!(first.code, 0, "{first}");
+    let second = run_frl(&dir, &dir.join("out2"), &[]);
+    assert_eq!(second.code, 0, "{second}");
+    let rows = report(&dir.join("out2"));
+    assert_eq!(rows.len(), 3, "{rows:#?}");
+    assert!(
+        second.stderr.contains("holds a facenorm report.csv"),
+        "{second}"
+    );
+}

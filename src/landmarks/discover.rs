@@ -8,12 +8,27 @@
 //! resource forks) are not visited. An image without a landmark file is
 //! noted, not an error; a landmark file without an image is skipped with an
 //! [`Error::Image`] naming the image it expected. When both `name.tem` and
-//! `name.pts` exist the `.tem` is used and the other noted.
+//! `name.pts` exist the `.tem` is used and the other noted. A folder that
+//! holds a facenorm `report.csv` (a job's output) is noted and not read.
 
 use super::{extension, read_landmark_file, Face, LandmarkSet, Skipped, IMAGE_EXTENSIONS};
 use crate::error::{Error, Location, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Whether `dir` is the output folder of a facenorm job: it holds a
+/// `report.csv` that starts with facenorm's header. Its composite and
+/// aligned images, beside their landmarks, would otherwise be read back as
+/// faces when the output lies inside the folder walked.
+fn is_facenorm_output(dir: &Path) -> bool {
+    use std::io::BufRead;
+    let Ok(f) = std::fs::File::open(dir.join("report.csv")) else {
+        return false;
+    };
+    let mut first = String::new();
+    std::io::BufReader::new(f).read_line(&mut first).is_ok()
+        && first.starts_with(&crate::pipeline::report::HEADER[..3].join(","))
+}
 
 /// The files found for one `folder/stem`.
 #[derive(Default)]
@@ -27,11 +42,24 @@ struct Entry {
 pub(crate) fn walk(dir: &Path) -> Result<LandmarkSet> {
     let mut set = LandmarkSet::default();
     let mut entries: BTreeMap<PathBuf, Entry> = BTreeMap::new();
+    let mut outputs = Vec::new();
     let walker = walkdir::WalkDir::new(dir)
         .follow_links(true)
         .sort_by_file_name()
         .into_iter()
-        .filter_entry(|e| e.depth() == 0 || !e.file_name().to_string_lossy().starts_with('.'));
+        .filter_entry(|e| {
+            if e.depth() == 0 {
+                return true;
+            }
+            if e.file_name().to_string_lossy().starts_with('.') {
+                return false;
+            }
+            let output = e.file_type().is_dir() && is_facenorm_output(e.path());
+            if output {
+                outputs.push(e.path().to_path_buf());
+            }
+            !output
+        });
     for item in walker {
         let entry = match item {
             Ok(e) => e,
@@ -74,6 +102,12 @@ pub(crate) fn walk(dir: &Path) -> Result<LandmarkSet> {
             e if IMAGE_EXTENSIONS.contains(&e) => entries.entry(key).or_default().images.push(path),
             _ => {}
         }
+    }
+    for o in outputs {
+        set.notes.push(format!(
+            "{}: not read, it holds a facenorm report.csv (an earlier run's output)",
+            o.display()
+        ));
     }
     for (key, entry) in entries {
         let name = key
