@@ -676,3 +676,45 @@ fn aligned_images_whose_names_collide_are_all_kept() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 averaged, 0 failed"));
     assert!(tmp.path().join("c.csv").is_file());
 }
+
+#[test]
+fn options_that_fail_every_face_are_refused_once_as_usage() {
+    // They used to fail face after face, each blamed on its landmark line,
+    // with exit 1.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    for (args, want) in [
+        (&["--mode", "tps", "--lambda=-1"][..], "lambda"),
+        (
+            &["--mode", "rbf", "--kernel", "gaussian", "--sigma", "0"],
+            "sigma",
+        ),
+        (
+            &["--mode", "rbf", "--kernel", "power", "--alpha", "5"],
+            "power exponent",
+        ),
+        (
+            &["--mode", "similarity", "--points", "0"],
+            "at least 2 point pairs",
+        ),
+        (&["--mode", "affine", "--points", "0,1"], "on one line"),
+    ] {
+        let out = tmp.path().join(args.join("_").replace(['-', ','], ""));
+        let o = bin()
+            .args(["--quiet", "run", "--landmarks"])
+            .arg(d.join("landmarks.csv"))
+            .arg("--template")
+            .arg(d.join("template.csv"))
+            .args(["--size", "64x64"])
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.matches(want).count(), 1, "{args:?}: {err}");
+        assert!(err.contains("cannot align any face"), "{args:?}: {err}");
+        assert!(!out.join("report.csv").exists(), "{args:?}");
+    }
+}

@@ -590,6 +590,27 @@ pub fn run(job: &Job) -> Result<Summary> {
         merge_distance: job.merge_distance,
         direction: job.direction,
     };
+    // Backward radial-basis fits share the template's anchors: one
+    // factorisation serves every face.
+    let systems = SystemCache::default();
+    // What the options and the template alone decide fails every face the
+    // same way (λ < 0, σ = 0, too few --points for the model, the
+    // template's points on a line, a backward radial system too badly
+    // conditioned): aligning the template onto itself finds it once,
+    // before any face, as a bad option. A backward fit leaves its
+    // factorisation in the cache for the faces.
+    if let Err(e) = align::align_face_cached(&template.shape, &template, &cfg, &systems) {
+        let every_face = match e {
+            Error::Invalid(_) | Error::Degenerate(_) => true,
+            Error::Singular(_) => job.direction == Direction::Backward,
+            _ => false,
+        };
+        if every_face {
+            return Err(Error::Invalid(format!(
+                "these options cannot align any face onto the template: {e}"
+            )));
+        }
+    }
     let (w, h) = (template.width, template.height);
     let aligned_dir = job.out.join("aligned");
     let ext = match job.aligned_format {
@@ -617,9 +638,6 @@ pub fn run(job: &Job) -> Result<Summary> {
     let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
 
     let pool = Pool::new(w, h, 3)?;
-    // Backward radial-basis fits share the template's anchors: one
-    // factorisation serves every face.
-    let systems = SystemCache::default();
     let process = |face: &Face, outlier_note: Option<String>| -> Result<Done> {
         let image_path = face
             .image
