@@ -718,3 +718,45 @@ fn options_that_fail_every_face_are_refused_once_as_usage() {
         assert!(!out.join("report.csv").exists(), "{args:?}");
     }
 }
+
+#[test]
+fn a_named_template_keeps_the_faces_it_fits_whatever_the_majority() {
+    // One face fits the 25-point template, two have 3 points: the batch's
+    // majority vote used to drop the one good face ("0 aligned").
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let inp = tmp.path().join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    let text = std::fs::read_to_string(d.join("landmarks.csv")).unwrap();
+    let pts = |name: &str, n: usize| {
+        let row = text.lines().find(|l| l.starts_with("copy00.png")).unwrap();
+        let v: Vec<&str> = row.split(',').skip(1).collect();
+        let body: String = v[..2 * n]
+            .chunks(2)
+            .map(|p| format!("{} {}\n", p[0], p[1]))
+            .collect();
+        std::fs::write(
+            inp.join(format!("{name}.pts")),
+            format!("version: 1\nn_points: {n}\n{{\n{body}}}\n"),
+        )
+        .unwrap();
+        std::fs::copy(d.join("copy00.png"), inp.join(format!("{name}.png"))).unwrap();
+    };
+    pts("good", 25);
+    pts("short1", 3);
+    pts("short2", 3);
+    let out = tmp.path().join("out");
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(&inp)
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "64x64", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 aligned, 2 failed"));
+    assert_eq!(err.matches("has 3 points but template").count(), 2, "{err}");
+}

@@ -220,25 +220,32 @@ pub const IMAGE_EXTENSIONS: &[&str] = &[
 
 /// Reads landmarks from `path`: a CSV (layout told by its header), a `.tem`,
 /// a `.pts`, or a directory, walked for images paired with `.tem`/`.pts`
-/// files of the same name (see the module docs for what is skipped).
+/// files of the same name (see the module docs for what is skipped). Faces
+/// whose point count differs from the batch's majority are skipped
+/// ([`majority_point_count`]).
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    let mut set = if meta.is_dir() {
-        discover::walk(path)?
-    } else {
-        match extension(path).as_deref() {
-            Some("csv") => self::csv::read(path, opts)?,
-            Some("tem") | Some("pts") => read_single(path, opts)?,
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "{}: not a landmark file (expected .csv, .tem, .pts or a directory)",
-                    path.display()
-                )))
-            }
-        }
-    };
-    enforce_point_count(&mut set);
+    let mut set = read_batch(path, opts)?;
+    majority_point_count(&mut set);
     Ok(set)
+}
+
+/// [`read_path`] without the majority vote on point counts, for a caller
+/// that knows which counts it can use (a template and the schemes it
+/// derives its points from): the vote would drop the faces that fit the
+/// template when most of the batch does not.
+pub fn read_batch(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if meta.is_dir() {
+        return discover::walk(path);
+    }
+    match extension(path).as_deref() {
+        Some("csv") => self::csv::read(path, opts),
+        Some("tem") | Some("pts") => read_single(path, opts),
+        _ => Err(Error::Invalid(format!(
+            "{}: not a landmark file (expected .csv, .tem, .pts or a directory)",
+            path.display()
+        ))),
+    }
 }
 
 /// Reads exactly one shape: an `x,y` CSV, a face CSV with one row, a `.tem`
@@ -476,7 +483,7 @@ pub(crate) fn read_landmark_file(path: &Path) -> Result<(Shape, Vec<TemLine>)> {
 
 /// Moves faces whose point count differs from the batch's majority count
 /// (ties: the count seen first) into `skipped`.
-fn enforce_point_count(set: &mut LandmarkSet) {
+pub fn majority_point_count(set: &mut LandmarkSet) {
     if set.faces.len() < 2 {
         return;
     }
@@ -549,7 +556,7 @@ mod tests {
             faces: vec![face(5, 2), face(3, 3), face(3, 4), face(5, 5), face(3, 6)],
             ..Default::default()
         };
-        enforce_point_count(&mut set);
+        majority_point_count(&mut set);
         let kept: Vec<usize> = set
             .faces
             .iter()
@@ -562,7 +569,7 @@ mod tests {
             faces: vec![face(4, 2), face(6, 3)],
             ..Default::default()
         };
-        enforce_point_count(&mut tie);
+        majority_point_count(&mut tie);
         assert_eq!(tie.faces[0].shape.len(), 4);
         assert_eq!(tie.skipped.len(), 1);
     }

@@ -566,7 +566,13 @@ pub fn run(job: &Job) -> Result<Summary> {
         images_dir: job.images.clone(),
         check_images: true,
     };
-    let mut set = landmarks::read_path(&job.landmarks, &read)?;
+    // A named template says which point counts it takes (its own and the
+    // schemes it derives from): a face it cannot take fails on its own.
+    // Only a mean template leaves it to the batch's majority.
+    let mut set = landmarks::read_batch(&job.landmarks, &read)?;
+    if job.template == TemplateSpec::Mean {
+        landmarks::majority_point_count(&mut set);
+    }
     set.faces.sort_by(|a, b| a.name.cmp(&b.name));
     check_outputs(job, &set.faces)?;
     // Refused before any face is aligned: 16 bits asked of a JPEG.
