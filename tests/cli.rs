@@ -760,3 +760,38 @@ fn a_named_template_keeps_the_faces_it_fits_whatever_the_majority() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("1 aligned, 2 failed"));
     assert_eq!(err.matches("has 3 points but template").count(), 2, "{err}");
 }
+
+#[test]
+fn options_the_mode_ignores_are_noted_and_negative_values_parse() {
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |args: &[&str], out: &str| {
+        bin()
+            .args(["--quiet", "run", "--landmarks"])
+            .arg(d.join("landmarks.csv"))
+            .arg("--template")
+            .arg(d.join("template.csv"))
+            .args(["--size", "64x64"])
+            .args(args)
+            .arg("--out")
+            .arg(tmp.path().join(out))
+            .output()
+            .unwrap()
+    };
+    let o = run(
+        &["--mode", "tps", "--sigma", "0.02", "--format", "jpg"],
+        "a",
+    );
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("note: --sigma has no effect with --mode tps"),
+        "{err}"
+    );
+    assert!(err.contains("add --keep-aligned"), "{err}");
+    // `--lambda -1` reaches the check of λ (it was an unknown argument '-1').
+    let o = run(&["--mode", "tps", "--lambda", "-1"], "b");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("lambda of anchor 0 is -1"), "{err}");
+}

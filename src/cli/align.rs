@@ -260,12 +260,57 @@ fn finish(j: &Job) -> Result<Outcome> {
 }
 
 pub fn run_align(a: AlignArgs, progress: bool) -> Result<Outcome> {
+    note_ignored(&a.common, true);
     finish(&job(&a.common, true, a.composite, progress)?)
 }
 
 pub fn run_run(a: RunArgs, progress: bool) -> Result<Outcome> {
+    note_ignored(&a.common, a.keep_aligned);
     let composite = a
         .composite
         .unwrap_or_else(|| a.common.out.join("composite.png"));
     finish(&job(&a.common, a.keep_aligned, Some(composite), progress)?)
+}
+
+/// Notes the options given that this job does not use (a kernel's
+/// parameters with another kernel or mode, the aligned images' format
+/// when none are written): a silent no-op reads as if it had worked.
+/// Options left at their defaults are not seen as given.
+fn note_ignored(a: &PipelineArgs, writes_aligned: bool) {
+    let p = &a.params;
+    let given = [
+        ("--lambda", p.lambda.trim() != "0"),
+        ("--sigma", p.sigma.is_some()),
+        ("--alpha", p.alpha.is_some()),
+        ("--c", p.c.is_some()),
+        ("--kernel", a.kernel != KernelArg::Gaussian),
+    ];
+    // What each mode (and kernel) reads.
+    let used: &[&str] = match (a.mode, a.kernel) {
+        (ModeArg::Similarity | ModeArg::Affine, _) => &[],
+        (ModeArg::Tps, _) => &["--lambda"],
+        (ModeArg::Rbf, KernelArg::Gaussian) => &["--lambda", "--sigma", "--kernel"],
+        (ModeArg::Rbf, KernelArg::Multiquadric) => &["--lambda", "--alpha", "--c", "--kernel"],
+        (ModeArg::Rbf, KernelArg::ShiftedLog) => &["--lambda", "--c", "--kernel"],
+        (ModeArg::Rbf, KernelArg::Power) => &["--lambda", "--alpha", "--kernel"],
+        (ModeArg::Rbf, _) => &["--lambda", "--kernel"],
+    };
+    let mode = format!("{:?}", a.mode).to_lowercase();
+    for (name, _) in given.iter().filter(|(n, g)| *g && !used.contains(n)) {
+        eprintln!(
+            "note: {name} has no effect with --mode {mode}{}",
+            match a.mode {
+                ModeArg::Rbf => format!(
+                    " --kernel {}",
+                    a.kernel
+                        .to_possible_value()
+                        .map_or(String::new(), |v| v.get_name().to_string())
+                ),
+                _ => String::new(),
+            }
+        );
+    }
+    if !writes_aligned && (a.format != FormatArg::Png || a.quality != 92) {
+        eprintln!("note: --format and --quality apply to aligned images, which this run does not write (add --keep-aligned)");
+    }
 }

@@ -40,16 +40,21 @@ pub enum UnitsArg {
 #[derive(Args, Debug, Clone)]
 pub struct KernelArgs {
     /// Regularisation λ (0 = exact): a number, or a file with one number per anchor.
-    #[arg(long, value_name = "L|FILE", default_value = "0")]
+    #[arg(
+        long,
+        value_name = "L|FILE",
+        default_value = "0",
+        allow_hyphen_values = true
+    )]
     pub lambda: String,
     /// Gaussian σ: a number, or a file with one per anchor [default: 0.1 normalized, 100 raw].
-    #[arg(long, value_name = "S|FILE")]
+    #[arg(long, value_name = "S|FILE", allow_hyphen_values = true)]
     pub sigma: Option<String>,
     /// Exponent α of the multiquadric [default 0.5] or power [default 1.5] kernel.
-    #[arg(long, value_name = "A")]
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
     pub alpha: Option<f64>,
     /// Shift c of the multiquadric or shifted-log kernel [default: 0.05 normalized, 10 raw].
-    #[arg(long, value_name = "C")]
+    #[arg(long, value_name = "C", allow_negative_numbers = true)]
     pub c: Option<f64>,
 }
 
