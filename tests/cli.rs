@@ -795,3 +795,20 @@ fn options_the_mode_ignores_are_noted_and_negative_values_parse() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("lambda of anchor 0 is -1"), "{err}");
 }
+
+#[test]
+fn a_mistyped_built_in_template_lists_the_built_ins() {
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .args(["--template", "frl189x", "--size", "64x64", "--out"])
+        .arg(tmp.path().join("o"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("no built-in template 'frl189x'"), "{err}");
+    assert!(err.contains("frl189, ibug68"), "{err}");
+}

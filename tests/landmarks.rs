@@ -714,3 +714,29 @@ fn formats_by_extension_and_one_face_files() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn tem_and_pts_files_may_start_with_a_byte_order_mark() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tem = tmp.path().join("a.tem");
+    std::fs::write(&tem, "\u{feff}2\n1 2\n3 4\n").unwrap();
+    let pts = tmp.path().join("b.pts");
+    std::fs::write(&pts, "\u{feff}version: 1\nn_points: 2\n{\n1 2\n3 4\n}\n").unwrap();
+    for p in [tem, pts] {
+        let s = facenorm::landmarks::read_shape(&p).unwrap_or_else(|e| panic!("{e}"));
+        // The same file without the mark reads the same.
+        let text = std::fs::read_to_string(&p).unwrap();
+        let plain = tmp.path().join(format!(
+            "plain.{}",
+            p.extension().unwrap().to_str().unwrap()
+        ));
+        std::fs::write(&plain, text.trim_start_matches('\u{feff}')).unwrap();
+        assert_eq!(
+            s,
+            facenorm::landmarks::read_shape(&plain).unwrap(),
+            "{}",
+            p.display()
+        );
+        assert_eq!(s.len(), 2);
+    }
+}

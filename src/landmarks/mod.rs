@@ -474,10 +474,12 @@ fn read_single(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
 /// Parses a `.tem` or `.pts` file by extension.
 pub(crate) fn read_landmark_file(path: &Path) -> Result<(Shape, Vec<TemLine>)> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    // Editors on Windows start UTF-8 files with a byte-order mark.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     if extension(path).as_deref() == Some("pts") {
-        Ok((pts::parse(&text, path)?, Vec::new()))
+        Ok((pts::parse(text, path)?, Vec::new()))
     } else {
-        tem::parse(&text, path)
+        tem::parse(text, path)
     }
 }
 

@@ -292,6 +292,15 @@ pub fn resolve_template(
     let t = match spec {
         TemplateSpec::Builtin(name) => Template::builtin(name)
             .ok_or_else(|| Error::Invalid(format!("no built-in template '{name}'")))?,
+        TemplateSpec::File(path) if !path.exists() && path.extension().is_none() => {
+            // A bare name that is no file: most likely a built-in's, mistyped.
+            let names: Vec<&str> = template::BUILTIN.iter().map(|(n, _)| *n).collect();
+            return Err(Error::Invalid(format!(
+                "no built-in template '{}' and no such file; the built-ins are {} (or mean, or a landmark file)",
+                path.display(),
+                names.join(", ")
+            )));
+        }
         TemplateSpec::File(path) => return Template::from_file(path, size),
         TemplateSpec::Mean => {
             // No face to average is a fault of the data, not of the command
