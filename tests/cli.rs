@@ -812,3 +812,60 @@ fn a_mistyped_built_in_template_lists_the_built_ins() {
     assert!(err.contains("no built-in template 'frl189x'"), "{err}");
     assert!(err.contains("frl189, ibug68"), "{err}");
 }
+
+#[test]
+fn a_template_off_its_canvas_and_stale_aligned_images_are_noted() {
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    // The synthetic template is drawn on 256²: on 128² most of it is off.
+    let o = bin()
+        .args(["--quiet", "run", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "128x128", "--out"])
+        .arg(tmp.path().join("small"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("points lie outside its 128×128 canvas"),
+        "{err}"
+    );
+    // On its own canvas, no such note.
+    let out = tmp.path().join("al");
+    let align = |lm: &Path| {
+        bin()
+            .args(["--quiet", "align", "--landmarks"])
+            .arg(lm)
+            .arg("--template")
+            .arg(d.join("template.csv"))
+            .args(["--size", "256x256", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let o = align(&d.join("landmarks.csv"));
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("outside"), "{err}");
+    assert!(!err.contains("did not write"), "{err}");
+    // Three faces into the same folder: the other five stay, and are noted.
+    let text = std::fs::read_to_string(d.join("landmarks.csv")).unwrap();
+    let three: Vec<&str> = text.lines().take(4).collect();
+    let inp = tmp.path().join("three");
+    std::fs::create_dir_all(&inp).unwrap();
+    std::fs::write(inp.join("lm.csv"), three.join("\n") + "\n").unwrap();
+    for l in &three[1..] {
+        let name = l.split(',').next().unwrap();
+        std::fs::copy(d.join(name), inp.join(name)).unwrap();
+    }
+    let o = align(&inp.join("lm.csv"));
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("also holds 5 aligned image(s) this run did not write"),
+        "{err}"
+    );
+}

@@ -328,7 +328,8 @@ fn tem_nan_truncated_and_broken_bytes_are_errors() {
     read_err("a.tem", b"3\n1 2\n3 4\n", "point 2 of the 3");
     read_err("a.tem", b"2\n1 2\n3\n", "expected point 1 as `x y`");
     read_err("a.tem", b"1\n1 2\n3 4\n", "more points than the header's 1");
-    read_err("a.tem", b"\xef\xbb\xbf1\n1 2\n", "the point count");
+    // A byte-order mark is dropped (see landmarks.rs); what follows it is read.
+    read_err("a.tem", b"\xef\xbb\xbfx\n1 2\n", "the point count");
     read_err("a.tem", b"1\n1 \xff\n", "");
 }
 

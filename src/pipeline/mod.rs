@@ -262,6 +262,28 @@ fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// A warning when some of `t`'s points lie outside its canvas (a template
+/// file in other coordinates than `--size`, say): the faces would be cut.
+fn outside_canvas(t: &Template) -> Option<String> {
+    let (w, h) = (t.width as f64, t.height as f64);
+    let inside = |p: &crate::Point| p.x >= -0.5 && p.x <= w - 0.5 && p.y >= -0.5 && p.y <= h - 0.5;
+    let n = t.shape.points.iter().filter(|p| !inside(p)).count();
+    if n == 0 {
+        return None;
+    }
+    let (mut x1, mut y1) = (f64::INFINITY, f64::INFINITY);
+    let (mut x2, mut y2) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for p in &t.shape.points {
+        (x1, y1, x2, y2) = (x1.min(p.x), y1.min(p.y), x2.max(p.x), y2.max(p.y));
+    }
+    Some(format!(
+        "warning: {n} of the template's {} points lie outside its {}×{} canvas (they span x {x1:.0}..{x2:.0}, y {y1:.0}..{y2:.0}): the aligned faces will be cut off; is the template in other coordinates than --size?",
+        t.shape.len(),
+        t.width,
+        t.height
+    ))
+}
+
 /// The landmark format of the inputs, used for the composite's own
 /// landmark file.
 fn input_format(job: &Job, set: &LandmarkSet) -> Format {
@@ -627,6 +649,9 @@ pub fn run(job: &Job) -> Result<Summary> {
         }
     }
     let (w, h) = (template.width, template.height);
+    if let Some(m) = outside_canvas(&template) {
+        set.notes.push(m);
+    }
     let aligned_dir = job.out.join("aligned");
     let ext = match job.aligned_format {
         AlignedFormat::Png => "png",
@@ -890,6 +915,27 @@ pub fn run(job: &Job) -> Result<Summary> {
         let p = aligned_dir.join("landmarks.csv");
         landmarks::write_faces(&p, &carried_faces, Format::CsvWide)?;
         written.push(p);
+    }
+    if job.write_aligned && aligned_dir.is_dir() {
+        // Aligned images of an earlier run into the same folder stay (an
+        // output is never deleted), but a composite of the folder would
+        // average them with this run's.
+        let ours: HashSet<PathBuf> = done
+            .iter()
+            .filter(|d| d.coverage.is_some())
+            .filter_map(|d| aligned_paths.get(&d.name))
+            .map(|p| aligned_dir.join(p))
+            .collect();
+        let others = average::aligned_images(&aligned_dir)?
+            .into_iter()
+            .filter(|p| !ours.contains(p))
+            .count();
+        if others > 0 {
+            set.notes.push(format!(
+                "{} also holds {others} aligned image(s) this run did not write (an earlier run's?): a composite of that folder would average them too",
+                aligned_dir.display()
+            ));
+        }
     }
     if let (Some(cpath), Some(depth)) = (&job.composite, depth) {
         if let Some(acc) = &master {
