@@ -553,6 +553,11 @@ fn exif_orientation_is_applied_and_mismatches_are_warned() {
     assert_eq!(r.code, 0, "{r}");
     let rows = report(&out);
     assert!(!rows[0].message.contains("warning"), "{rows:?}");
+    // Said, though: a sideways face can be traced to the tag.
+    assert!(
+        rows[0].message.contains("EXIF orientation applied"),
+        "{rows:?}"
+    );
     let d = mean_diff(&aligned(&out), &want);
     assert!(d < 3.0, "applied tag: aligned face differs by {d}");
 
@@ -571,6 +576,10 @@ fn exif_orientation_is_applied_and_mismatches_are_warned() {
     assert_eq!(r.code, 0, "{r}");
     let rows = report(&out);
     assert!(!rows[0].message.contains("warning"), "{rows:?}");
+    assert!(
+        !rows[0].message.contains("EXIF orientation applied"),
+        "{rows:?}"
+    );
     let d = mean_diff(&aligned(&out), &want);
     assert!(d < 3.0, "ignored tag: aligned face differs by {d}");
 }

@@ -699,6 +699,13 @@ pub fn run(job: &Job) -> Result<Summary> {
             orientation_warning(face, &template, &cfg, image_path, job.load.exif, rotated)
         {
             notes.push(w);
+        } else if rotated {
+            // Not an error, but it changes which frame the landmarks are
+            // read in: said, so that a sideways face can be traced to it.
+            notes.push(
+                "EXIF orientation applied: landmarks read in the displayed frame (--exif ignore for the stored one)"
+                    .into(),
+            );
         }
         let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
         if inside < 0.6 {
