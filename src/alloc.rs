@@ -5,7 +5,7 @@
 //! small vectors per face (node tables, anchor lists, test points), and
 //! glibc's `malloc` and `free` took about a fifth of the build; with
 //! mimalloc the build is 6–16% faster (side by side on two cores /
-//! interleaved; fifteenth session, BENCHMARKS.md).
+//! interleaved; fifteenth session, bench/HISTORY.md).
 //! Large blocks (decoded photographs, canvases, the sums) stay with the
 //! system allocator, which hands them back to the kernel when they are
 //! freed and whose pages [`crate::mem`] advises for huge pages: mimalloc
