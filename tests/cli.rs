@@ -314,6 +314,18 @@ fn synthetic() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data/synthetic")
 }
 
+/// `facenorm --quiet CMD` on the synthetic set and its template; the
+/// caller adds the size, options and output.
+fn on_synthetic(cmd: &str) -> Command {
+    let d = synthetic();
+    let mut c = bin();
+    c.args(["--quiet", cmd, "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--template")
+        .arg(d.join("template.csv"));
+    c
+}
+
 /// `facenorm -q align` of the synthetic set onto its template, 128×128.
 fn align_synthetic(out: &Path, extra: &[&str]) -> std::process::Output {
     let d = synthetic();
@@ -442,13 +454,8 @@ fn composite_exit_codes_and_closing_line() {
 #[test]
 fn depth_8_writes_an_8_bit_png_composite() {
     let tmp = tempfile::tempdir().unwrap();
-    let d = synthetic();
     // run
-    let o = bin()
-        .args(["--quiet", "run", "--landmarks"])
-        .arg(d.join("landmarks.csv"))
-        .arg("--template")
-        .arg(d.join("template.csv"))
+    let o = on_synthetic("run")
         .args(["--size", "128x128", "--depth", "8", "--out"])
         .arg(tmp.path().join("r"))
         .output()
@@ -593,13 +600,8 @@ fn facenorm_simd_caps_the_kernels_and_a_bad_value_is_named() {
 fn a_canvas_beyond_the_machines_memory_is_an_error_not_an_abort() {
     // 65536² composites need ~220 GB: the allocation used to abort the
     // process (SIGABRT, a backtrace) before any face was read.
-    let d = synthetic();
     let tmp = tempfile::tempdir().unwrap();
-    let out = bin()
-        .args(["--quiet", "run", "--landmarks"])
-        .arg(d.join("landmarks.csv"))
-        .arg("--template")
-        .arg(d.join("template.csv"))
+    let out = on_synthetic("run")
         .args(["--size", "65536x65536", "--mode", "similarity", "--out"])
         .arg(tmp.path().join("out"))
         .output()
@@ -681,7 +683,6 @@ fn aligned_images_whose_names_collide_are_all_kept() {
 fn options_that_fail_every_face_are_refused_once_as_usage() {
     // They used to fail face after face, each blamed on its landmark line,
     // with exit 1.
-    let d = synthetic();
     let tmp = tempfile::tempdir().unwrap();
     for (args, want) in [
         (&["--mode", "tps", "--lambda=-1"][..], "lambda"),
@@ -700,11 +701,7 @@ fn options_that_fail_every_face_are_refused_once_as_usage() {
         (&["--mode", "affine", "--points", "0,1"], "on one line"),
     ] {
         let out = tmp.path().join(args.join("_").replace(['-', ','], ""));
-        let o = bin()
-            .args(["--quiet", "run", "--landmarks"])
-            .arg(d.join("landmarks.csv"))
-            .arg("--template")
-            .arg(d.join("template.csv"))
+        let o = on_synthetic("run")
             .args(["--size", "64x64"])
             .args(args)
             .arg("--out")
@@ -763,14 +760,9 @@ fn a_named_template_keeps_the_faces_it_fits_whatever_the_majority() {
 
 #[test]
 fn options_the_mode_ignores_are_noted_and_negative_values_parse() {
-    let d = synthetic();
     let tmp = tempfile::tempdir().unwrap();
     let run = |args: &[&str], out: &str| {
-        bin()
-            .args(["--quiet", "run", "--landmarks"])
-            .arg(d.join("landmarks.csv"))
-            .arg("--template")
-            .arg(d.join("template.csv"))
+        on_synthetic("run")
             .args(["--size", "64x64"])
             .args(args)
             .arg("--out")
@@ -818,11 +810,7 @@ fn a_template_off_its_canvas_and_stale_aligned_images_are_noted() {
     let d = synthetic();
     let tmp = tempfile::tempdir().unwrap();
     // The synthetic template is drawn on 256²: on 128² most of it is off.
-    let o = bin()
-        .args(["--quiet", "run", "--landmarks"])
-        .arg(d.join("landmarks.csv"))
-        .arg("--template")
-        .arg(d.join("template.csv"))
+    let o = on_synthetic("run")
         .args(["--size", "128x128", "--out"])
         .arg(tmp.path().join("small"))
         .output()
