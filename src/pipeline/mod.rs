@@ -174,28 +174,13 @@ pub struct Summary {
 /// folders are kept, so `id1/0001.jpg` and `id2/0001.jpg` never collide;
 /// the image extension, absolute prefixes and `..` are dropped.
 pub fn output_stem(name: &str) -> PathBuf {
-    let p = Path::new(name);
-    let mut out = PathBuf::new();
-    for c in p.components() {
-        if let Component::Normal(s) = c {
-            out.push(s);
-        }
-    }
+    let mut out = relative_name(name);
     let is_image_ext = out
         .extension()
         .and_then(|e| e.to_str())
-        .map(|e| {
-            matches!(
-                e.to_ascii_lowercase().as_str(),
-                "jpg" | "jpeg" | "png" | "ppm" | "pgm" | "bmp" | "tif" | "tiff" | "webp"
-            )
-        })
-        .unwrap_or(false);
+        .is_some_and(|e| landmarks::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()));
     if is_image_ext {
         out.set_extension("");
-    }
-    if out.as_os_str().is_empty() {
-        out.push("face");
     }
     out
 }
