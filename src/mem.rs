@@ -19,6 +19,10 @@ use crate::error::{Error, Result};
 /// allocation or a process killed for memory minutes later. Where the
 /// available memory is unknown, nothing is checked.
 pub fn check_fits(bytes: u64, what: &str) -> Result<()> {
+    // Ordinary canvases are not worth a read of /proc per buffer.
+    if bytes < UNCHECKED {
+        return Ok(());
+    }
     match available() {
         Some(free) if bytes > free => Err(Error::Invalid(format!(
             "{what} needs about {} of memory, more than the {} this machine has available: choose a smaller --size (or fewer --threads)",
@@ -28,6 +32,10 @@ pub fn check_fits(bytes: u64, what: &str) -> Result<()> {
         _ => Ok(()),
     }
 }
+
+/// Buffers below this size (256 MiB, a 8192² RGBA8 image) are not
+/// checked.
+const UNCHECKED: u64 = 1 << 28;
 
 fn gigabytes(b: u64) -> String {
     format!("{:.1} GB", b as f64 / 1e9)

@@ -295,20 +295,15 @@ fn note_ignored(a: &PipelineArgs, writes_aligned: bool) {
         (ModeArg::Rbf, KernelArg::Power) => &["--lambda", "--alpha", "--kernel"],
         (ModeArg::Rbf, _) => &["--lambda", "--kernel"],
     };
-    let mode = format!("{:?}", a.mode).to_lowercase();
+    let arg = |v: Option<clap::builder::PossibleValue>| {
+        v.map_or(String::new(), |v| v.get_name().to_string())
+    };
+    let mut mode = arg(a.mode.to_possible_value());
+    if a.mode == ModeArg::Rbf {
+        mode = format!("{mode} --kernel {}", arg(a.kernel.to_possible_value()));
+    }
     for (name, _) in given.iter().filter(|(n, g)| *g && !used.contains(n)) {
-        eprintln!(
-            "note: {name} has no effect with --mode {mode}{}",
-            match a.mode {
-                ModeArg::Rbf => format!(
-                    " --kernel {}",
-                    a.kernel
-                        .to_possible_value()
-                        .map_or(String::new(), |v| v.get_name().to_string())
-                ),
-                _ => String::new(),
-            }
-        );
+        eprintln!("note: {name} has no effect with --mode {mode}");
     }
     if !writes_aligned && (a.format != FormatArg::Png || a.quality != 92) {
         eprintln!("note: --format and --quality apply to aligned images, which this run does not write (add --keep-aligned)");

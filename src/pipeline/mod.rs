@@ -642,7 +642,11 @@ pub fn run(job: &Job) -> Result<Summary> {
         AlignedFormat::Png => "png",
         AlignedFormat::Jpg => "jpg",
     };
-    let aligned_paths = output_paths(set.faces.iter().map(|f| f.name.as_str()), ext);
+    // Empty unless aligned images are written.
+    let aligned_paths = match job.write_aligned {
+        true => output_paths(set.faces.iter().map(|f| f.name.as_str()), ext),
+        false => Default::default(),
+    };
 
     // Outliers: faces whose shape fits the set's Procrustes mean far worse
     // than the others (robust z-score).
@@ -883,10 +887,9 @@ pub fn run(job: &Job) -> Result<Summary> {
         if let (Some(c), Some(face), true) = (d.carried(), by_name.get(d.name.as_str()), included) {
             // Named by its aligned image, which is what the landmarks now
             // lie on (and what `composite` matches them with).
-            let name = match aligned_paths.get(&d.name) {
-                Some(p) if job.write_aligned => p.to_string_lossy().into_owned(),
-                _ => face.name.clone(),
-            };
+            let name = aligned_paths
+                .get(&d.name)
+                .map_or_else(|| face.name.clone(), |p| p.to_string_lossy().into_owned());
             carried_faces.push(Face {
                 name,
                 shape: c,
