@@ -3,14 +3,17 @@
 //! A radial-basis map costs `N` kernel evaluations per point (68..189 for
 //! faces), far too many for every pixel of a large canvas. The map is smooth
 //! (DESIGN.md §2), so [`MapField`] evaluates it exactly on a coarse grid of
-//! nodes and interpolates in between with separable Catmull-Rom cubics, which
-//! reproduce affine maps exactly and make an `O(h³)` error on smooth ones.
+//! nodes and interpolates in between with separable cubic Lagrange
+//! interpolation (per axis, the cubic through the four nearest nodes),
+//! which reproduces cubic polynomials exactly and makes an `O(h⁴)` error on
+//! smooth maps. (Catmull-Rom cubics on the same four nodes, used until the
+//! eighteenth session, are `O(h³)`: the London 182-anchor map needed twice
+//! the exact evaluations.)
 //!
 //! The error is controlled, not assumed. The canvas is cut into root tiles of
 //! [`ROOT_TILE`] px, each with a grid of 4 × 4 cells. The exact map is also
-//! evaluated at one quarter point of every cell edge, the first and the
-//! third in turn (where Catmull-Rom's error peaks, one interpolation pass at
-//! a time); a tile whose estimate there (the x pass's largest error plus the
+//! evaluated at the midpoint of every cell edge (where the cubic's error
+//! peaks, one interpolation pass at a time); a tile whose estimate there (the x pass's largest error plus the
 //! y pass's) exceeds 0.3 of the bound (a safety factor for the points in
 //! between), or that has an anchor within two cells of it (where a kernel
 //! is singular; 2c further for a multiquadric or shifted log, which bend
@@ -25,13 +28,13 @@
 //! out of the grid, up to half of them), which is still cheaper per pixel
 //! than the exact map. A child tile with no anchor
 //! within reach, where the map is smooth, is accepted without test points
-//! when its parent's error at its quadrant, divided by 8 (the grid is third
-//! order), is below a quarter of the bound. Where no anchor lies within
+//! when its parent's error at its quadrant, divided by 16 (the grid is
+//! fourth order), is below a quarter of the bound. Where no anchor lies within
 //! two cells (and 2c more for a kernel that bends over c px), a grid whose
-//! nodes' third differences predict an error well
+//! nodes' fourth differences predict an error well
 //! within the target (0.4 of it) is accepted without test points too.
 //! Exact values are memoised per root tile, so a refined tile reuses its
-//! parent's nodes.
+//! parent's nodes, and its parent's test points, which are its own nodes.
 //! [`map_error`] measures the true maximum error over every pixel.
 //!
 //! Gaussian radial maps (a single radial step) are not interpolated: their
@@ -115,32 +118,35 @@ pub const ROOT_TILE: usize = 256;
 const CELLS: usize = 4;
 /// Nodes per tile side, with one margin node on each side for the cubic.
 const NODES: usize = CELLS + 3;
-/// Smallest cell side (a multiple of 4, for the quarter-point tests); a
-/// tile that would need smaller cells is evaluated exactly.
+/// Smallest cell side (even, for the midpoint tests); a tile that would
+/// need smaller cells is evaluated exactly.
 const MIN_CELL: usize = 4;
 /// Fraction of the bound that the test points may reach: the error between
 /// test points can be larger than at them. With both quarter points of
 /// every cell and 0.5, the largest true errors of `tests/fastpath.rs` were
 /// 0.0085 px; with one point per cell and 0.3 they are 0.0062 px, from
-/// 25% fewer exact evaluations on the 182-anchor map (seventh session).
+/// 25% fewer exact evaluations on the 182-anchor map (seventh session,
+/// Catmull-Rom grids). With the Lagrange grids and their midpoint tests,
+/// 0.3 gives 0.0058 px at most (every London face on 1024², ignored sweep)
+/// and 0.5 gave 0.0086 px (London, 256²) for 18% fewer evaluations.
 const SAFETY: f64 = 0.3;
 
 /// A smooth tile is accepted untested when its predicted error is below
 /// this fraction of the bound (see [`Builder::build`]).
 const UNTESTED_SHARE: f64 = 0.25;
 
-/// A grid whose nodes' third differences predict at most this fraction of
+/// A grid whose nodes' fourth differences predict at most this fraction of
 /// the target is accepted without test points (see
-/// [`third_difference_error`]). On the London maps the test points measured
-/// 0.68–1.77 times that prediction. At 0.4 the largest true errors of the
-/// cluster sweeps and of `tests/fastpath.rs` stay those of the test points
-/// alone; at 0.5 the multiquadric and power sweeps' rose (0.0059 → 0.0065
-/// and 0.0054 → 0.0062 px).
+/// [`fourth_difference_error`]). On the London maps the test points measured
+/// 1.01–1.60 times that prediction (Lagrange grids; 0.68–1.77 times the
+/// third-difference prediction of the Catmull-Rom grids, where 0.4 was
+/// chosen: at 0.5 the multiquadric and power sweeps' largest true errors
+/// rose from 0.0059 to 0.0065 and 0.0054 to 0.0062 px).
 const PREDICT_ACCEPT: f64 = 0.4;
 
-/// A plain grid whose third-difference prediction exceeds this multiple of
+/// A plain grid whose fourth-difference prediction exceeds this multiple of
 /// the target fails its tests (on the London maps they measured at least
-/// 0.68 of it), so a tile that may be corrected asks the correction's
+/// the prediction), so a tile that may be corrected asks the correction's
 /// prediction first.
 const PREDICT_REJECT: f64 = 1.5;
 
@@ -434,10 +440,11 @@ impl Exact {
 
     /// The largest cell side, in px, that the error test can be trusted
     /// with: half the smallest Gaussian σ of the map's radial steps. The
-    /// quarter-point test assumes the error has the shape of the cubic
-    /// term, which holds for cells well below the kernel's length scale;
-    /// with cells near σ (London, σ = 0.05 on 1024²: 64 px cells, σ = 51 px)
-    /// the true maximum sat at a cell's far edge, 2.5× the estimate.
+    /// midpoint test assumes the error has the shape of the leading term,
+    /// which holds for cells well below the kernel's length scale; with
+    /// cells near σ (London, σ = 0.05 on 1024²: 64 px cells, σ = 51 px) the
+    /// true maximum sat at a cell's far edge, 2.5× the estimate (measured
+    /// on the Catmull-Rom grids).
     /// Unbounded for maps without Gaussian terms.
     fn max_cell(&self) -> f64 {
         self.steps
@@ -465,16 +472,16 @@ impl Exact {
 /// Points per batched evaluation call.
 const BATCH: usize = 64;
 
-/// Catmull-Rom weights of the four nodes around a point at fraction `t` of a cell.
+/// Lagrange weights of the four nodes at −1, 0, 1, 2 (in cells) for a point
+/// at fraction `t` of the cell between nodes 0 and 1.
 #[inline]
-fn catmull_rom(t: f64) -> [f64; 4] {
-    let t2 = t * t;
-    let t3 = t2 * t;
+fn lagrange(t: f64) -> [f64; 4] {
+    let (p, q, r) = (t + 1.0, t - 1.0, t - 2.0);
     [
-        0.5 * (-t3 + 2.0 * t2 - t),
-        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
-        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
-        0.5 * (t3 - t2),
+        -t * q * r / 6.0,
+        p * q * r / 2.0,
+        -p * t * r / 2.0,
+        p * t * q / 6.0,
     ]
 }
 
@@ -590,12 +597,12 @@ pub struct FieldStats {
     pub near_terms: usize,
     /// Tiles accepted without test points, because the error measured on
     /// the tile around them, scaled by the grid's order, or the error that
-    /// their nodes' third differences predict, is well within the bound.
+    /// their nodes' fourth differences predict, is well within the bound.
     pub untested_tiles: usize,
     /// Smallest cell side used, in px (0 when no grid is used).
     pub min_cell: usize,
     /// Largest error found at the test points or predicted for an
-    /// accepted tile (from its parent's error or its nodes' third
+    /// accepted tile (from its parent's error or its nodes' fourth
     /// differences), in px: an estimate of the true maximum, which
     /// [`map_error`] measures.
     pub estimated_error: f64,
@@ -613,7 +620,7 @@ enum Kind {
         roots: Vec<OnceLock<(Root, FieldStats)>>,
         roots_x: usize,
         plan: Plan,
-        /// Catmull-Rom weights per cell side: `weights[h][i]` for the pixel
+        /// Lagrange weights per cell side: `weights[h][i]` for the pixel
         /// `i` px into a cell of side `h` (index `h` in a table up to [`ROOT_TILE`]/4).
         weights: Vec<Vec<[f64; 4]>>,
     },
@@ -907,7 +914,7 @@ impl MapField {
     }
 }
 
-/// Row `y` of an interpolated tile: Catmull-Rom in y gives one value per
+/// Row `y` of an interpolated tile: the Lagrange cubic in y gives one value per
 /// node column, then each cell's cubic in x, in power form, per pixel.
 #[inline]
 fn leaf_row(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {
@@ -980,17 +987,14 @@ fn leaf_row_avx512(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[
     let k = |v: f64| _mm512_set1_pd(v);
     // `cubic`, operation for operation.
     let c0 = b;
-    let c1 = _mm512_mul_pd(k(0.5), _mm512_sub_pd(c, a));
-    let c2 = _mm512_sub_pd(
-        _mm512_add_pd(
-            _mm512_sub_pd(a, _mm512_mul_pd(k(2.5), b)),
-            _mm512_mul_pd(k(2.0), c),
-        ),
-        _mm512_mul_pd(k(0.5), d),
+    let c1 = _mm512_sub_pd(
+        _mm512_sub_pd(c, _mm512_mul_pd(k(0.5), b)),
+        _mm512_mul_pd(_mm512_add_pd(a, _mm512_mul_pd(k(0.5), d)), k(1.0 / 3.0)),
     );
+    let c2 = _mm512_sub_pd(_mm512_mul_pd(k(0.5), _mm512_add_pd(a, c)), b);
     let c3 = _mm512_add_pd(
-        _mm512_mul_pd(k(0.5), _mm512_sub_pd(d, a)),
-        _mm512_mul_pd(k(1.5), _mm512_sub_pd(b, c)),
+        _mm512_mul_pd(_mm512_sub_pd(d, a), k(1.0 / 6.0)),
+        _mm512_mul_pd(k(0.5), _mm512_sub_pd(b, c)),
     );
     let inv = 1.0 / h as f64;
     let n = xs.len().min(ys.len()).min(CELLS * h);
@@ -1062,7 +1066,7 @@ fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f
 /// The arithmetic of [`leaf_row`], written for the vectoriser: the x pass
 /// evaluates each cell's cubic `p(t) = c0 + t·(c1 + t·(c2 + t·c3))` at
 /// `t = i/h` (three multiply-adds per pixel and coordinate, no weight
-/// table), the same polynomial as the Catmull-Rom weights within rounding.
+/// table), the same polynomial as the Lagrange weights within rounding.
 /// With `FMA` (callers compiled for it) each step is one fused
 /// multiply-add: the compiler does not contract `a·b + c` by itself, and
 /// separate multiplies and adds made this loop twice as long.
@@ -1125,16 +1129,16 @@ fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
-/// Power-form coefficients of the Catmull-Rom cubic through `b` (t = 0) and
-/// `c` (t = 1) with outer nodes `a` and `d`: the weights of [`catmull_rom`]
+/// Power-form coefficients of the cubic through `a`, `b`, `c`, `d` at
+/// t = −1, 0, 1, 2, on the cell between `b` and `c`: the weights of [`lagrange`]
 /// collected by powers of `t`.
 #[inline(always)]
 fn cubic(a: f64, b: f64, c: f64, d: f64) -> [f64; 4] {
     [
         b,
-        0.5 * (c - a),
-        a - 2.5 * b + 2.0 * c - 0.5 * d,
-        0.5 * (d - a) + 1.5 * (b - c),
+        (c - 0.5 * b) - (a + 0.5 * d) * (1.0 / 3.0),
+        0.5 * (a + c) - b,
+        (d - a) * (1.0 / 6.0) + 0.5 * (b - c),
     ]
 }
 
@@ -1143,8 +1147,8 @@ fn cubic(a: f64, b: f64, c: f64, d: f64) -> [f64; 4] {
 fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
     let h = leaf.h as f64;
     let (rx, ry) = (x - leaf.x0, y - leaf.y0);
-    let wx = catmull_rom((rx % leaf.h) as f64 / h);
-    let wy = catmull_rom((ry % leaf.h) as f64 / h);
+    let wx = lagrange((rx % leaf.h) as f64 / h);
+    let wy = lagrange((ry % leaf.h) as f64 / h);
     let (ci, cj) = (rx / leaf.h, ry / leaf.h);
     let mut out = [0.0; 2];
     for (j, wyj) in wy.iter().enumerate() {
@@ -1161,30 +1165,31 @@ fn leaf_point(leaf: &Leaf, x: usize, y: usize) -> [f64; 2] {
 }
 
 /// The error that a [`Leaf`]'s `NODES × NODES` values predict for its grid,
-/// from the nodes alone: the largest `(√3/108)·|Δ³|` over the third
+/// from the nodes alone: the largest `(3/128)·|Δ⁴|` over the fourth
 /// differences along the node lines through the tile in x, plus the same
 /// in y (the sum of the two passes, as the test points measure it). On a
-/// cubic `f`, Catmull-Rom's error in a cell is `f‴h³·t(2t − 1)(t − 1)/6`,
-/// whose peak is `f‴h³·√3/108`, and `Δ³ = f‴h³`. Where no anchor lies
+/// quartic `f`, the cubic's error in a cell is
+/// `f⁗h⁴·(t + 1)t(t − 1)(t − 2)/24`, whose peak (at `t = ½`) is
+/// `f⁗h⁴·3/128`, and `Δ⁴ = f⁗h⁴`. Where no anchor lies
 /// within the reach that makes a tile singular (two cells, see
 /// [`Builder::build`]) this tracks the test points' estimate closely (see
 /// [`PREDICT_ACCEPT`]).
-fn third_difference_error(nodes: &[[f64; 2]]) -> f64 {
-    const PEAK: f64 = 0.016_037_507_477_489_603; // √3 / 108
-    let d3 = |a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]| {
-        let u = d[0] - 3.0 * (c[0] - b[0]) - a[0];
-        let v = d[1] - 3.0 * (c[1] - b[1]) - a[1];
+fn fourth_difference_error(nodes: &[[f64; 2]]) -> f64 {
+    const PEAK: f64 = 3.0 / 128.0;
+    let d4 = |a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2], e: [f64; 2]| {
+        let u = (e[0] + a[0]) - 4.0 * (d[0] + b[0]) + 6.0 * c[0];
+        let v = (e[1] + a[1]) - 4.0 * (d[1] + b[1]) + 6.0 * c[1];
         u * u + v * v
     };
     let n = |i: usize, j: usize| nodes[j * NODES + i];
     let (mut ex, mut ey) = (0.0f64, 0.0f64);
-    // Node lines 1..=CELLS run through the tile; cell i's cubic uses the
-    // nodes i..i + 3 of its line.
+    // Node lines 1..=CELLS run through the tile; every five consecutive
+    // nodes of a line give one fourth difference.
     for j in 1..=CELLS {
-        for i in 0..CELLS {
+        for i in 0..NODES - 4 {
             let (x, y) = (
-                d3(n(i, j), n(i + 1, j), n(i + 2, j), n(i + 3, j)),
-                d3(n(j, i), n(j, i + 1), n(j, i + 2), n(j, i + 3)),
+                d4(n(i, j), n(i + 1, j), n(i + 2, j), n(i + 3, j), n(i + 4, j)),
+                d4(n(j, i), n(j, i + 1), n(j, i + 2), n(j, i + 3), n(j, i + 4)),
             );
             // NaN (a map that overflows) predicts no bound at all.
             if x.is_nan() || y.is_nan() {
@@ -1197,10 +1202,10 @@ fn third_difference_error(nodes: &[[f64; 2]]) -> f64 {
     PEAK * (ex.sqrt() + ey.sqrt())
 }
 
-/// Catmull-Rom weight tables for every cell side up to a root tile's cells.
+/// Lagrange weight tables for every cell side up to a root tile's cells.
 fn weight_tables() -> Vec<Vec<[f64; 4]>> {
     (0..=ROOT_TILE / CELLS)
-        .map(|h| (0..h).map(|i| catmull_rom(i as f64 / h as f64)).collect())
+        .map(|h| (0..h).map(|i| lagrange(i as f64 / h as f64)).collect())
         .collect()
 }
 
@@ -1222,9 +1227,9 @@ struct Builder<'a> {
     stats: FieldStats,
 }
 
-/// How much a grid's error shrinks when its cells are halved: Catmull-Rom
-/// interpolation is third order (`h³`) where the map is smooth.
-const ORDER_GAIN: f64 = 8.0;
+/// How much a grid's error shrinks when its cells are halved: cubic
+/// Lagrange interpolation is fourth order (`h⁴`) where the map is smooth.
+const ORDER_GAIN: f64 = 16.0;
 
 /// Reach of the local correction, in tile sides (see [`near_anchors`]).
 const NEAR_DISTANCE: f64 = 2.0;
@@ -1430,7 +1435,7 @@ impl Builder<'_> {
         // target accepts the tile without test points; one far above it
         // sends a tile that may be corrected to the correction's prediction
         // first (its nodes are needed for its tests anyway).
-        let plain = (self.rbf.is_some() && !singular).then(|| third_difference_error(&leaf.nodes));
+        let plain = (self.rbf.is_some() && !singular).then(|| fourth_difference_error(&leaf.nodes));
         if let Some(e) = plain.filter(|&e| e <= PREDICT_ACCEPT * self.target) {
             self.stats.untested_tiles += 1;
             return self.accept(leaf, e, side);
@@ -1441,38 +1446,34 @@ impl Builder<'_> {
             .filter(|_| singular || plain.is_some_and(|e| e > PREDICT_REJECT * self.target))
         {
             let corrected = corrected_leaf(self.rbf, &leaf, near.clone(), &node_pts);
-            let e = third_difference_error(&corrected.nodes);
+            let e = fourth_difference_error(&corrected.nodes);
             if e <= PREDICT_ACCEPT * self.target {
                 self.stats.untested_tiles += 1;
                 return self.accept(corrected, e, side);
             }
             first = Some(corrected);
         }
-        // Test points: one quarter point of every cell on the node lines,
+        // Test points: the midpoint of every cell on the node lines,
         // clipped to this tile's pixels inside the canvas (the only ones it
-        // serves). Catmull-Rom's error on a cubic, t(2t − 1)(t − 1),
-        // vanishes at the nodes and at the cell midpoint and peaks at
-        // t ≈ 0.21 and 0.79, so the quarter points (97% of that peak) see it
-        // and midpoints would not. The two peaks are equal and opposite on
-        // a cubic; where higher terms make them differ, neighbouring cells
-        // test the other one (¼ in even cells, ¾ in odd ones), and the
-        // stricter [`SAFETY`] covers the rest. On a node row the
+        // serves). The cubic's error on a quartic,
+        // (t + 1)t(t − 1)(t − 2), vanishes at the nodes and peaks at the
+        // midpoint; where higher terms move the peak, the stricter
+        // [`SAFETY`] covers it. The midpoints of cells of 8 px and more are
+        // nodes of the tile's quadrants, so a tile that is split has
+        // already paid for most of its children's nodes. On a node row the
         // interpolation in y is exact, so the points there measure the
         // error of the x pass alone, and those on node columns the y pass
-        // alone; inside a cell the two add up, and may cancel at the cell's
-        // own quarter points (on London maps the interior quarter points saw
-        // half the true maximum). The estimate is the sum of the two passes'
-        // maxima. A quarter point beyond the tile's last pixel is pulled
-        // back onto it, so that a sliver of a tile at the canvas edge is
-        // tested too.
+        // alone; inside a cell the two add up (or cancel). The estimate is
+        // the sum of the two passes' maxima. A midpoint beyond the tile's
+        // last pixel is pulled back onto it, so that a sliver of a tile at
+        // the canvas edge is tested too.
         let (xend, yend) = ((x0 + side).min(self.w), (y0 + side).min(self.h));
-        let qy = quarter_points(y0, h, ncy, yend);
-        let qx = quarter_points(x0, h, ncx, xend);
+        let qy = midpoints(y0, h, ncy, yend);
+        let qx = midpoints(x0, h, ncx, xend);
         let ny: Vec<usize> = (0..ncy).map(|j| y0 + j * h).collect();
         let nx: Vec<usize> = (0..ncx).map(|i| x0 + i * h).collect();
         // The test points in two halves, a checkerboard of cells on each
-        // pass: the first tests ¼ points on even node lines and ¾ points on
-        // odd ones, so it sees both of the cubic's peaks.
+        // pass, so that each half spreads over the whole tile.
         let halves = |ys: &[usize], xs: &[usize]| -> [Vec<(i64, i64)>; 2] {
             let mut h: [Vec<(i64, i64)>; 2] = Default::default();
             for (j, &y) in ys.iter().enumerate() {
@@ -1715,13 +1716,12 @@ fn near_terms(rbf: Option<&RbfEval>, near: &[u32], pts: &[(i64, i64)]) -> Vec<[f
     out
 }
 
-/// One quarter point per cell of `n` cells: `start + k·h + h/4` for even
-/// `k`, `start + k·h + 3h/4` for odd `k`; one at or past `end` is replaced
-/// by a point at `end − 1`, the last.
-fn quarter_points(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
+/// The midpoints `start + k·h + h/2` of `n` cells; one at or past `end`
+/// is replaced by a point at `end − 1`, the last.
+fn midpoints(start: usize, h: usize, n: usize, end: usize) -> Vec<usize> {
     let mut v = Vec::with_capacity(n);
     for k in 0..n {
-        let p = start + k * h + if k % 2 == 0 { h / 4 } else { 3 * h / 4 };
+        let p = start + k * h + h / 2;
         if p >= end {
             v.push(end - 1);
             break;
@@ -1866,20 +1866,23 @@ mod tests {
     }
 
     #[test]
-    fn catmull_rom_weights_sum_to_one_and_interpolate() {
-        assert_eq!(catmull_rom(0.0), [0.0, 1.0, 0.0, 0.0]);
+    fn lagrange_weights_reproduce_cubics() {
+        assert_eq!(lagrange(0.0), [0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(lagrange(1.0), [0.0, 0.0, 1.0, 0.0]);
         for i in 0..=10 {
-            let w = catmull_rom(i as f64 / 10.0);
-            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
-            // Reproduces linear functions: Σ w_k (k − 1) = t.
-            let lin: f64 = w
-                .iter()
-                .enumerate()
-                .map(|(k, wk)| wk * (k as f64 - 1.0))
-                .sum();
-            assert!((lin - i as f64 / 10.0).abs() < 1e-14);
+            let t = i as f64 / 10.0;
+            let w = lagrange(t);
+            // Σ w_k (k − 1)^p = t^p for p = 0..=3: exact on cubics.
+            for p in 0..4 {
+                let m: f64 = w
+                    .iter()
+                    .enumerate()
+                    .map(|(k, wk)| wk * (k as f64 - 1.0).powi(p))
+                    .sum();
+                assert!((m - t.powi(p)).abs() < 1e-13, "t = {t}, power {p}: {m}");
+            }
             // The power form of leaf_row is the same cubic.
-            let (n, t) = ([3.0, -1.5, 7.25, 2.0], i as f64 / 10.0);
+            let n = [3.0, -1.5, 7.25, 2.0];
             let p = cubic(n[0], n[1], n[2], n[3]);
             let want: f64 = w.iter().zip(n).map(|(wk, nk)| wk * nk).sum();
             let got = p[0] + t * (p[1] + t * (p[2] + t * p[3]));
@@ -2168,12 +2171,15 @@ mod tests {
     }
 
     #[test]
-    fn third_differences_predict_the_error_on_a_cubic() {
-        // u = x³/10⁴ + y²/50 (the y part is quadratic: Catmull-Rom is exact
-        // on it), v = y³/10⁵: the prediction is the largest x-pass error
-        // plus the largest y-pass error, which the pixels of a 64 px cell
-        // reach within the sampling of the peak.
-        let f = |x: f64, y: f64| [x * x * x / 1e4 + y * y / 50.0, y * y * y / 1e5];
+    fn fourth_differences_predict_the_error_on_a_quartic() {
+        // u = x⁴/10⁷ + y³/50 (the y part is cubic: the Lagrange cubic is
+        // exact on it), v = y⁴/10⁷: the prediction is the largest x-pass
+        // error plus the largest y-pass error, which the midpoints of a
+        // 64 px cell's pixels reach.
+        let f = |x: f64, y: f64| {
+            let (x2, y2) = (x * x, y * y);
+            [x2 * x2 / 1e7 + y2 * y / 50.0, y2 * y2 / 1e7]
+        };
         let (x0, y0, h) = (256usize, 512usize, 64usize);
         let mut nodes = Vec::new();
         for j in 0..NODES {
@@ -2203,7 +2209,7 @@ mod tests {
             let q = f(x0 as f64, (y0 + k) as f64);
             ey = ey.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt());
         }
-        let predicted = third_difference_error(&leaf.nodes);
+        let predicted = fourth_difference_error(&leaf.nodes);
         let measured = ex + ey;
         assert!(measured > 1.0, "measured {measured}");
         assert!(
@@ -2213,7 +2219,7 @@ mod tests {
         // A node that overflowed predicts no bound.
         let mut bad = leaf.nodes.clone();
         bad[3 * NODES + 3] = [f64::NAN, 0.0];
-        assert_eq!(third_difference_error(&bad), f64::INFINITY);
+        assert_eq!(fourth_difference_error(&bad), f64::INFINITY);
     }
 
     #[test]
