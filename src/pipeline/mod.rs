@@ -362,8 +362,15 @@ pub fn resolve_template(
     })
 }
 
-/// Refuses to run when an output would overwrite an input.
+/// Refuses to run when an output would overwrite an input, or when `--out`
+/// names something other than a folder.
 fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
+    if job.out.exists() && !job.out.is_dir() {
+        return Err(Error::Invalid(format!(
+            "--out {} is a file; --out names the folder for the report and the aligned images",
+            job.out.display()
+        )));
+    }
     let canon = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let mut inputs: HashSet<PathBuf> = faces
         .iter()
@@ -372,21 +379,22 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
         .collect();
     inputs.extend(faces.iter().map(|f| canon(&f.source.path)));
     inputs.insert(canon(&job.landmarks));
+    // Each output with the option that names it.
     let mut outs = vec![
-        job.out.join("report.csv"),
-        job.out.join("aligned").join("landmarks.csv"),
+        (job.out.join("report.csv"), "--out"),
+        (job.out.join("aligned").join("landmarks.csv"), "--out"),
     ];
     if let Some(c) = &job.composite {
-        outs.push(c.clone());
+        outs.push((c.clone(), "--composite"));
         // The mean landmarks written beside it.
         for ext in ["tem", "pts", "csv"] {
-            outs.push(c.with_extension(ext));
+            outs.push((c.with_extension(ext), "--composite"));
         }
     }
-    for o in outs {
+    for (o, option) in outs {
         if inputs.contains(&canon(&o)) {
             return Err(Error::Invalid(format!(
-                "output {} would overwrite an input; choose another --out",
+                "output {} would overwrite an input; choose another {option}",
                 o.display()
             )));
         }
