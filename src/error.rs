@@ -30,6 +30,28 @@ impl Location {
     }
 }
 
+/// A point `(x, y)` in a message, with the third field's decimals, or
+/// in scientific notation from 10⁹ px up: a wild coordinate (1e300 in a
+/// landmark file) would otherwise print as a 300-digit number.
+pub(crate) struct At(pub f64, pub f64, pub usize);
+
+impl fmt::Display for At {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let one = |f: &mut fmt::Formatter<'_>, v: f64| {
+            if v.abs() >= 1e9 {
+                write!(f, "{v:.3e}")
+            } else {
+                write!(f, "{v:.*}", self.2)
+            }
+        };
+        write!(f, "(")?;
+        one(f, self.0)?;
+        write!(f, ", ")?;
+        one(f, self.1)?;
+        write!(f, ")")
+    }
+}
+
 impl fmt::Display for Location {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.line {

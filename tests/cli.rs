@@ -180,6 +180,62 @@ fn map_usage_errors_exit_2() {
 }
 
 #[test]
+fn map_flags_query_points_too_large_for_its_arithmetic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    let q = tmp.path().join("q.csv");
+    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
+    std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
+    std::fs::write(&q, "x,y\n10,10\n1e300,5\n").unwrap();
+    let out = bin()
+        .arg("map")
+        .arg("--from")
+        .arg(&a)
+        .arg("--to")
+        .arg(&b)
+        .arg("--points")
+        .arg(&q)
+        .output()
+        .unwrap();
+    // Exit 3 (partial): every row is written, the bad one flagged.
+    assert_eq!(out.status.code(), Some(3));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("warning: query point 1 of"), "{err}");
+}
+
+#[test]
+fn huge_coordinates_print_in_scientific_notation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = synthetic();
+    let lm = tmp.path().join("huge.csv");
+    std::fs::write(
+        &lm,
+        format!(
+            "image,x0,y0,x1,y1,x2,y2\n{},1e300,5,10,10,20,5\n",
+            d.join("face.png").display()
+        ),
+    )
+    .unwrap();
+    let tpl = tmp.path().join("tpl.csv");
+    std::fs::write(&tpl, "x,y\n1,5\n10,10\n20,5\n").unwrap();
+    let out = bin()
+        .args(["-q", "run", "--landmarks"])
+        .arg(&lm)
+        .arg("--template")
+        .arg(&tpl)
+        .args(["--size", "64x64", "--out"])
+        .arg(tmp.path().join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("landmark 0 at (1.000e300, 5.0)"), "{err}");
+    assert!(err.len() < 400, "{err}");
+}
+
+#[test]
 fn map_inverse_round_trips() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a.csv");

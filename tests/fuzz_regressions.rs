@@ -95,7 +95,29 @@ fn rbf_target_near_f64_max_is_an_error_not_infinity() {
     ]);
     degenerate(
         transform::fit(&Model::Rbf(params), &src, &dst),
-        "overflows at anchor 0",
+        "not finite at anchor 0 (440.91, 1023.98): coordinates too large",
+    );
+}
+
+/// A multiquadric with c = 1e-300 (c² underflows, the derivative at an
+/// anchor is 0/0) over ordinary coordinates: the message blames the
+/// kernel's parameters, not the coordinates.
+#[test]
+fn multiquadric_with_a_vanishing_c_blames_the_kernel() {
+    let params = RbfParams {
+        kernel: Kernel::Multiquadric {
+            alpha: 0.5,
+            c: 1e-300,
+        },
+        sigma: PerAnchor::Global(0.1),
+        lambda: PerAnchor::Global(0.0),
+        units: Units::Raw,
+    };
+    let src = pts(&[(10.0, 10.0), (90.0, 12.0), (50.0, 80.0), (40.0, 40.0)]);
+    let dst = pts(&[(12.0, 9.0), (88.0, 14.0), (51.0, 78.0), (42.0, 41.0)]);
+    degenerate(
+        transform::fit(&Model::Rbf(params), &src, &dst),
+        "kernel's parameters (Multiquadric { alpha: 0.5, c: 1e-300 }) are too extreme",
     );
 }
 

@@ -1060,7 +1060,10 @@ fn outputs_never_overwrite_inputs() {
     // --out naming a file (here an input image) rather than a folder.
     let r = run_frl(&dir, &dir.join(format!("{}.jpg", ids[2])), &[]);
     assert_eq!(r.code, 2, "{r}");
-    assert!(r.stderr.contains("is a file; --out names the folder"), "{r}");
+    assert!(
+        r.stderr.contains("is a file; --out names the folder"),
+        "{r}"
+    );
     // The report into the input folder when a landmark file is report.csv.
     std::fs::copy(src.join("dlib68_wide.csv"), dir.join("report.csv")).unwrap();
     let r = facenorm(

@@ -68,6 +68,7 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(out, "x,y")?;
+    let mut overflowed = 0;
     for (i, p) in q.points.iter().enumerate() {
         let m = if a.inverse {
             t.invert_point(*p)
@@ -75,7 +76,26 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
         } else {
             t.apply(*p)
         };
+        // The row stays (rows pair with the query points), but is flagged.
+        if !(m.x.is_finite() && m.y.is_finite()) {
+            if overflowed == 0 {
+                eprintln!(
+                    "warning: query point {i} of {} maps to ({}, {}): its coordinates are too large for the map's arithmetic",
+                    a.points.display(),
+                    m.x,
+                    m.y
+                );
+            }
+            overflowed += 1;
+        }
         writeln!(out, "{},{}", m.x, m.y)?;
     }
-    Ok(Outcome::Ok)
+    if overflowed > 1 {
+        eprintln!("warning: {overflowed} query points in all map to non-finite values");
+    }
+    Ok(if overflowed == 0 {
+        Outcome::Ok
+    } else {
+        Outcome::Partial
+    })
 }

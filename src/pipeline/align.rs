@@ -98,8 +98,8 @@ fn check_spread(points: &[Point], whose: &str, model: &Model) -> Result<()> {
     let count = points.len();
     if major.is_nan() || major.sqrt() <= 1e-6 {
         return Err(Error::Degenerate(format!(
-            "all {count} alignment points of {whose} coincide at ({:.2}, {:.2})",
-            c.x, c.y
+            "all {count} alignment points of {whose} coincide at {}",
+            crate::error::At(c.x, c.y, 2)
         )));
     }
     if minor.is_nan() || minor.sqrt() <= 1e-6 * major.sqrt() {

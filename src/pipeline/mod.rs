@@ -684,9 +684,8 @@ pub fn run(job: &Job) -> Result<Summary> {
         let mut notes = Vec::new();
         if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
             return Err(Error::parse(face.source.clone(), format!(
-                "landmark {i} at ({:.1}, {:.1}) lies far outside the {}x{} image (more than {}% of its size beyond an edge)",
-                p.x,
-                p.y,
+                "landmark {i} at {} lies far outside the {}x{} image (more than {}% of its size beyond an edge)",
+                crate::error::At(p.x, p.y, 1),
                 img.width(),
                 img.height(),
                 checks::FAR_OUTSIDE * 100.0

@@ -1,7 +1,7 @@
 //! Inverse maps: closed form for affine maps, Newton for radial ones.
 
 use super::{Affine2, RbfMap, Transform};
-use crate::error::{Error, Result};
+use crate::error::{At, Error, Result};
 use crate::landmarks::Point;
 use nalgebra::{Matrix2, Vector2};
 
@@ -98,8 +98,9 @@ fn newton_from(r: &RbfMap, q: Point, start: Point) -> Result<Point> {
         }
         let step = solve2(&j, &(q - tp)).ok_or_else(|| {
             Error::NotConverged(format!(
-                "inverting the radial-basis map at ({:.4}, {:.4}): its Jacobian is singular at ({:.4}, {:.4}) (the map folds there); residual {res:.3e} px",
-                q.x, q.y, p.x, p.y
+                "inverting the radial-basis map at {}: its Jacobian is singular at {} (the map folds there); residual {res:.3e} px",
+                At(q.x, q.y, 4),
+                At(p.x, p.y, 4)
             ))
         })?;
         // Damping: halve the step until the residual decreases.
@@ -125,8 +126,9 @@ fn newton_from(r: &RbfMap, q: Point, start: Point) -> Result<Point> {
         return Ok(p);
     }
     Err(Error::NotConverged(format!(
-        "inverting the radial-basis map at ({:.4}, {:.4}): stopped at ({:.4}, {:.4}) with residual {res:.3e} px (tolerance {NEWTON_TOL:e} px)",
-        q.x, q.y, p.x, p.y
+        "inverting the radial-basis map at {}: stopped at {} with residual {res:.3e} px (tolerance {NEWTON_TOL:e} px)",
+        At(q.x, q.y, 4),
+        At(p.x, p.y, 4)
     )))
 }
 

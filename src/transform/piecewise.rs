@@ -544,8 +544,8 @@ impl PiecewiseAffine {
             }
         }
         Err(Error::NotConverged(format!(
-            "inverting the piecewise-affine map at ({:.4}, {:.4}): no piece has a preimage there",
-            q.x, q.y
+            "inverting the piecewise-affine map at {}: no piece has a preimage there",
+            crate::error::At(q.x, q.y, 4)
         )))
     }
 

@@ -326,8 +326,8 @@ impl RbfSystem {
             Spread::Coincident(m) => {
                 // Unreachable after check_coincident, kept for a clear message.
                 return Err(Error::Degenerate(format!(
-                    "all {n} anchors coincide at ({:.2}, {:.2})",
-                    m.x, m.y
+                    "all {n} anchors coincide at {}",
+                    crate::error::At(m.x, m.y, 2)
                 )));
             }
             Spread::Collinear((i, j)) => {
@@ -488,9 +488,16 @@ impl RbfSystem {
                     .iter()
                     .map(|d| d.x.abs().max(d.y.abs()))
                     .fold(0.0, f64::max);
+                let at = crate::error::At(p.x, p.y, 2);
+                // Moderate coordinates: the kernel's own parameters (a
+                // multiquadric c of 1e-300, whose c² underflows) are to blame.
+                let why = if big < 1e100 {
+                    format!("the kernel's parameters ({kernel:?}) are too extreme for double precision, not the coordinates (largest target coordinate {big:e})")
+                } else {
+                    format!("coordinates too large (largest target coordinate {big:e})")
+                };
                 return Err(Error::Degenerate(format!(
-                    "the radial-basis map overflows at anchor {i} ({:.2}, {:.2}): coordinates too large (largest target coordinate {big:e})",
-                    p.x, p.y
+                    "the radial-basis map is not finite at anchor {i} {at}: {why}"
                 )));
             }
         }
@@ -621,8 +628,8 @@ fn check_coincident(src: &[Point]) -> Result<()> {
         for j in i + 1..src.len() {
             if (src[i] - src[j]).norm_squared() <= tol2 {
                 return Err(Error::Degenerate(format!(
-                    "anchors {i} and {j} coincide at ({:.2}, {:.2}); merge them (`--merge-distance` on the command line, `merge_coincident` in the library)",
-                    src[i].x, src[i].y
+                    "anchors {i} and {j} coincide at {}; merge them (`--merge-distance` on the command line, `merge_coincident` in the library)",
+                    crate::error::At(src[i].x, src[i].y, 2)
                 )));
             }
         }
