@@ -877,6 +877,12 @@ fn a_template_off_its_canvas_and_stale_aligned_images_are_noted() {
         err.contains("points lie outside its 128×128 canvas"),
         "{err}"
     );
+    // A warning, not a note that says warning.
+    assert!(
+        err.contains("\nwarning: ") || err.starts_with("warning: "),
+        "{err}"
+    );
+    assert!(!err.contains("note: warning"), "{err}");
     // On its own canvas, no such note.
     let out = tmp.path().join("al");
     let align = |lm: &Path| {

@@ -225,7 +225,7 @@ fn finish(j: &Job) -> Result<Outcome> {
         e => e.into(),
     })?;
     for n in &s.notes {
-        eprintln!("note: {n}");
+        super::print_note(n);
     }
     for r in s
         .rows

@@ -116,7 +116,7 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
         e => e.into(),
     })?;
     for n in &s.notes {
-        eprintln!("note: {n}");
+        super::print_note(n);
     }
     let mut failed = 0;
     for r in s.rows.iter().filter(|r| !r.error.is_empty()) {

@@ -36,7 +36,7 @@ pub fn run(a: ConvertArgs) -> Result<Outcome> {
     // to the `skipped:` line below.
     let skipped: Vec<String> = s.skipped.iter().map(|e| e.error.to_string()).collect();
     for n in s.notes.iter().filter(|n| !skipped.contains(n)) {
-        eprintln!("note: {n}");
+        super::print_note(n);
     }
     for e in &skipped {
         eprintln!("skipped: {e}");

@@ -77,6 +77,16 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
+/// Prints one of the library's notes on stderr as `note: …`, or as it is
+/// when the library already made it a `warning: …`.
+pub(crate) fn print_note(n: &str) {
+    if n.starts_with("warning: ") {
+        eprintln!("{n}");
+    } else {
+        eprintln!("note: {n}");
+    }
+}
+
 /// What a subcommand ended with.
 pub enum Outcome {
     /// Everything succeeded.
