@@ -49,6 +49,27 @@ impl Kernel {
         }
     }
 
+    /// [`Kernel::eval_r2`] and [`Kernel::grad_factor_r2`] at once, the same
+    /// values, sharing the logarithm (thin-plate) or the exponential
+    /// (Gaussian): half the transcendental calls of the two apart, in the
+    /// Newton steps and the fit's checks that need both.
+    #[inline]
+    pub fn eval_and_grad_factor_r2(&self, r2: f64, sigma: f64) -> (f64, f64) {
+        match *self {
+            Kernel::ThinPlate if r2 > 0.0 => {
+                let l = r2.ln();
+                (0.5 * r2 * l, l + 1.0)
+            }
+            Kernel::ThinPlate => (0.0, 0.0),
+            Kernel::Gaussian => {
+                let s2 = sigma * sigma;
+                let e = (-r2 / s2).exp();
+                (e, -2.0 / s2 * e)
+            }
+            _ => (self.eval_r2(r2, sigma), self.grad_factor_r2(r2, sigma)),
+        }
+    }
+
     /// The gradient factor `h(r²) = 2 · dg/d(r²)`, so that the gradient of
     /// `x ↦ g(|x − x_i|)` is `h(|x − x_i|²) · (x − x_i)`.
     ///
@@ -148,6 +169,21 @@ mod tests {
         Kernel::ShiftedLog { c: 5.0 },
         Kernel::Power { alpha: 1.5 },
     ];
+
+    #[test]
+    fn value_and_gradient_together_are_the_two_apart() {
+        for k in KERNELS {
+            for r2 in [0.0, 1e-12, 0.25, 1.0, 7.5, 1e4, 3e6] {
+                let (g, h) = k.eval_and_grad_factor_r2(r2, 40.0);
+                assert_eq!(g.to_bits(), k.eval_r2(r2, 40.0).to_bits(), "{k:?} {r2}");
+                assert_eq!(
+                    h.to_bits(),
+                    k.grad_factor_r2(r2, 40.0).to_bits(),
+                    "{k:?} {r2}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn values_match_the_design_table() {

@@ -226,8 +226,7 @@ impl RbfMap {
             };
             let (dx, dy) = (p.x - c.x, p.y - c.y);
             let r2 = dx * dx + dy * dy;
-            let g = self.kernel.eval_r2(r2, s);
-            let h = self.kernel.grad_factor_r2(r2, s);
+            let (g, h) = self.kernel.eval_and_grad_factor_r2(r2, s);
             u += w[0] * g;
             v += w[1] * g;
             ux += w[0] * h * dx;
@@ -477,12 +476,10 @@ impl RbfSystem {
         // Finite coefficients can still overflow when summed: targets near
         // f64::MAX (found by fuzzing) gave T(anchor) = -inf. O(N²), the
         // same as building the system.
+        // (apply_with_jacobian's value is apply's, bit for bit: tested.)
         for (i, p) in src.iter().enumerate() {
-            let ((q, j), r) = (map.apply_with_jacobian(*p), map.apply(*p));
-            let finite = [q.x, q.y, r.x, r.y]
-                .iter()
-                .chain(j.iter())
-                .all(|v| v.is_finite());
+            let (q, j) = map.apply_with_jacobian(*p);
+            let finite = [q.x, q.y].iter().chain(j.iter()).all(|v| v.is_finite());
             if !finite {
                 let big = dst
                     .iter()
