@@ -32,7 +32,7 @@
 //! fourth order), is below a quarter of the bound. Where no anchor lies within
 //! two cells (and 2c more for a kernel that bends over c px), a grid whose
 //! nodes' fourth differences predict an error well
-//! within the target (0.4 of it) is accepted without test points too.
+//! within the target (0.6 of it) is accepted without test points too.
 //! Exact values are memoised per root tile, so a refined tile reuses its
 //! parent's nodes, and its parent's test points, which are its own nodes.
 //! [`map_error`] measures the true maximum error over every pixel.
@@ -138,11 +138,15 @@ const UNTESTED_SHARE: f64 = 0.25;
 /// A grid whose nodes' fourth differences predict at most this fraction of
 /// the target is accepted without test points (see
 /// [`fourth_difference_error`]). On the London maps the test points measured
-/// 1.01–1.60 times that prediction (Lagrange grids; 0.68–1.77 times the
-/// third-difference prediction of the Catmull-Rom grids, where 0.4 was
-/// chosen: at 0.5 the multiquadric and power sweeps' largest true errors
-/// rose from 0.0059 to 0.0065 and 0.0054 to 0.0062 px).
-const PREDICT_ACCEPT: f64 = 0.4;
+/// 1.01–1.60 times that prediction (Lagrange grids). At 0.6 every largest
+/// true error of the cluster sweeps and of `tests/fastpath.rs` (the
+/// ignored 1024² sweep included) is that of 0.4, from 10% fewer exact
+/// evaluations on the 182-anchor map; at 0.8 the thin-plate and power
+/// sweeps' rose (0.0051 → 0.0055 and 0.0048 → 0.0056 px). (With the
+/// Catmull-Rom grids, whose third-difference prediction the test points
+/// measured at 0.68–1.77 times, it was 0.4: at 0.5 the multiquadric and
+/// power sweeps' rose.)
+const PREDICT_ACCEPT: f64 = 0.6;
 
 /// A plain grid whose fourth-difference prediction exceeds this multiple of
 /// the target fails its tests (on the London maps they measured at least
