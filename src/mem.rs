@@ -19,13 +19,19 @@ use crate::error::{Error, Result};
 /// allocation or a process killed for memory minutes later. Where the
 /// available memory is unknown, nothing is checked.
 pub fn check_fits(bytes: u64, what: &str) -> Result<()> {
+    check_fits_or(bytes, what, "choose a smaller --size (or fewer --threads)")
+}
+
+/// [`check_fits`] with the remedy the message suggests (`fix`, say
+/// "choose fewer --frames or a smaller --size").
+pub fn check_fits_or(bytes: u64, what: &str, fix: &str) -> Result<()> {
     // Ordinary canvases are not worth a read of /proc per buffer.
     if bytes < UNCHECKED {
         return Ok(());
     }
     match available() {
         Some(free) if bytes > free => Err(Error::Invalid(format!(
-            "{what} needs about {} of memory, more than the {} this machine has available: choose a smaller --size (or fewer --threads)",
+            "{what} needs about {} of memory, more than the {} this machine has available: {fix}",
             gigabytes(bytes),
             gigabytes(free)
         ))),

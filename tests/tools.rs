@@ -525,6 +525,35 @@ fn warp_command_takes_pairs_and_point_files_alike() {
 }
 
 #[test]
+fn animate_refuses_more_frames_than_memory_holds() {
+    let d = tempfile::tempdir().unwrap();
+    let pairs = d.path().join("moves.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n128,170,128,158\n",
+    )
+    .unwrap();
+    // 100 000 frames of 4096² are 20 TB, held at once: refused up front.
+    let out = bin()
+        .arg("animate")
+        .arg(face_path())
+        .arg("--pairs")
+        .arg(&pairs)
+        .args(["--frames", "100000", "--size", "4096x4096", "--out"])
+        .arg(d.path().join("a.gif"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("an animation of 100000 frames of 4096×4096")
+            && err.contains("choose fewer frames"),
+        "{err}"
+    );
+    assert!(!d.path().join("a_gif_frames").exists());
+}
+
+#[test]
 fn animate_command_writes_frames_and_an_animation() {
     let d = tempfile::tempdir().unwrap();
     let pairs = d.path().join("moves.csv");

@@ -98,6 +98,15 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
     let img = load_image(&a.image)?;
     let (w, h) = a.size.unwrap_or((img.width(), img.height()));
     let spec = a.map.spec(w, h)?;
+    // Every frame is held until the animation is written, three times over
+    // (the warped frame, over its background, and as the encoder's RGBA).
+    let count = a.lambdas.as_ref().map_or(a.frames.unwrap_or(5), Vec::len) as u64;
+    facenorm::mem::check_fits_or(
+        count * w as u64 * h as u64 * 12,
+        &format!("an animation of {count} frames of {w}×{h}"),
+        "choose fewer frames or a smaller --size",
+    )
+    .map_err(|e| usage(e.to_string()))?;
     let fr: Vec<DynamicImage> = if let Some(b_path) = &a.morph {
         if a.lambdas.is_some() {
             return Err(usage("a morph takes --frames N, not --lambdas"));
