@@ -11,6 +11,19 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_facenorm"))
 }
 
+/// `facenorm map --from SRC --to DST --points Q`.
+fn map_cmd(src: &Path, dst: &Path, q: &Path) -> Command {
+    let mut c = bin();
+    c.arg("map")
+        .arg("--from")
+        .arg(src)
+        .arg("--to")
+        .arg(dst)
+        .arg("--points")
+        .arg(q);
+    c
+}
+
 fn write_points(path: &Path, pts: &Value) {
     let mut s = String::from("x,y\n");
     for p in pts.as_array().unwrap() {
@@ -60,14 +73,11 @@ fn map_agrees_with_every_oracle_vector() {
         write_points(&tmp.path().join("src.csv"), &v["src"]);
         write_points(&tmp.path().join("dst.csv"), &v["dst"]);
         write_points(&tmp.path().join("q.csv"), &v["query"]);
-        let mut cmd = bin();
-        cmd.arg("map")
-            .arg("--from")
-            .arg(tmp.path().join("src.csv"))
-            .arg("--to")
-            .arg(tmp.path().join("dst.csv"))
-            .arg("--points")
-            .arg(tmp.path().join("q.csv"));
+        let mut cmd = map_cmd(
+            &tmp.path().join("src.csv"),
+            &tmp.path().join("dst.csv"),
+            &tmp.path().join("q.csv"),
+        );
         let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
         let expected = if stem.starts_with("fit_") {
             cmd.args(["--kernel", v["model"].as_str().unwrap()]);
@@ -165,16 +175,7 @@ fn map_usage_errors_exit_2() {
     let b = tmp.path().join("b.csv");
     std::fs::write(&a, "x,y\n0,0\n1,0\n0,1\n").unwrap();
     std::fs::write(&b, "x,y\n0,0\n1,0\n").unwrap();
-    let out = bin()
-        .arg("map")
-        .arg("--from")
-        .arg(&a)
-        .arg("--to")
-        .arg(&b)
-        .arg("--points")
-        .arg(&a)
-        .output()
-        .unwrap();
+    let out = map_cmd(&a, &b, &a).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("3 points but --to has 2"));
 }
@@ -188,16 +189,7 @@ fn map_flags_query_points_too_large_for_its_arithmetic() {
     std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
     std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
     std::fs::write(&q, "x,y\n10,10\n1e300,5\n").unwrap();
-    let out = bin()
-        .arg("map")
-        .arg("--from")
-        .arg(&a)
-        .arg("--to")
-        .arg(&b)
-        .arg("--points")
-        .arg(&q)
-        .output()
-        .unwrap();
+    let out = map_cmd(&a, &b, &q).output().unwrap();
     // Exit 3 (partial): every row is written, the bad one flagged.
     assert_eq!(out.status.code(), Some(3));
     let text = String::from_utf8(out.stdout).unwrap();
@@ -242,17 +234,7 @@ fn map_inverse_round_trips() {
     let b = tmp.path().join("b.csv");
     std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
     std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
-    let out = bin()
-        .arg("map")
-        .arg("--from")
-        .arg(&a)
-        .arg("--to")
-        .arg(&b)
-        .arg("--points")
-        .arg(&b)
-        .arg("--inverse")
-        .output()
-        .unwrap();
+    let out = map_cmd(&a, &b, &b).arg("--inverse").output().unwrap();
     assert!(
         out.status.success(),
         "{}",
