@@ -9,7 +9,8 @@
 //! anchor merging and canvas units). London faces are checked on a 256²
 //! canvas (every face under thin-plate, every tenth under the other
 //! kernels), on 512² (every 17th face, thin-plate) and the benchmark's face
-//! at its 1024² (thin-plate and Gaussian σ = 0.05); the synthetic set on its
+//! at its 1024² (thin-plate and Gaussian σ = 0.05), every kernel on 1024²
+//! for every 34th face; the synthetic set on its
 //! own 256² canvas. Every London face at 1024² is an ignored test, run by
 //! hand after a change to the grid. (The first version of
 //! this test found 0.0115 px where the grid's own estimate said 0.005: the
@@ -200,6 +201,16 @@ fn london_at_the_benchmark_canvas_1024() {
 fn london_thin_plate_every_face_1024() {
     for (label, faces, t) in require!(london_sets()) {
         check_set(label, &faces, &t, &kernels()[..1], 1024, 1);
+    }
+}
+
+/// Every kernel on the benchmark's 1024² canvas, every 34th London face
+/// (three per set): the large-canvas counterpart of the 256² check of the
+/// other kernels (~25 s in release mode on two cores).
+#[test]
+fn london_every_kernel_1024_every_34th_face() {
+    for (label, faces, t) in require!(london_sets()) {
+        check_set(label, &faces, &t, &kernels(), 1024, 34);
     }
 }
 
