@@ -1038,6 +1038,42 @@ fn paths_with_spaces_and_non_ascii_names_work() {
     }
 }
 
+/// Two file names that are not UTF-8 and differ only in those bytes:
+/// lossily both were `a�`, one report name, one aligned image for two faces.
+#[cfg(unix)]
+#[test]
+fn names_that_are_not_utf8_stay_two_faces() {
+    use std::ffi::OsStr;
+    use std::os::unix::ffi::OsStrExt;
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    std::fs::create_dir_all(&dir).unwrap();
+    let ids = london_ids(&src, 2);
+    for (id, n) in ids.iter().zip([&b"a\xff"[..], &b"a\xfe"[..]]) {
+        for ext in ["jpg", "tem"] {
+            let mut name = n.to_vec();
+            name.extend_from_slice(format!(".{ext}").as_bytes());
+            std::fs::copy(
+                src.join(format!("{id}.{ext}")),
+                dir.join(OsStr::from_bytes(&name)),
+            )
+            .unwrap();
+        }
+    }
+    let out = tmp.path().join("out");
+    let r = run_frl(&dir, &out, &["--keep-aligned"]);
+    assert_eq!(r.code, 0, "{r}");
+    let rows = report(&out);
+    for n in ["a\\xff", "a\\xfe"] {
+        assert_eq!(row(&rows, n).status, "ok");
+        assert!(
+            out.join("aligned").join(format!("{n}.png")).is_file(),
+            "{n}"
+        );
+    }
+}
+
 #[test]
 fn outputs_never_overwrite_inputs() {
     let src = require!(london());

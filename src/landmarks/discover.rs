@@ -11,7 +11,9 @@
 //! `name.pts` exist the `.tem` is used and the other noted. A folder that
 //! holds a facenorm `report.csv` (a job's output) is noted and not read.
 
-use super::{extension, read_landmark_file, Face, LandmarkSet, Skipped, IMAGE_EXTENSIONS};
+use super::{
+    extension, path_name, read_landmark_file, Face, LandmarkSet, Skipped, IMAGE_EXTENSIONS,
+};
 use crate::error::{Error, Location, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -110,11 +112,7 @@ pub(crate) fn walk(dir: &Path) -> Result<LandmarkSet> {
         ));
     }
     for (key, entry) in entries {
-        let name = key
-            .strip_prefix(dir)
-            .unwrap_or(&key)
-            .to_string_lossy()
-            .into_owned();
+        let name = path_name(key.strip_prefix(dir).unwrap_or(&key));
         let Some(mark) = entry.marks.first() else {
             for image in &entry.images {
                 set.notes.push(format!(

@@ -433,13 +433,37 @@ pub(crate) fn parse_coord(text: &str, at: &Location, what: &str) -> Result<f64> 
     }
 }
 
+/// A path as a face's name: itself where it is UTF-8; on Unix, each byte
+/// that is not UTF-8 written as `\xHH`, so that two names that differ only
+/// there stay two names (lossily, both `a\xff` and `a\xfe` became `a�`,
+/// and one face's aligned image overwrote the other's).
+fn path_name(p: &Path) -> String {
+    #[cfg(unix)]
+    {
+        use std::fmt::Write;
+        use std::os::unix::ffi::OsStrExt;
+        let mut out = String::new();
+        for chunk in p.as_os_str().as_bytes().utf8_chunks() {
+            out.push_str(chunk.valid());
+            for b in chunk.invalid() {
+                let _ = write!(out, "\\x{b:02x}");
+            }
+        }
+        out
+    }
+    #[cfg(not(unix))]
+    {
+        p.to_string_lossy().into_owned()
+    }
+}
+
 /// Reads one `.tem` or `.pts` file as a one-face set; its image is looked
 /// for beside it (or in `opts.images_dir`).
 fn read_single(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
     let (shape, lines) = read_landmark_file(path)?;
     let stem = path
         .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
+        .map(|s| path_name(Path::new(s)))
         .unwrap_or_default();
     let dir = match &opts.images_dir {
         Some(d) => d.clone(),
@@ -526,6 +550,18 @@ pub fn majority_point_count(set: &mut LandmarkSet) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn names_that_are_not_utf8_stay_apart() {
+        use std::ffi::OsStr;
+        use std::os::unix::ffi::OsStrExt;
+        let a = path_name(Path::new(OsStr::from_bytes(b"dir/a\xff")));
+        let b = path_name(Path::new(OsStr::from_bytes(b"dir/a\xfe")));
+        assert_eq!(a, "dir/a\\xff");
+        assert_eq!(b, "dir/a\\xfe");
+        assert_eq!(path_name(Path::new("Zoë/顔 3")), "Zoë/顔 3");
+    }
 
     #[test]
     fn output_names_stay_below_the_folder() {
