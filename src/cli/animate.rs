@@ -102,7 +102,7 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
     // (the warped frame, over its background, and as the encoder's RGBA).
     let count = a.lambdas.as_ref().map_or(a.frames.unwrap_or(5), Vec::len) as u64;
     facenorm::mem::check_fits_or(
-        count * w as u64 * h as u64 * 12,
+        count.saturating_mul(w as u64 * h as u64 * 12),
         &format!("an animation of {count} frames of {w}×{h}"),
         "choose fewer frames or a smaller --size",
     )
