@@ -364,6 +364,18 @@ fn on_synthetic(cmd: &str) -> Command {
     c
 }
 
+/// `facenorm -q run` of the synthetic set on a `size` canvas, with `args`,
+/// into `out`.
+fn run_synthetic(size: &str, args: &[&str], out: &Path) -> std::process::Output {
+    on_synthetic("run")
+        .args(["--size", size])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 /// `facenorm -q align` of the synthetic set onto its template, 128×128.
 fn align_synthetic(out: &Path, extra: &[&str]) -> std::process::Output {
     let d = synthetic();
@@ -493,11 +505,7 @@ fn composite_exit_codes_and_closing_line() {
 fn depth_8_writes_an_8_bit_png_composite() {
     let tmp = tempfile::tempdir().unwrap();
     // run
-    let o = on_synthetic("run")
-        .args(["--size", "128x128", "--depth", "8", "--out"])
-        .arg(tmp.path().join("r"))
-        .output()
-        .unwrap();
+    let o = run_synthetic("128x128", &["--depth", "8"], &tmp.path().join("r"));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let bits = |p: &Path| image::open(p).unwrap().color();
     assert_eq!(
@@ -639,11 +647,11 @@ fn a_canvas_beyond_the_machines_memory_is_an_error_not_an_abort() {
     // 65536² composites need ~220 GB: the allocation used to abort the
     // process (SIGABRT, a backtrace) before any face was read.
     let tmp = tempfile::tempdir().unwrap();
-    let out = on_synthetic("run")
-        .args(["--size", "65536x65536", "--mode", "similarity", "--out"])
-        .arg(tmp.path().join("out"))
-        .output()
-        .unwrap();
+    let out = run_synthetic(
+        "65536x65536",
+        &["--mode", "similarity"],
+        &tmp.path().join("out"),
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         matches!(out.status.code(), Some(1 | 2)),
@@ -739,13 +747,7 @@ fn options_that_fail_every_face_are_refused_once_as_usage() {
         (&["--mode", "affine", "--points", "0,1"], "on one line"),
     ] {
         let out = tmp.path().join(args.join("_").replace(['-', ','], ""));
-        let o = on_synthetic("run")
-            .args(["--size", "64x64"])
-            .args(args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
+        let o = run_synthetic("64x64", args, &out);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert_eq!(err.matches(want).count(), 1, "{args:?}: {err}");
@@ -799,15 +801,7 @@ fn a_named_template_keeps_the_faces_it_fits_whatever_the_majority() {
 #[test]
 fn options_the_mode_ignores_are_noted_and_negative_values_parse() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = |args: &[&str], out: &str| {
-        on_synthetic("run")
-            .args(["--size", "64x64"])
-            .args(args)
-            .arg("--out")
-            .arg(tmp.path().join(out))
-            .output()
-            .unwrap()
-    };
+    let run = |args: &[&str], out: &str| run_synthetic("64x64", args, &tmp.path().join(out));
     let o = run(
         &["--mode", "tps", "--sigma", "0.02", "--format", "jpg"],
         "a",
@@ -848,11 +842,7 @@ fn a_template_off_its_canvas_and_stale_aligned_images_are_noted() {
     let d = synthetic();
     let tmp = tempfile::tempdir().unwrap();
     // The synthetic template is drawn on 256²: on 128² most of it is off.
-    let o = on_synthetic("run")
-        .args(["--size", "128x128", "--out"])
-        .arg(tmp.path().join("small"))
-        .output()
-        .unwrap();
+    let o = run_synthetic("128x128", &[], &tmp.path().join("small"));
     common::assert_exit(&o, 0);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

@@ -100,7 +100,8 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
     let spec = a.map.spec(w, h)?;
     // Every frame is held until the animation is written, three times over
     // (the warped frame, over its background, and as the encoder's RGBA).
-    let count = a.lambdas.as_ref().map_or(a.frames.unwrap_or(5), Vec::len) as u64;
+    let n_frames = a.frames.unwrap_or(5);
+    let count = a.lambdas.as_ref().map_or(n_frames, Vec::len) as u64;
     facenorm::mem::check_fits_or(
         count.saturating_mul(w as u64 * h as u64 * 12),
         &format!("an animation of {count} frames of {w}×{h}"),
@@ -116,7 +117,7 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
                 "a morph uses --landmarks and --morph-landmarks, not --from/--to/--pairs",
             ));
         }
-        let n = a.frames.unwrap_or(5);
+        let n = n_frames;
         if n < 2 {
             return Err(usage("--frames must be at least 2"));
         }

@@ -651,9 +651,10 @@ pub fn run(job: &Job) -> Result<Summary> {
         AlignedFormat::Jpg => "jpg",
     };
     // Empty unless aligned images are written.
-    let aligned_paths = match job.write_aligned {
-        true => output_paths(set.faces.iter().map(|f| f.name.as_str()), ext),
-        false => Default::default(),
+    let aligned_paths = if job.write_aligned {
+        output_paths(set.faces.iter().map(|f| f.name.as_str()), ext)
+    } else {
+        Default::default()
     };
 
     // Outliers: faces whose shape fits the set's Procrustes mean far worse
