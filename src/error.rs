@@ -33,7 +33,7 @@ impl Location {
 /// A point `(x, y)` in a message, with the third field's decimals, or
 /// in scientific notation from 10⁹ px up: a wild coordinate (1e300 in a
 /// landmark file) would otherwise print as a 300-digit number.
-pub(crate) struct At(pub f64, pub f64, pub usize);
+pub struct At(pub f64, pub f64, pub usize);
 
 impl fmt::Display for At {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

@@ -199,6 +199,66 @@ fn map_flags_query_points_too_large_for_its_arithmetic() {
 }
 
 #[test]
+fn map_inverse_keeps_going_past_a_point_it_cannot_invert() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    let q = tmp.path().join("q.csv");
+    // The centre anchor is pulled past the right edge: the map folds, and
+    // (120, 50) has no preimage Newton reaches from the affine start.
+    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
+    std::fs::write(&b, "x,y\n0,0\n100,0\n0,100\n100,100\n160,50\n").unwrap();
+    std::fs::write(&q, "x,y\n120,50\n10,10\n").unwrap();
+    let out = map_cmd(&a, &b, &q).arg("--inverse").output().unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    assert_eq!(rows.len(), 3, "{text}");
+    assert_eq!(rows[1], "NaN,NaN");
+    let p: Vec<f64> = rows[2].split(',').map(|v| v.parse().unwrap()).collect();
+    assert!(p.iter().all(|v| v.is_finite()), "{text}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("warning: query point 0 of") && err.contains("did not converge"),
+        "{err}"
+    );
+}
+
+#[test]
+fn map_inverse_warns_of_a_preimage_where_the_map_folds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    let q = tmp.path().join("q.csv");
+    // Two anchors swap places: the map reverses orientation between them.
+    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n40,50\n60,50\n").unwrap();
+    std::fs::write(&b, "x,y\n0,0\n100,0\n0,100\n100,100\n60,50\n40,50\n").unwrap();
+    std::fs::write(&q, "x,y\n50,50\n10,90\n").unwrap();
+    let out = map_cmd(&a, &b, &q).arg("--inverse").output().unwrap();
+    // Still a preimage: written, exit 0, but flagged.
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let first: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        (first[0] - 50.0).abs() < 1e-6 && (first[1] - 50.0).abs() < 1e-6,
+        "{text}"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("query point 0 of") && err.contains("folds"),
+        "{err}"
+    );
+    // The second point's preimage is where the map keeps its orientation.
+    assert!(!err.contains("query point 1 of"), "{err}");
+}
+
+#[test]
 fn huge_coordinates_print_in_scientific_notation() {
     let tmp = tempfile::tempdir().unwrap();
     let d = synthetic();

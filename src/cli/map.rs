@@ -2,10 +2,11 @@
 
 use super::args::{number_or_file, KernelArg, KernelArgs, UnitsArg};
 use super::{usage, Outcome};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
-use facenorm::landmarks::read_shape;
-use facenorm::transform::{fit, Units};
+use facenorm::error::At;
+use facenorm::landmarks::{read_shape, Point};
+use facenorm::transform::{fit, Model, Units};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -68,32 +69,59 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(out, "x,y")?;
-    let mut overflowed = 0;
+    // The orientation the anchors give the map: the sign of the least-squares
+    // affine fit's determinant. A preimage where the Jacobian's sign differs
+    // lies where the map folds, and is one of several.
+    let orientation = fit(&Model::Affine, &src.points, &dst.points)
+        .ok()
+        .map(|a| a.jacobian(Point::new(0.0, 0.0)).determinant().signum());
+    let (mut flagged, mut folded) = (0, 0);
     for (i, p) in q.points.iter().enumerate() {
-        let m = if a.inverse {
-            t.invert_point(*p)
-                .with_context(|| format!("query point {i}"))?
+        let mapped = if a.inverse {
+            t.invert_point(*p).map_err(|e| e.to_string())
         } else {
-            t.apply(*p)
+            Ok(t.apply(*p))
         };
-        // The row stays (rows pair with the query points), but is flagged.
-        if !(m.x.is_finite() && m.y.is_finite()) {
-            if overflowed == 0 {
+        // A point the map cannot give keeps its row (rows pair with the
+        // query points) as NaN,NaN, and is named.
+        let why = match &mapped {
+            Ok(m) if m.x.is_finite() && m.y.is_finite() => None,
+            Ok(m) => Some(format!(
+                "maps to ({}, {}): its coordinates are too large for the map's arithmetic",
+                m.x, m.y
+            )),
+            Err(e) => Some(format!("cannot be inverted: {e}")),
+        };
+        let m = match (mapped, &why) {
+            (Ok(m), None) => m,
+            _ => Point::new(f64::NAN, f64::NAN),
+        };
+        if let Some(why) = why {
+            if flagged == 0 {
+                eprintln!("warning: query point {i} of {} {why}", a.points.display());
+            }
+            flagged += 1;
+        } else if a.inverse
+            && orientation.is_some_and(|o| t.jacobian(m).determinant().signum() != o)
+        {
+            if folded == 0 {
                 eprintln!(
-                    "warning: query point {i} of {} maps to ({}, {}): its coordinates are too large for the map's arithmetic",
+                    "warning: query point {i} of {}: its preimage {} lies where the map folds (its Jacobian's determinant changes sign), so other points map there too",
                     a.points.display(),
-                    m.x,
-                    m.y
+                    At(m.x, m.y, 4)
                 );
             }
-            overflowed += 1;
+            folded += 1;
         }
         writeln!(out, "{},{}", m.x, m.y)?;
     }
-    if overflowed > 1 {
-        eprintln!("warning: {overflowed} query points in all map to non-finite values");
+    if flagged > 1 {
+        eprintln!("warning: {flagged} query points in all have no finite result (NaN,NaN)");
     }
-    Ok(if overflowed == 0 {
+    if folded > 1 {
+        eprintln!("warning: {folded} query points in all have preimages where the map folds");
+    }
+    Ok(if flagged == 0 {
         Outcome::Ok
     } else {
         Outcome::Partial
