@@ -259,6 +259,35 @@ fn map_inverse_warns_of_a_preimage_where_the_map_folds() {
 }
 
 #[test]
+fn template_mean_refuses_to_overwrite_an_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = synthetic();
+    let csv = tmp.path().join("landmarks.csv");
+    std::fs::copy(d.join("landmarks.csv"), &csv).unwrap();
+    let before = std::fs::read(&csv).unwrap();
+    for out in [csv.clone(), d.join("copy00.png")] {
+        let o = bin()
+            .args(["template", "mean", "--landmarks"])
+            .arg(&csv)
+            .arg("--images")
+            .arg(&d)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("would overwrite the input"), "{err}");
+    }
+    assert_eq!(std::fs::read(&csv).unwrap(), before);
+}
+
+#[test]
 fn huge_coordinates_print_in_scientific_notation() {
     let tmp = tempfile::tempdir().unwrap();
     let d = synthetic();

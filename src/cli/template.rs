@@ -1,12 +1,13 @@
 //! `facenorm template`: list, show and build templates.
 
+use super::warp::not_an_input;
 use super::Outcome;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use facenorm::landmarks::{read_path, ReadOptions};
 use facenorm::pipeline::{resolve_template, TemplateSpec};
 use facenorm::template::{Template, BUILTIN};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Templates: the built-ins, and the Procrustes mean of a set.
 #[derive(Args, Debug)]
@@ -32,6 +33,9 @@ enum TemplateCmd {
         /// Landmarks: CSV, .tem/.pts file or folder.
         #[arg(long)]
         landmarks: PathBuf,
+        /// Folder the CSV's image names are relative to [default: the CSV's folder].
+        #[arg(long, value_name = "DIR")]
+        images: Option<PathBuf>,
         /// Place it on this canvas [default: the input images' size].
         #[arg(long, value_name = "WxH", value_parser = super::args::size)]
         size: Option<(u32, u32)>,
@@ -72,6 +76,7 @@ pub fn run(a: TemplateArgs) -> Result<Outcome> {
         }
         TemplateCmd::Mean {
             landmarks,
+            images,
             size,
             header,
             labels_from,
@@ -80,12 +85,21 @@ pub fn run(a: TemplateArgs) -> Result<Outcome> {
             let set = read_path(
                 &landmarks,
                 &ReadOptions {
-                    images_dir: None,
+                    images_dir: images,
                     check_images: true,
                 },
             )?;
             for s in &set.skipped {
                 eprintln!("skipped: {}", s.error);
+            }
+            if let Some(o) = &out {
+                // The landmark files, their images and the header: a mean
+                // written over one of them would lose a face.
+                let mut inputs: Vec<&Path> = vec![landmarks.as_path()];
+                inputs.extend(set.faces.iter().map(|f| f.source.path.as_path()));
+                inputs.extend(set.faces.iter().filter_map(|f| f.image.as_deref()));
+                inputs.extend(header.as_deref());
+                not_an_input(o, &inputs)?;
             }
             let mut t = resolve_template(&TemplateSpec::Mean, size, &set.faces)?;
             if let Some(l) = labels_from {
@@ -100,7 +114,8 @@ pub fn run(a: TemplateArgs) -> Result<Outcome> {
                 t.labels = other.labels;
             }
             let text = if let Some(h) = header {
-                let mut text = std::fs::read_to_string(&h)?;
+                let mut text = std::fs::read_to_string(&h)
+                    .with_context(|| format!("--header {}", h.display()))?;
                 text.push_str(&format!("canvas: {}x{}\n", t.width, t.height));
                 text.push_str("points:\n");
                 let body = t.to_text();
