@@ -1535,3 +1535,36 @@ fn an_earlier_output_inside_the_input_folder_is_not_read_back_as_faces() {
         "{second}"
     );
 }
+
+#[test]
+fn a_composite_is_not_written_where_the_next_run_would_read_it_as_a_face() {
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    copy_london(&src, &dir, 2);
+    let before = tree(&dir);
+    // --out the landmarks folder: composite.png and composite.tem there.
+    let r = run_frl(&dir, &dir, &[]);
+    assert_eq!(r.code, 2, "{r}");
+    assert!(
+        r.stderr.contains("would lie in the landmarks folder"),
+        "{r}"
+    );
+    let r = run_frl(
+        &dir,
+        &tmp.path().join("out"),
+        &["--composite", &dir.join("c.png").to_string_lossy()],
+    );
+    assert_eq!(r.code, 2, "{r}");
+    assert_eq!(
+        tree(&dir),
+        before,
+        "nothing written into the landmarks folder"
+    );
+    // A subfolder for --out is fine: it holds the report, so reading skips it.
+    let r = run_frl(&dir, &dir.join("out"), &[]);
+    assert_eq!(r.code, 0, "{r}");
+    let r = run_frl(&dir, &tmp.path().join("again"), &[]);
+    assert_eq!(r.code, 0, "{r}");
+    assert_eq!(count(&report(&tmp.path().join("again")), "ok"), 2);
+}

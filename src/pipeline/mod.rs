@@ -399,6 +399,24 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
             )));
         }
     }
+    if let (Some(c), true) = (&job.composite, job.landmarks.is_dir()) {
+        // A composite and its mean landmarks (a .tem or .pts beside it) in
+        // the landmarks folder would be read as a face by the next run;
+        // in a subfolder holding the report, reading skips them.
+        let folder = canon(
+            c.parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new(".")),
+        );
+        let (landmarks, out) = (canon(&job.landmarks), canon(&job.out));
+        if folder.starts_with(&landmarks) && (folder != out || out == landmarks) {
+            return Err(Error::Invalid(format!(
+                "the composite {} would lie in the landmarks folder {}, where the next run would read it and its landmarks as a face; choose another --out (or --composite)",
+                c.display(),
+                job.landmarks.display(),
+            )));
+        }
+    }
     if job.write_aligned {
         let aligned = canon(&job.out.join("aligned"));
         if let Some(p) = inputs.iter().find(|p| p.starts_with(&aligned)) {
