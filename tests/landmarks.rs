@@ -315,8 +315,9 @@ fn crlf_invalid_utf8_row_names_its_line() {
 }
 
 #[test]
-fn duplicate_rows_keep_the_first_with_a_note() {
+fn duplicate_rows_keep_the_first_a_repeat_with_a_note_a_conflict_as_an_error() {
     let tmp = tempfile::tempdir().unwrap();
+    // Other points for a.jpg: an entry skipped with its line, no note.
     let p = write(
         tmp.path(),
         "w.csv",
@@ -325,9 +326,28 @@ fn duplicate_rows_keep_the_first_with_a_note() {
     let set = read_path(&p, &opts()).unwrap();
     assert_eq!(set.faces.len(), 2);
     assert_eq!(set.faces[0].shape.points[0], Point::new(1.0, 2.0));
-    assert_eq!(line_of(only_skip(&set)), Some(4));
+    let skip = only_skip(&set);
+    assert_eq!(line_of(skip), Some(4));
+    assert!(
+        skip.to_string().contains("other points than line 2"),
+        "{skip:?}"
+    );
+    assert!(set.notes.is_empty(), "{:?}", set.notes);
+    // The same row twice (files joined): nothing lost, a note only.
+    let p = write(
+        tmp.path(),
+        "r.csv",
+        &format!("{WIDE_HEADER}a.jpg,1,2,3,4\nb.jpg,0,0,0,0\na.jpg,1,2,3,4\n"),
+    );
+    let set = read_path(&p, &opts()).unwrap();
+    assert_eq!(set.faces.len(), 2);
+    assert!(set.skipped.is_empty(), "{:?}", set.skipped);
     assert_eq!(set.notes.len(), 1);
-    assert!(set.notes[0].contains("line 2 is used"), "{:?}", set.notes);
+    assert!(
+        set.notes[0].contains("r.csv:4") && set.notes[0].contains("same points as line 2"),
+        "{:?}",
+        set.notes
+    );
 }
 
 #[test]

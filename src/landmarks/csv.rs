@@ -329,7 +329,8 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
     let mut xy_points = Vec::new();
     let mut groups: Vec<Group> = Vec::new();
     let mut group_of: HashMap<String, usize> = HashMap::new();
-    let mut first_row: HashMap<String, usize> = HashMap::new();
+    // The line and points of each name's first row.
+    let mut first_row: HashMap<String, (usize, Vec<Point>)> = HashMap::new();
     loop {
         match rdr.read_record(&mut rec) {
             Ok(true) => {}
@@ -493,14 +494,23 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
                         continue;
                     }
                 };
-                if let Some(&first) = first_row.get(&name) {
-                    let msg =
-                        format!("{name} appears again; line {first} is used, this row is ignored");
-                    set.notes.push(format!("{at}: {msg}"));
-                    set.skipped.push(skip(Error::parse(at, msg)));
+                if let Some((first, seen)) = first_row.get(&name) {
+                    // The same row twice (files joined) loses nothing: a
+                    // note. Other coordinates for the same image are a
+                    // conflict the user must settle: an error row.
+                    if *seen == points {
+                        set.notes.push(format!(
+                            "{at}: {name} appears again with the same points as line {first}; this row is ignored"
+                        ));
+                    } else {
+                        set.skipped.push(skip(Error::parse(
+                            at,
+                            format!("{name} appears again with other points than line {first}; line {first} is used, this row is ignored"),
+                        )));
+                    }
                     continue;
                 }
-                first_row.insert(name.clone(), line);
+                first_row.insert(name.clone(), (line, points.clone()));
                 push_face(&mut set, &base, opts, name, Shape::new(points), at);
             }
         }
