@@ -199,6 +199,43 @@ fn map_flags_query_points_too_large_for_its_arithmetic() {
 }
 
 #[test]
+fn map_merges_coincident_anchors_when_asked_as_its_error_suggests() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a.csv");
+    let b = tmp.path().join("b.csv");
+    let q = tmp.path().join("q.csv");
+    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n50,50\n").unwrap();
+    std::fs::write(&b, "x,y\n1,1\n101,0\n0,101\n100,100\n52,50\n50,52\n").unwrap();
+    std::fs::write(&q, "x,y\n50,50\n").unwrap();
+    let out = map_cmd(&a, &b, &q).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--merge-distance"), "{err}");
+    let out = map_cmd(&a, &b, &q)
+        .args(["--merge-distance", "0.5"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The merged anchor goes to the mean of its targets, (51, 51).
+    let text = String::from_utf8(out.stdout).unwrap();
+    let p: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        (p[0] - 51.0).abs() < 1e-9 && (p[1] - 51.0).abs() < 1e-9,
+        "{text}"
+    );
+}
+
+#[test]
 fn map_inverse_keeps_going_past_a_point_it_cannot_invert() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a.csv");

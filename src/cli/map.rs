@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use facenorm::error::At;
 use facenorm::landmarks::{read_shape, Point};
-use facenorm::transform::{fit, Model, Units};
+use facenorm::transform::{fit, merge_coincident, Model, Units};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -41,6 +41,10 @@ pub struct MapArgs {
     /// Map the query points through the inverse map instead.
     #[arg(long)]
     inverse: bool,
+    /// Merge radial anchors closer than this (px) in SRC into one, targets
+    /// averaged (0: never, so that the map is scipy's on the same points).
+    #[arg(long, value_name = "PX", default_value = "0")]
+    merge_distance: f64,
 }
 
 pub fn run(a: MapArgs) -> Result<Outcome> {
@@ -65,7 +69,16 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     // Validate per-anchor files early, with their names.
     number_or_file(&a.params.lambda, "lambda")?;
     let model = a.params.model(a.kernel, units)?;
-    let t = fit(&model, &src.points, &dst.points)?;
+    if !(a.merge_distance.is_finite() && a.merge_distance >= 0.0) {
+        return Err(usage("--merge-distance must be a number ≥ 0"));
+    }
+    let t = match &model {
+        Model::Rbf(p) if a.merge_distance > 0.0 => {
+            let m = merge_coincident(&src.points, &dst.points, a.merge_distance);
+            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)?
+        }
+        _ => fit(&model, &src.points, &dst.points)?,
+    };
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(out, "x,y")?;

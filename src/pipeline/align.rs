@@ -4,9 +4,7 @@
 use crate::error::{Error, Result};
 use crate::landmarks::{Point, Shape};
 use crate::template::{Selection, Template};
-use crate::transform::{
-    self, inverse, merge_coincident, Model, PerAnchor, SystemCache, Transform, Units,
-};
+use crate::transform::{self, inverse, merge_coincident, Model, SystemCache, Transform, Units};
 use crate::warp::Direction;
 
 /// How faces are aligned to the template.
@@ -112,20 +110,6 @@ fn check_spread(points: &[Point], whose: &str, model: &Model) -> Result<()> {
     Ok(())
 }
 
-/// Keeps per-anchor values of the anchors that survive a merge (each merged
-/// group takes the value of its first member).
-fn remap_per_anchor(p: &PerAnchor, groups_first: &[usize]) -> PerAnchor {
-    match p {
-        PerAnchor::Global(v) => PerAnchor::Global(*v),
-        PerAnchor::Each(v) => PerAnchor::Each(
-            groups_first
-                .iter()
-                .map(|&i| v.get(i).copied().unwrap_or(0.0))
-                .collect(),
-        ),
-    }
-}
-
 /// Aligns one face (its landmarks in any scheme the template knows) to
 /// `template`.
 ///
@@ -190,12 +174,7 @@ pub fn align_face_cached(
                     groups.join(", ")
                 ));
             }
-            let firsts: Vec<usize> = (0..m.src.len())
-                .map(|k| m.index_of.iter().position(|&j| j == k).unwrap_or(0))
-                .collect();
-            let mut p = params.clone();
-            p.lambda = remap_per_anchor(&params.lambda, &firsts);
-            p.sigma = remap_per_anchor(&params.sigma, &firsts);
+            let p = m.params(params);
             let (map, report) = cache.fit_report(&m.src, &m.dst, &p)?;
             rcond = Some(report.rcond);
             Transform::Rbf(map)

@@ -3,7 +3,7 @@
 use super::Anchors;
 use crate::error::{Error, Result};
 use crate::pipeline::on_canvas;
-use crate::transform::{fit, merge_coincident, Model, PerAnchor, Transform};
+use crate::transform::{fit, merge_coincident, Model, Transform};
 use crate::warp::{warp_backward, warp_forward, Direction, WarpOptions};
 use image::DynamicImage;
 
@@ -39,16 +39,6 @@ impl WarpSpec {
     }
 }
 
-/// Keeps the per-anchor values of the first member of each merged group.
-fn keep(p: &PerAnchor, firsts: &[usize]) -> PerAnchor {
-    match p {
-        PerAnchor::Each(v) if v.len() >= firsts.len() => {
-            PerAnchor::Each(firsts.iter().filter_map(|&i| v.get(i).copied()).collect())
-        }
-        other => other.clone(),
-    }
-}
-
 /// Fits the map that warps an image so that `anchors.src` moves to
 /// `anchors.dst` on a `w × h` output canvas: DST → SRC for backward
 /// mapping, SRC → DST for forward mapping, with normalised units resolved
@@ -69,13 +59,7 @@ pub fn fit_warp(
     match &model {
         Model::Rbf(p) if merge_distance > 0.0 => {
             let m = merge_coincident(domain, target, merge_distance);
-            let firsts: Vec<usize> = (0..m.src.len())
-                .map(|k| m.index_of.iter().position(|&j| j == k).unwrap_or(0))
-                .collect();
-            let mut p = p.clone();
-            p.lambda = keep(&p.lambda, &firsts);
-            p.sigma = keep(&p.sigma, &firsts);
-            fit(&Model::Rbf(p), &m.src, &m.dst)
+            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)
         }
         _ => fit(&model, domain, target),
     }
@@ -121,7 +105,7 @@ pub fn warp_with(
 mod tests {
     use super::*;
     use crate::landmarks::Point;
-    use crate::transform::{Kernel, RbfParams, Units};
+    use crate::transform::{Kernel, PerAnchor, RbfParams, Units};
 
     fn tps() -> Model {
         Model::Rbf(RbfParams {

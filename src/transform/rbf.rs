@@ -678,6 +678,34 @@ pub struct Merged {
     pub index_of: Vec<usize>,
 }
 
+impl Merged {
+    /// `p` for the surviving anchors: a per-anchor λ or σ keeps the value
+    /// of each survivor's first member. A value given once, or per anchor
+    /// for another number of anchors (which the fit then reports), is
+    /// left as it is.
+    pub fn params(&self, p: &RbfParams) -> RbfParams {
+        // Survivors are numbered in the order of their first members.
+        let mut seen = vec![false; self.src.len()];
+        let firsts: Vec<usize> = self
+            .index_of
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &k)| (!std::mem::replace(&mut seen[k], true)).then_some(i))
+            .collect();
+        let keep = |v: &PerAnchor| match v {
+            PerAnchor::Each(v) if v.len() == self.index_of.len() => {
+                PerAnchor::Each(firsts.iter().map(|&i| v[i]).collect())
+            }
+            other => other.clone(),
+        };
+        RbfParams {
+            lambda: keep(&p.lambda),
+            sigma: keep(&p.sigma),
+            ..p.clone()
+        }
+    }
+}
+
 /// Merges anchors of `src` within `tol` px of each other (distance ≤ `tol`,
 /// transitively: a chain of close anchors becomes one group) into one anchor
 /// at the mean of their positions, whose target is the mean of their targets.
@@ -1257,6 +1285,17 @@ mod tests {
         assert_eq!(m.dst[0], Point::new(4.0, 1.0));
         assert_eq!(m.dst[1], Point::new(3.0, 3.0));
         assert_eq!(m.src[2], s[5]);
+        // Per-anchor values follow each survivor's first member (0, 1, 5);
+        // a list for another anchor count is left for the fit to report.
+        let each = |v: &[f64]| super::PerAnchor::Each(v.to_vec());
+        let p = RbfParams {
+            lambda: each(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]),
+            sigma: each(&[9.0, 8.0]),
+            ..tps(0.0)
+        };
+        let q = m.params(&p);
+        assert_eq!(q.lambda, each(&[0.0, 1.0, 5.0]));
+        assert_eq!(q.sigma, p.sigma);
         // tol = 0 merges exact duplicates only; a negative tol merges nothing.
         assert_eq!(merge_coincident(&s, &d, 0.0).groups, vec![vec![1, 3]]);
         let none = merge_coincident(&s, &d, -1.0);
