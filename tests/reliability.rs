@@ -946,6 +946,14 @@ fn folds_are_warnings_with_their_area_or_errors_under_strict() {
         .and_then(|s| s.parse().ok())
         .unwrap();
     assert!(pct > 0.0 && pct < 10.0, "{pct}");
+    // The terminal says so too, not only the report.
+    assert!(
+        r.stderr.contains(&format!(
+            "warning: 1 aligned face(s) have warnings in report.csv (--strict makes them errors), e.g. {}: the map folds over",
+            ids[0]
+        )),
+        "{r}"
+    );
 
     let out = tmp.path().join("strict");
     let r = run_frl(

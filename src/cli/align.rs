@@ -234,6 +234,23 @@ fn finish(j: &Job) -> Result<Outcome> {
     {
         eprintln!("failed: {}: {}", r.image, r.message);
     }
+    // Faces aligned with a warning (a folded map, a badly conditioned
+    // system) are rows of the report; say on the terminal that there are some.
+    let warned: Vec<(&str, &str)> = s
+        .rows
+        .iter()
+        .filter(|r| r.status != pipeline::Status::Error)
+        .filter_map(|r| {
+            let w = r.message.split("; ").find(|m| m.starts_with("warning: "))?;
+            Some((r.image.as_str(), &w["warning: ".len()..]))
+        })
+        .collect();
+    if let Some((image, first)) = warned.first() {
+        eprintln!(
+            "warning: {} aligned face(s) have warnings in report.csv (--strict makes them errors), e.g. {image}: {first}",
+            warned.len()
+        );
+    }
     for w in &s.written {
         eprintln!("wrote {}", w.display());
     }
