@@ -669,3 +669,109 @@ fn streamed_composite_equals_the_whole_canvas_path() {
         assert_eq!(outs[0].1, outs[1].1, "{model:?}: coverage differs");
     }
 }
+
+/// The facenorm binary.
+fn facenorm() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
+}
+
+/// An opaque `w`×`h` PNG of one grey level at `path`.
+fn flat_png(path: &Path, w: u32, h: u32, grey: u8) {
+    image::RgbaImage::from_pixel(w, h, image::Rgba([grey, grey, grey, 255]))
+        .save(path)
+        .unwrap();
+}
+
+/// `composite DIR --out OUT`, quiet: its exit code, stdout and the
+/// `failed:` lines of its stderr.
+fn composite_of(dir: &Path, out: &Path) -> (Option<i32>, String, Vec<String>) {
+    let o = facenorm()
+        .args(["--quiet", "composite"])
+        .arg(dir)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let failed = String::from_utf8_lossy(&o.stderr)
+        .lines()
+        .filter(|l| l.starts_with("failed: "))
+        .map(str::to_owned)
+        .collect();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        failed,
+    )
+}
+
+#[test]
+fn composite_canvas_is_the_size_most_images_have() {
+    // Five 16×12 images and one 32×32 that comes first by name: the
+    // canvas is the five's, and the odd one is the one failure.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("aligned");
+    std::fs::create_dir(&dir).unwrap();
+    for i in 0..5u8 {
+        flat_png(&dir.join(format!("face{i}.png")), 16, 12, 40 * i);
+    }
+    flat_png(&dir.join("000_big.png"), 32, 32, 255);
+    let out = tmp.path().join("o.png");
+    let (code, stdout, failed) = composite_of(&dir, &out);
+    assert_eq!(code, Some(3), "{stdout}{failed:?}");
+    assert!(stdout.contains("5 averaged, 1 failed"), "{stdout}");
+    assert_eq!(failed.len(), 1, "{failed:?}");
+    assert!(failed[0].contains("000_big.png"), "{}", failed[0]);
+    assert!(
+        failed[0].contains("is 32x32, but 5 of the 6 images are 16x12 (the composite's canvas)"),
+        "{}",
+        failed[0]
+    );
+    // The composite is the five's mean: (0+40+80+120+160)/5 = 80.
+    let c = image::open(&out).unwrap().to_rgb8();
+    assert_eq!(c.dimensions(), (16, 12));
+    assert!(
+        c.pixels().all(|p| p.0 == [80, 80, 80]),
+        "{:?}",
+        c.get_pixel(0, 0)
+    );
+
+    // An image whose header cannot be read fails alone, named; it does
+    // not count towards any size.
+    std::fs::write(dir.join("broken.png"), "not a picture").unwrap();
+    let (code, stdout, failed) = composite_of(&dir, &tmp.path().join("o2.png"));
+    assert_eq!(code, Some(3));
+    assert!(stdout.contains("5 averaged, 2 failed"), "{stdout}");
+    assert!(
+        failed.iter().any(|l| l.contains("broken.png")),
+        "{failed:?}"
+    );
+    assert!(
+        failed
+            .iter()
+            .any(|l| l
+                .contains("is 32x32, but 5 of the 6 images whose header could be read are 16x12")),
+        "{failed:?}"
+    );
+    std::fs::remove_file(dir.join("broken.png")).unwrap();
+
+    // A tie: two of each size. The first file by name (000_big.png) sets
+    // the canvas, and the failures say it was a tie.
+    for i in 2..5 {
+        std::fs::remove_file(dir.join(format!("face{i}.png"))).unwrap();
+    }
+    flat_png(&dir.join("zz_big.png"), 32, 32, 255);
+    let out = tmp.path().join("o3.png");
+    let (code, stdout, failed) = composite_of(&dir, &out);
+    assert_eq!(code, Some(3));
+    assert!(stdout.contains("2 averaged, 2 failed"), "{stdout}");
+    assert_eq!(failed.len(), 2, "{failed:?}");
+    for (l, name) in failed.iter().zip(["face0.png", "face1.png"]) {
+        assert!(l.contains(name), "{l}");
+        assert!(
+            l.contains("is 16x12, but 2 of the 4 images are 32x32 (the composite's canvas: 2 sizes tie at 2 images"),
+            "{l}"
+        );
+        assert!(l.contains("000_big.png comes first by name"), "{l}");
+    }
+    assert_eq!(image::image_dimensions(&out).unwrap(), (32, 32));
+}

@@ -118,9 +118,74 @@ pub struct Averaged {
     pub failed: Vec<(PathBuf, Error)>,
 }
 
-/// Averages `images` (same size; alpha = coverage) into `out`, at `depth`
-/// (see [`composite_depth`]). When no image can be used, nothing is
-/// written and [`Averaged::averaged`] is empty.
+/// The size `path` decodes to with [`image_io::load`]'s defaults (an EXIF
+/// quarter turn swaps width and height), read from the header alone. A
+/// header that cannot be read fails with the message `load` would give.
+fn header_size(path: &Path) -> Result<(u32, u32)> {
+    use image::metadata::Orientation as O;
+    use image::ImageDecoder;
+    let reader = image::ImageReader::open(path)
+        .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?
+        .with_guessed_format()
+        .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
+    if reader.format().is_none() {
+        return Err(Error::image(
+            path,
+            "not an image (unrecognised file format)",
+        ));
+    }
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
+    let (w, h) = decoder.dimensions();
+    let turned = matches!(
+        decoder.orientation(),
+        Ok(O::Rotate90 | O::Rotate270 | O::Rotate90FlipH | O::Rotate270FlipH)
+    );
+    Ok(if turned { (h, w) } else { (w, h) })
+}
+
+/// The canvas of a composite: the size most of `sizes` have (`None` for an
+/// image whose header could not be read), ties going to the size of the
+/// first path by name. With the canvas comes the reason a differently
+/// sized image is left out, to follow "is WxH, but".
+fn majority_size(images: &[PathBuf], sizes: &[Option<(u32, u32)>]) -> Option<((u32, u32), String)> {
+    // Per size: how many images have it, and the first of them by name.
+    let mut count: HashMap<(u32, u32), (usize, &PathBuf)> = HashMap::new();
+    for (p, s) in images.iter().zip(sizes) {
+        if let Some(s) = s {
+            let e = count.entry(*s).or_insert((0, p));
+            e.0 += 1;
+            e.1 = e.1.min(p);
+        }
+    }
+    let most = count.values().map(|c| c.0).max()?;
+    let tied: Vec<_> = count.iter().filter(|(_, c)| c.0 == most).collect();
+    let (&(w, h), &(n, first)) = *tied.iter().min_by_key(|(_, c)| c.1)?;
+    let read: usize = count.values().map(|c| c.0).sum();
+    let of = if read == images.len() {
+        format!("{read} images")
+    } else {
+        format!("{read} images whose header could be read")
+    };
+    let why = if tied.len() > 1 {
+        format!(
+            "{n} of the {of} are {w}x{h} (the composite's canvas: {} sizes tie at {n} images, and {} comes first by name)",
+            tied.len(),
+            first.display()
+        )
+    } else {
+        format!("{n} of the {of} are {w}x{h} (the composite's canvas)")
+    };
+    Some(((w, h), why))
+}
+
+/// Averages `images` (alpha = coverage) into `out`, at `depth` (see
+/// [`composite_depth`]). The canvas is the size most of the images have
+/// (read from their headers first; a tie goes to the first image by
+/// name); images of another size fail, named with both sizes. When no
+/// image can be used, nothing is written and [`Averaged::averaged`] is
+/// empty.
 pub fn average(
     images: &[PathBuf],
     out: &Path,
@@ -132,13 +197,15 @@ pub fn average(
     if images.is_empty() {
         return Err(Error::Invalid("no aligned images to average".into()));
     }
-    // The canvas is that of the first readable image: one broken file
-    // fails alone, as anywhere else in the set.
-    let dims = |p: &PathBuf| image::image_dimensions(p).map_err(|e| Error::image(p, e.to_string()));
-    let Some((w, h)) = images.iter().find_map(|p| dims(p).ok()) else {
+    // Headers only, so that one odd image (even the first by name) cannot
+    // set the canvas for all the others; a broken file fails alone.
+    let headers: Vec<Result<(u32, u32)>> = images.par_iter().map(|p| header_size(p)).collect();
+    let sizes: Vec<Option<(u32, u32)>> = headers.iter().map(|r| r.as_ref().ok().copied()).collect();
+    let Some(((w, h), why)) = majority_size(images, &sizes) else {
         let failed = images
             .iter()
-            .filter_map(|p| dims(p).err().map(|e| (p.clone(), e)))
+            .zip(headers)
+            .filter_map(|(p, r)| r.err().map(|e| (p.clone(), e)))
             .collect();
         return Ok(Averaged {
             averaged: Vec::new(),
@@ -149,14 +216,26 @@ pub fn average(
     let pb = progress::bar(images.len() as u64, show_progress, "averaging");
     let failures: Vec<(PathBuf, Error)> = images
         .par_iter()
-        .filter_map(|p| {
+        .zip(headers)
+        .filter_map(|(p, header)| {
             let r = (|| -> Result<()> {
-                let (img, _) =
-                    image_io::load(p, &image_io::LoadOptions::default())?;
+                let (iw, ih) = header?;
+                if (iw, ih) != (w, h) {
+                    return Err(Error::image(
+                        p,
+                        format!("is {iw}x{ih}, but {why}: aligned images must share one canvas"),
+                    ));
+                }
+                let (img, _) = image_io::load(p, &image_io::LoadOptions::default())?;
+                // The header said otherwise; the accumulator must not see it.
                 if (img.width(), img.height()) != (w, h) {
                     return Err(Error::image(
                         p,
-                        format!("is {}x{}, the others are {w}x{h}: aligned images must share one canvas", img.width(), img.height()),
+                        format!(
+                            "decodes to {}x{}, not the {iw}x{ih} of its header",
+                            img.width(),
+                            img.height()
+                        ),
                     ));
                 }
                 pool.add(&img).map_err(|e| Error::image(p, e.to_string()))?;
