@@ -775,3 +775,36 @@ fn composite_canvas_is_the_size_most_images_have() {
     }
     assert_eq!(image::image_dimensions(&out).unwrap(), (32, 32));
 }
+
+#[test]
+fn composite_failures_name_their_file_once() {
+    // A PNG cut short (its header reads, its pixels do not) and one that
+    // is not an image at all: each failure names its path exactly once.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("cmp");
+    std::fs::create_dir(&dir).unwrap();
+    for i in 0..3u8 {
+        flat_png(&dir.join(format!("face{i}.png")), 64, 64, 60 * i);
+    }
+    // Noise, so that the pixel data is long enough to cut in half.
+    let noise = image::RgbaImage::from_fn(64, 64, |x, y| {
+        let v = (x.wrapping_mul(2_654_435_761) ^ y.wrapping_mul(40_503)) as u8;
+        image::Rgba([v, v.wrapping_mul(7), v.wrapping_add(91), 255])
+    });
+    let cut = dir.join("006_03.png");
+    noise.save(&cut).unwrap();
+    let bytes = std::fs::read(&cut).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let junk = dir.join("junk.png");
+    std::fs::write(&junk, "not a picture").unwrap();
+    let (code, stdout, failed) = composite_of(&dir, &tmp.path().join("o.png"));
+    assert_eq!(code, Some(3), "{stdout}{failed:?}");
+    assert!(stdout.contains("3 averaged, 2 failed"), "{stdout}");
+    assert_eq!(failed.len(), 2, "{failed:?}");
+    for (line, path) in failed.iter().zip([&cut, &junk]) {
+        let p = path.display().to_string();
+        assert_eq!(line.matches(&p).count(), 1, "{line}");
+        assert!(line.starts_with(&format!("failed: {p}: ")), "{line}");
+    }
+    assert!(failed[0].contains("cannot decode image"), "{}", failed[0]);
+}

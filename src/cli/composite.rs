@@ -54,8 +54,9 @@ pub fn run(a: CompositeArgs, progress: bool) -> Result<Outcome> {
         )));
     }
     let r = average::average(&images, &a.out, a.background, a.depth, progress)?;
-    for (p, e) in &r.failed {
-        eprintln!("failed: {}: {e}", p.display());
+    // Each error names its image already.
+    for (_, e) in &r.failed {
+        eprintln!("failed: {e}");
     }
     if !r.averaged.is_empty() {
         eprintln!("wrote {}", a.out.display());

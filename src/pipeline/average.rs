@@ -114,7 +114,8 @@ pub fn save_composite(
 pub struct Averaged {
     /// The images that went into the composite, in input order.
     pub averaged: Vec<PathBuf>,
-    /// The images that could not be used, with why.
+    /// The images that could not be used, with why, in input order. Each
+    /// error names its image: print it alone, not after the path.
     pub failed: Vec<(PathBuf, Error)>,
 }
 
@@ -180,6 +181,21 @@ fn majority_size(images: &[PathBuf], sizes: &[Option<(u32, u32)>]) -> Option<((u
     Some(((w, h), why))
 }
 
+/// `e`, an error of the image `path`, as one that names `path` exactly
+/// once: most already do, and wrapping those again would repeat the path.
+fn named_once(path: &Path, e: Error) -> Error {
+    let named = match &e {
+        Error::Image { path: p, .. } | Error::Io { path: p, .. } => p == path,
+        Error::Parse { at, .. } => at.path == path,
+        _ => false,
+    };
+    if named {
+        e
+    } else {
+        Error::image(path, e.to_string())
+    }
+}
+
 /// Averages `images` (alpha = coverage) into `out`, at `depth` (see
 /// [`composite_depth`]). The canvas is the size most of the images have
 /// (read from their headers first; a tie goes to the first image by
@@ -205,7 +221,7 @@ pub fn average(
         let failed = images
             .iter()
             .zip(headers)
-            .filter_map(|(p, r)| r.err().map(|e| (p.clone(), e)))
+            .filter_map(|(p, r)| r.err().map(|e| (p.clone(), named_once(p, e))))
             .collect();
         return Ok(Averaged {
             averaged: Vec::new(),
@@ -238,12 +254,12 @@ pub fn average(
                         ),
                     ));
                 }
-                pool.add(&img).map_err(|e| Error::image(p, e.to_string()))?;
+                pool.add(&img)?;
                 image_io::recycle(img);
                 Ok(())
             })();
             pb.inc(1);
-            r.err().map(|e| (p.clone(), e))
+            r.err().map(|e| (p.clone(), named_once(p, e)))
         })
         .collect();
     pb.finish_and_clear();
