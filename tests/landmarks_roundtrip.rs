@@ -100,6 +100,25 @@ fn dlib_csv_keeps_names_when_written_beside_it() {
     let want: Vec<&str> = orig.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(names, want);
     assert_eq!(back[0].source, Location::line(&out, 2));
+    // Images that are not where the input's folder says (names meant for
+    // --images): the names stay as written, not paths to nothing.
+    let faces: Vec<Face> = orig
+        .iter()
+        .map(|f| Face {
+            image: Some(tmp.path().join("elsewhere").join(&f.name)),
+            ..f.clone()
+        })
+        .collect();
+    let out = tmp.path().join("sub").join("names.csv");
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    write_faces(&out, &faces, Format::CsvWide).unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    let column: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(column, want);
 }
 
 #[test]

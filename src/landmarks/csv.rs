@@ -637,9 +637,11 @@ fn csv_error<R: std::io::Read>(
 
 /// The image column for `face` in a CSV written into `dir`: its name where
 /// that resolves to its image from `dir`, else the image path relative to
-/// `dir` where it lies below it, else the absolute image path.
+/// `dir` where it lies below it, else the absolute image path. A face whose
+/// image is not there (the name was meant for `--images`) keeps its name:
+/// a path to nothing would only stop `--images` from applying.
 fn image_column(face: &Face, dir: &Path) -> String {
-    let Some(image) = &face.image else {
+    let Some(image) = face.image.as_ref().filter(|p| p.is_file()) else {
         return face.name.clone();
     };
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
