@@ -181,6 +181,95 @@ fn map_usage_errors_exit_2() {
 }
 
 #[test]
+fn bad_parameter_values_are_usage_errors_naming_the_option() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = |name: &str| tmp.path().join(name).to_string_lossy().into_owned();
+    let d = synthetic();
+    let face = d.join("face.png").to_string_lossy().into_owned();
+    std::fs::write(t("p.csv"), "x,y\n0,0\n100,0\n0,100\n100,100\n").unwrap();
+    std::fs::write(
+        t("moves.csv"),
+        "x,y,u,v\n72,72,72,72\n184,72,184,72\n128,184,130,180\n",
+    )
+    .unwrap();
+    let (p, moves) = (t("p.csv"), t("moves.csv"));
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![
+                "map", "--from", &p, "--to", &p, "--points", &p, "--kernel", "power", "--alpha",
+                "5",
+            ],
+            "--alpha",
+        ),
+        (
+            vec![
+                "map",
+                "--from",
+                &p,
+                "--to",
+                &p,
+                "--points",
+                &p,
+                "--kernel",
+                "multiquadric",
+                "--c",
+                "-1",
+            ],
+            "--c",
+        ),
+        (
+            vec!["template", "show", "nosuch"],
+            "no built-in template 'nosuch'",
+        ),
+        (
+            vec!["convert", &p, "x.txt"],
+            "cannot tell the landmark format",
+        ),
+        (
+            vec!["blend", &face, &face, "--weights", "1,-1", "--out", "b.png"],
+            "--weights",
+        ),
+        (
+            vec![
+                "grid",
+                "--size",
+                "64x64",
+                "--pairs",
+                &moves,
+                "--margin",
+                "4294967295",
+                "--out",
+                "g.png",
+            ],
+            "leaves no room",
+        ),
+        (
+            vec![
+                "animate",
+                &face,
+                "--pairs",
+                &moves,
+                "--lambdas",
+                "0.1,-1",
+                "--out",
+                "a.gif",
+            ],
+            "--lambdas",
+        ),
+    ];
+    for (args, says) in cases {
+        let out = bin().current_dir(tmp.path()).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    // Nothing was written for any of them.
+    for f in ["x.txt", "b.png", "g.png", "a.gif"] {
+        assert!(!tmp.path().join(f).exists(), "{f}");
+    }
+}
+
+#[test]
 fn map_flags_query_points_too_large_for_its_arithmetic() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a.csv");

@@ -220,10 +220,7 @@ fn finish(j: &Job) -> Result<Outcome> {
     // The pipeline reports bad options and outputs over inputs as
     // `Invalid`; faults of the data (no readable face for a mean template,
     // say) come as other variants, or as report rows, and exit 1 or 3.
-    let s = pipeline::run(j).map_err(|e| match e {
-        facenorm::Error::Invalid(m) => usage(m),
-        e => e.into(),
-    })?;
+    let s = pipeline::run(j).map_err(super::invalid_is_usage)?;
     for n in &s.notes {
         super::print_note(n);
     }

@@ -145,7 +145,14 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             .collect::<Result<_>>()?
     } else {
         let sweep = match (&a.lambdas, a.frames) {
-            (Some(l), None) => Sweep::Lambdas(l.clone()),
+            (Some(l), None) => {
+                if let Some(v) = l.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                    return Err(usage(format!(
+                        "--lambdas: λ = {v}; each must be finite and ≥ 0"
+                    )));
+                }
+                Sweep::Lambdas(l.clone())
+            }
             (None, Some(n)) => Sweep::Frames(n),
             _ => return Err(usage("give --lambdas L,L,... or --frames N")),
         };

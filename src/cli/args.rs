@@ -50,7 +50,7 @@ pub struct KernelArgs {
     /// Gaussian σ: a number, or a file with one per anchor [default: 0.1 normalized, 100 raw].
     #[arg(long, value_name = "S|FILE", allow_hyphen_values = true)]
     pub sigma: Option<String>,
-    /// Exponent α of the multiquadric [default 0.5] or power [default 1.5] kernel.
+    /// Exponent α of the multiquadric (0 < α < 1) [default 0.5] or power (1 < α < 2) [default 1.5] kernel.
     #[arg(long, value_name = "A", allow_negative_numbers = true)]
     pub alpha: Option<f64>,
     /// Shift c of the multiquadric or shifted-log kernel [default: 0.05 normalized, 10 raw].
@@ -112,6 +112,22 @@ impl KernelArgs {
                 alpha: self.alpha.unwrap_or(1.5),
             },
         };
+        // The kernel's own ranges, as usage errors up front (c is checked
+        // by the fit, in raw pixels, where c² ≥ 1 of the shifted log applies).
+        let alpha_in_range = match k {
+            Kernel::Multiquadric { alpha, .. } => Kernel::Multiquadric { alpha, c: 1.0 }.validate(),
+            Kernel::Power { .. } => k.validate(),
+            _ => Ok(()),
+        };
+        alpha_in_range.map_err(|e| match e {
+            facenorm::Error::Invalid(m) => usage(format!("--alpha: {m}")),
+            e => e.into(),
+        })?;
+        if let Kernel::Multiquadric { c, .. } | Kernel::ShiftedLog { c } = k {
+            if !(c.is_finite() && c > 0.0) {
+                return Err(usage(format!("--c must be a number > 0, got {c}")));
+            }
+        }
         let sigma = match &self.sigma {
             Some(s) => number_or_file(s, "sigma")?,
             None => PerAnchor::Global(if raw { 100.0 } else { 0.1 }),

@@ -43,6 +43,15 @@ pub fn run(a: BlendArgs) -> Result<Outcome> {
                 a.images.len()
             )));
         }
+        if let Some((i, v)) = w
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(usage(format!(
+                "--weights: weight {i} is {v}; weights must be finite and ≥ 0"
+            )));
+        }
     }
     let imgs = a
         .images

@@ -30,6 +30,8 @@ pub fn run(a: ConvertArgs) -> Result<Outcome> {
             "OUT is the same file as IN; refusing to overwrite an input",
         ));
     }
+    // OUT's name picks the format: one it cannot is a bad argument.
+    facenorm::landmarks::Format::from_path(&a.output, a.layout).map_err(super::invalid_is_usage)?;
     let s = convert(&a.input, &a.output, a.layout)?;
     // The rows the reader dropped on purpose (OpenFace `success` 0, ...), as
     // `run` prints them; a note that repeats a skipped row's error is left

@@ -68,7 +68,9 @@ pub fn run(a: GridArgs) -> Result<Outcome> {
     if a.cell == 0 {
         return Err(usage("--cell must be at least 1 px"));
     }
-    let img = render(&anchors, &spec, pat, a.margin)?;
+    // The pattern's parameters (margin, line width) are checked by the
+    // library as Invalid: options, so usage errors here.
+    let img = render(&anchors, &spec, pat, a.margin).map_err(super::invalid_is_usage)?;
     let out = if a.show_anchors {
         let mut c = RgbaImage::from_pixel(w, h, Rgba([255, 255, 255, 255]));
         image::imageops::overlay(&mut c, &img.to_rgba8(), 0, 0);

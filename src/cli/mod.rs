@@ -205,6 +205,16 @@ impl std::fmt::Display for UsageError {
 
 impl std::error::Error for UsageError {}
 
+/// A library error where the library's `Invalid` (a bad parameter) is
+/// a usage error of the command, for calls whose every `Invalid` comes from
+/// the options; other errors stay as they are.
+pub fn invalid_is_usage(e: facenorm::Error) -> anyhow::Error {
+    match e {
+        facenorm::Error::Invalid(m) => usage(m),
+        e => e.into(),
+    }
+}
+
 /// Shorthand for a usage error.
 pub fn usage(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(UsageError(msg.into()))

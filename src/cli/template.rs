@@ -71,7 +71,9 @@ pub fn run(a: TemplateArgs) -> Result<Outcome> {
             }
         }
         TemplateCmd::Show { name, size } => {
-            let t = resolve_template(&TemplateSpec::parse(&name), size, &[])?;
+            // An unknown name is a bad option, as for `run --template`.
+            let t = resolve_template(&TemplateSpec::parse(&name), size, &[])
+                .map_err(super::invalid_is_usage)?;
             print!("{}", t.to_text());
         }
         TemplateCmd::Mean {

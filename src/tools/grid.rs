@@ -33,7 +33,7 @@ pub fn pattern(w: u32, h: u32, pattern: Pattern, margin: u32) -> Result<RgbImage
     if w == 0 || h == 0 {
         return Err(Error::Invalid(format!("pattern canvas {w}×{h} is empty")));
     }
-    if 2 * margin >= w.min(h) {
+    if 2 * u64::from(margin) >= u64::from(w.min(h)) {
         return Err(Error::Invalid(format!(
             "margin {margin} px leaves no room on a {w}×{h} canvas"
         )));
