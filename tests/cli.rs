@@ -1106,3 +1106,21 @@ fn a_template_off_its_canvas_and_stale_aligned_images_are_noted() {
         "{err}"
     );
 }
+
+#[test]
+fn two_alignment_points_are_too_few_for_an_affine_or_radial_map_and_say_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    for mode in ["affine", "tps"] {
+        let out = run_synthetic(
+            "64x64",
+            &["--mode", mode, "--points", "0,1"],
+            &tmp.path().join(mode),
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{mode}: {err}");
+        assert!(
+            err.contains("needs at least 3 alignment points"),
+            "{mode}: {err}"
+        );
+    }
+}

@@ -86,7 +86,7 @@ pub struct PipelineArgs {
     /// Radial-basis anchors closer than this (canvas px) are merged, targets averaged.
     #[arg(long, value_name = "PX", default_value = "0.5")]
     pub merge_distance: f64,
-    /// Output folder (report.csv, aligned/).
+    /// Output folder: report.csv, and aligned/ (align, or run --keep-aligned); run also writes its composite there.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Format of aligned images (PNG has alpha = coverage).

@@ -13,14 +13,15 @@ use std::path::PathBuf;
 
 /// Parses `#rrggbb` or `r,g,b`.
 fn colour(s: &str) -> Result<Rgba<u8>, String> {
-    match super::args::background(s)? {
+    let not_one = || format!("colour '{s}' is not black, white, grey, #rrggbb or r,g,b (0-255)");
+    match super::args::background(s).map_err(|_| not_one())? {
         Background::Color([r, g, b]) => Ok(Rgba([
             (r / 257) as u8,
             (g / 257) as u8,
             (b / 257) as u8,
             255,
         ])),
-        Background::MeanBorder => Err("give a colour, not 'mean'".into()),
+        Background::MeanBorder => Err(not_one()),
     }
 }
 

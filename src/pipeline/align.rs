@@ -76,6 +76,13 @@ fn check_spread(points: &[Point], whose: &str, model: &Model) -> Result<()> {
     if matches!(model, Model::Similarity) || points.len() < 2 {
         return Ok(());
     }
+    // Fewer than three are collinear by count, not by where they lie.
+    if points.len() < 3 {
+        return Err(Error::Degenerate(format!(
+            "an affine or radial-basis map needs at least 3 alignment points not on one line, {whose} has {}",
+            points.len()
+        )));
+    }
     let n = points.len() as f64;
     let c = points
         .iter()
