@@ -490,3 +490,156 @@ fn london_default_modes_are_sane_and_a_folding_mode_is_never_best() {
     }
     assert!(polygons >= 189 * n / 2, "{polygons} discs");
 }
+
+/// Runs `facenorm compare -q ARGS`, returning the exit code and stderr.
+fn compare_cli(args: &[&std::ffi::OsStr]) -> (Option<i32>, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_facenorm"))
+        .args(["compare", "-q"])
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Checks a report of `ok` faces compared and the unreadable inputs
+/// `failed` (name, a word of the reason): each named on stderr, counted in
+/// `images_failed` of every mode, listed in `per_image.csv` and the page,
+/// and no mode unranked for it.
+fn assert_failed_inputs(out: &Path, err: &str, ok: usize, failed: &[(&str, &str)], modes: usize) {
+    assert!(!err.contains("skipped while reading"), "{err}");
+    assert!(!err.contains("not ranked"), "{err}");
+    for (name, why) in failed {
+        let line = err
+            .lines()
+            .find(|l| l.starts_with(&format!("failed: {name}: ")))
+            .unwrap_or_else(|| panic!("{name} is not named as failed: {err}"));
+        assert!(line.contains(why), "{line}");
+    }
+    let (head, rows) = read_csv(&out.join("summary.csv"));
+    let col = |h: &str| head.iter().position(|x| x == h).unwrap();
+    assert_eq!(rows.len(), modes);
+    for r in &rows {
+        assert_eq!(r[col("images_ok")], ok.to_string(), "{r:?}");
+        assert_eq!(r[col("images_failed")], failed.len().to_string(), "{r:?}");
+        assert_eq!(r[col("warning")], "", "{r:?}");
+    }
+    let (head, rows) = read_csv(&out.join("per_image.csv"));
+    let ecol = head.iter().position(|x| x == "error").unwrap();
+    assert_eq!(rows.len(), modes * (ok + failed.len()));
+    for (name, why) in failed {
+        let mine: Vec<_> = rows.iter().filter(|r| r[0] == *name).collect();
+        assert_eq!(mine.len(), modes, "{name}");
+        assert!(mine.iter().all(|r| r[ecol].contains(why)), "{mine:?}");
+    }
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.contains(&format!("{} more could not be read", failed.len())),
+        "the page does not say so"
+    );
+    for (name, _) in failed {
+        assert!(html.contains(&format!("<li><b>{name}</b>: ")), "{name}");
+    }
+}
+
+#[test]
+fn cli_compare_counts_unreadable_rows_as_failed_and_exits_3() {
+    // The synthetic CSV plus a row with a NaN coordinate and a row whose
+    // image is missing: both were only a note, with exit 0.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(synthetic().join("landmarks.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let coords = lines[1].split_once(',').unwrap().1.to_string();
+    let mut nan: Vec<&str> = lines[2].split(',').collect();
+    nan[1] = "NaN";
+    lines[2] = nan.join(",");
+    lines.push(format!("missing.png,{coords}"));
+    let csv = dir.path().join("landmarks.csv");
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let out = dir.path().join("out");
+    let (code, err) = compare_cli(&[
+        "--landmarks".as_ref(),
+        csv.as_os_str(),
+        "--images".as_ref(),
+        synthetic().as_os_str(),
+        "--template".as_ref(),
+        synthetic().join("template.csv").as_os_str(),
+        "--size".as_ref(),
+        "96x96".as_ref(),
+        "--folds".as_ref(),
+        "3".as_ref(),
+        "--modes".as_ref(),
+        "affine,tps".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert_eq!(code, Some(3), "{err}");
+    assert_failed_inputs(
+        &out,
+        &err,
+        7,
+        &[
+            ("copy01.png", "not a finite number"),
+            ("missing.png", "missing.png"),
+        ],
+        2,
+    );
+}
+
+#[test]
+fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let faces = tempfile::tempdir().unwrap();
+    subset(&dir, 6, faces.path());
+    let f = faces.path();
+    // 006_03: coordinates that are not numbers; 005_03: no image beside it.
+    let tem = std::fs::read_to_string(f.join("006_03.tem")).unwrap();
+    let mut lines: Vec<&str> = tem.lines().collect();
+    lines[1] = "NaN\tabc";
+    std::fs::write(f.join("006_03.tem"), lines.join("\n") + "\n").unwrap();
+    std::fs::remove_file(f.join("005_03.jpg")).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let (code, err) = compare_cli(&[
+        "--landmarks".as_ref(),
+        f.as_os_str(),
+        "--template".as_ref(),
+        "frl189".as_ref(),
+        "--size".as_ref(),
+        "64x64".as_ref(),
+        "--modes".as_ref(),
+        "similarity,tps".as_ref(),
+        "--out".as_ref(),
+        out.path().as_os_str(),
+    ]);
+    assert_eq!(code, Some(3), "{err}");
+    assert_failed_inputs(
+        out.path(),
+        &err,
+        4,
+        &[("006_03", "not a finite number"), ("005_03", "no image")],
+        2,
+    );
+    // Nothing readable at all: exit 1, saying why.
+    for n in ["001_03", "002_03", "003_03", "004_03"] {
+        std::fs::remove_file(f.join(format!("{n}.jpg"))).unwrap();
+    }
+    let (code, err) = compare_cli(&[
+        "--landmarks".as_ref(),
+        f.as_os_str(),
+        "--template".as_ref(),
+        "frl189".as_ref(),
+        "--size".as_ref(),
+        "64x64".as_ref(),
+        "--modes".as_ref(),
+        "similarity".as_ref(),
+        "--out".as_ref(),
+        out.path().join("none").as_os_str(),
+    ]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("no readable faces (6 could not be read; first: "),
+        "{err}"
+    );
+}

@@ -15,7 +15,9 @@ use std::path::PathBuf;
 /// row per mode), OUT/per_image.csv (one row per face and mode), the
 /// composites under OUT/composites/, plots under OUT/plots/, thumbnails of
 /// the worst faces under OUT/thumbs/, and OUT/index.html, a self-contained
-/// page (opens from disk, fetches nothing).
+/// page (opens from disk, fetches nothing). Exits 3 when some inputs failed
+/// (an unreadable landmark file or image included) and the rest were
+/// compared, 1 when no face could be compared.
 #[derive(Args, Debug)]
 pub struct CompareArgs {
     /// Landmarks: a CSV, a .tem/.pts file, or a folder of .tem/.pts beside images.
@@ -118,7 +120,12 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     for n in &s.notes {
         super::print_note(n);
     }
-    let mut failed = 0;
+    // Entries skipped while reading failed in every mode: named once, as
+    // `run` names them, and counted like any other failed input.
+    let mut failed = s.unread.len();
+    for u in &s.unread {
+        eprintln!("failed: {}: {}", u.name, u.error);
+    }
     for r in s.rows.iter().filter(|r| !r.error.is_empty()) {
         failed += 1;
         eprintln!(
@@ -128,13 +135,18 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     }
     for m in &s.modes {
         println!(
-            "{:<28} held-out {:>7.2} px  sharpness {:>6.3}  spread {:>6.2} px  {:>6.1} ms/face  ({} ok)",
+            "{:<28} held-out {:>7.2} px  sharpness {:>6.3}  spread {:>6.2} px  {:>6.1} ms/face  ({} ok{})",
             m.mode.label,
             m.heldout_mean,
             m.sharpness.gradient,
             m.spread_mean,
             m.time_ms_mean,
-            m.ok
+            m.ok,
+            if m.failed > 0 {
+                format!(", {} failed", m.failed)
+            } else {
+                String::new()
+            }
         );
     }
     for m in &s.modes {

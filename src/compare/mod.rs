@@ -126,8 +126,11 @@ pub struct ModeSummary {
     pub mode: Mode,
     /// Images with every measure.
     pub ok: usize,
-    /// Images where something failed.
+    /// Inputs where something failed, the [`unread`](Self::unread) ones included.
     pub failed: usize,
+    /// Of `failed`, the inputs that could not be read at all (the same for
+    /// every mode; they do not count against the mode's ranking).
+    pub unread: usize,
     /// Mean per-image held-out rms, px.
     pub heldout_mean: f64,
     /// Median per-image held-out rms, px.
@@ -163,15 +166,28 @@ pub struct Thumb {
     pub path: PathBuf,
 }
 
+/// An input skipped while reading the landmarks (bad coordinates, no image
+/// beside its landmark file, another point count, ...): a failed input that
+/// no mode saw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unread {
+    /// The face's name, else its image, else its place in the file.
+    pub name: String,
+    /// Why it could not be read.
+    pub error: String,
+}
+
 /// The outcome of a comparison.
 #[derive(Debug, Clone)]
 pub struct CompareSummary {
     /// One per mode, in the job's order.
     pub modes: Vec<ModeSummary>,
-    /// One per image and mode (image-major).
+    /// One per image read and mode (image-major).
     pub rows: Vec<ImageRow>,
     /// Faces read.
     pub faces: usize,
+    /// Inputs that could not be read, in input order: failed in every mode.
+    pub unread: Vec<Unread>,
     /// The template on the canvas.
     pub template: Template,
     /// The held-out points of each fold (template indices).
@@ -180,8 +196,32 @@ pub struct CompareSummary {
     pub thumbs: Vec<Thumb>,
     /// Files written.
     pub written: Vec<PathBuf>,
-    /// Notes (rows skipped while reading, failures).
+    /// Notes (rows skipped on purpose while reading, failed thumbnails,
+    /// lost landmarks).
     pub notes: Vec<String>,
+}
+
+/// The entries of `set` that could not be read, named as `run` names them
+/// in its report: by face name, else image, else place in the file (a
+/// repeated header line has no name).
+fn unread(set: &landmarks::LandmarkSet) -> Vec<Unread> {
+    set.skipped
+        .iter()
+        .map(|s| {
+            let place = match &s.error {
+                Error::Parse { at, .. } => at.to_string(),
+                _ => String::new(),
+            };
+            Unread {
+                name: s
+                    .name
+                    .clone()
+                    .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
+                    .unwrap_or(place),
+                error: s.error.to_string().trim_end().to_string(),
+            }
+        })
+        .collect()
 }
 
 /// The held-out plan: per fold the held-out points and each mode's training selection.
@@ -308,11 +348,22 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         check_images: true,
     };
     let set = landmarks::read_path(&job.landmarks, &read)?;
+    let unread = unread(&set);
     if set.faces.is_empty() {
-        // A data failure (exit 1), not a usage error.
+        // A data failure (exit 1), not a usage error; say why the entries
+        // there were failed.
+        let why = match unread.first() {
+            Some(u) => format!(
+                " ({} could not be read; first: {}: {})",
+                unread.len(),
+                u.name,
+                u.error
+            ),
+            None => String::new(),
+        };
         return Err(Error::parse(
             crate::Location::file(&job.landmarks),
-            "no readable faces",
+            format!("no readable faces{why}"),
         ));
     }
     let template = pipeline::resolve_template(&job.template, job.size, &set.faces)?;
@@ -561,11 +612,9 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     }
 
     // Collect rows.
+    // Entries skipped while reading are failed inputs (`unread`), not notes.
     let mut notes: Vec<String> = set.notes.clone();
     notes.append(&mut early_notes);
-    for s in &set.skipped {
-        notes.push(format!("skipped while reading: {}", s.error));
-    }
     let mut rows = Vec::with_capacity(faces.len() * nm);
     let mut carried: Vec<Vec<Shape>> = vec![Vec::new(); nm];
     let mut thumbs_out = Vec::new();
@@ -666,7 +715,8 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         summaries.push(ModeSummary {
             mode: job_modes[m].clone(),
             ok,
-            failed: mrows.len() - ok,
+            failed: mrows.len() - ok + unread.len(),
+            unread: unread.len(),
             heldout_mean: measures::mean(&he),
             heldout_median: measures::median(&he),
             sharpness: measures::sharpness(&img, &mask),
@@ -683,6 +733,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         modes: summaries,
         rows,
         faces: faces.len(),
+        unread,
         template,
         folds: plan.held,
         thumbs: thumbs_out,

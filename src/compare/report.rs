@@ -2,7 +2,7 @@
 //! (plotters), difference images and a self-contained `index.html` (every
 //! image and plot inlined as a data URI, no script or style from outside).
 
-use super::{thumbs, CompareJob, CompareSummary, HeldOut, ModeSummary};
+use super::{thumbs, CompareJob, CompareSummary, HeldOut, ImageRow, ModeSummary};
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
 use crate::pipeline::image_io;
@@ -76,14 +76,17 @@ pub const FAILED_LIMIT: f64 = 0.1;
 
 /// Why a mode's numbers are not to be trusted (it folds more than
 /// [`FOLDED_LIMIT`] of the canvas on average, or fails on more than
-/// [`FAILED_LIMIT`] of the faces), or `None` when it is fine.
+/// [`FAILED_LIMIT`] of the faces), or `None` when it is fine. Inputs that
+/// could not be read are left out: they failed in every mode alike, before
+/// any mode saw them.
 pub fn unreliable(m: &ModeSummary) -> Option<String> {
     let mut why = Vec::new();
-    let n = m.ok + m.failed;
+    let own = m.failed.saturating_sub(m.unread);
+    let n = m.ok + own;
     if m.ok == 0 {
         why.push(format!("failed on all {n} faces"));
-    } else if m.failed as f64 > FAILED_LIMIT * n as f64 {
-        why.push(format!("failed on {} of {n} faces", m.failed));
+    } else if own as f64 > FAILED_LIMIT * n as f64 {
+        why.push(format!("failed on {own} of {n} faces"));
     }
     if m.folded_mean > FOLDED_LIMIT {
         why.push(format!(
@@ -213,7 +216,9 @@ pub fn summary_csv(s: &CompareSummary) -> Result<String> {
 }
 
 /// `per_image.csv`: one row per image and mode; failed measures are empty
-/// and `error` says why.
+/// and `error` says why. The inputs that could not be read come first (as
+/// in `run`'s report), with a row per mode, so that each mode's rows count
+/// its `images_failed` of `summary.csv`.
 pub fn per_image_csv(s: &CompareSummary) -> Result<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
@@ -232,7 +237,28 @@ pub fn per_image_csv(s: &CompareSummary) -> Result<String> {
         "error",
     ])
     .map_err(csv_err)?;
-    for r in &s.rows {
+    let unread: Vec<ImageRow> = s
+        .unread
+        .iter()
+        .flat_map(|u| {
+            (0..s.modes.len()).map(|mode| ImageRow {
+                image: u.name.clone(),
+                mode,
+                error: format!("could not be read: {}", u.error),
+                heldout_rms: None,
+                heldout_points: 0,
+                worst_fold: 0,
+                heldout_lost: 0,
+                carry_lost: 0,
+                align_rms: None,
+                all_rms: None,
+                bending: None,
+                folded: None,
+                time_ms: None,
+            })
+        })
+        .collect();
+    for r in unread.iter().chain(&s.rows) {
         w.write_record([
             r.image.clone(),
             s.modes[r.mode].mode.label.clone(),
@@ -670,8 +696,16 @@ fn html(
     };
     let _ = writeln!(
         h,
-        "<h1>Comparison of alignment modes</h1>\n<p class=\"meta\">{} faces from <code>{}</code> · template <code>{}</code> ({} points) on a {}×{} canvas · modes without their own point set align on <code>{}</code> · held-out error: {}.</p>",
+        "<h1>Comparison of alignment modes</h1>\n<p class=\"meta\">{} faces{} from <code>{}</code> · template <code>{}</code> ({} points) on a {}×{} canvas · modes without their own point set align on <code>{}</code> · held-out error: {}.</p>",
         s.faces,
+        if s.unread.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (<a href=\"#unread\">{} more could not be read</a>)",
+                s.unread.len()
+            )
+        },
         esc(&job.landmarks.display().to_string()),
         esc(&t.name),
         t.shape.len(),
@@ -824,6 +858,13 @@ fn html(
         }
         w(&mut h, "</div>\n");
     }
+    if !s.unread.is_empty() {
+        w(&mut h, "<h2 id=\"unread\">Inputs that could not be read</h2>\n<p class=\"note\">Failed in every mode (counted in the faces column above and in <code>images_failed</code> of <code>summary.csv</code>), left out of every measure and composite.</p>\n<ul class=\"note\">");
+        for u in &s.unread {
+            let _ = write!(h, "<li><b>{}</b>: {}</li>", esc(&u.name), esc(&u.error));
+        }
+        w(&mut h, "</ul>\n");
+    }
     if !s.notes.is_empty() {
         w(&mut h, "<h2 id=\"notes\">Notes</h2>\n<ul class=\"note\">");
         for n in &s.notes {
@@ -890,6 +931,7 @@ mod tests {
             mode: super::super::parse_mode(label).unwrap(),
             ok,
             failed: 10 - ok,
+            unread: 0,
             heldout_mean: heldout,
             heldout_median: heldout,
             sharpness: super::super::measures::Sharpness {
@@ -940,6 +982,21 @@ mod tests {
         assert!(csv_row[0].ends_with(','), "{}", csv_row[0]);
     }
 
+    #[test]
+    fn unreadable_inputs_do_not_unrank_a_mode() {
+        // 3 of 10 inputs could not be read: failed in every mode alike, so
+        // no mode's means hide them and each is still ranked.
+        let mut m = summary("tps", 1.0, 1.0, 0.0, 7);
+        m.unread = 3;
+        assert_eq!(unreliable(&m), None);
+        m.ok = 5;
+        m.failed = 5;
+        assert!(unreliable(&m).unwrap().contains("failed on 2 of 7 faces"));
+        m.ok = 0;
+        m.failed = 10;
+        assert!(unreliable(&m).unwrap().contains("all 7 faces"));
+    }
+
     /// The data rows of a summary CSV of these modes, as text.
     fn summary_csv_rows(modes: &[ModeSummary]) -> Vec<String> {
         let t = crate::template::Template::builtin("frl189").unwrap();
@@ -947,6 +1004,7 @@ mod tests {
             modes: modes.to_vec(),
             rows: Vec::new(),
             faces: 10,
+            unread: Vec::new(),
             template: t,
             folds: Vec::new(),
             thumbs: Vec::new(),
