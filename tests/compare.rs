@@ -488,7 +488,32 @@ fn london_default_modes_are_sane_and_a_folding_mode_is_never_best() {
         );
         polygons += 1;
     }
-    assert!(polygons >= 189 * n / 2, "{polygons} discs");
+    // A disc inside its canvas is a circle, which must stay in its panel too.
+    let attr = |tag: &str, k: &str| -> f64 {
+        let i = tag.find(&format!(" {k}=\"")).unwrap() + k.len() + 3;
+        tag[i..i + tag[i..].find('"').unwrap()].parse().unwrap()
+    };
+    let mut circles = 0;
+    for tag in svg.split("<circle").skip(1) {
+        let (x, y, r) = (attr(tag, "cx"), attr(tag, "cy"), attr(tag, "r"));
+        let (col, row) = ((x / pw).floor(), (y / ph).floor());
+        assert!(
+            x - r >= col * pw
+                && x + r <= (col + 1.0) * pw
+                && y - r >= row * ph
+                && y + r <= (row + 1.0) * ph,
+            "a disc spills out of panel ({col}, {row}): ({x}, {y}) r {r}"
+        );
+        circles += 1;
+    }
+    assert!(
+        polygons >= 189 / 2,
+        "{polygons} clipped discs of the folding mode"
+    );
+    assert_eq!(circles + polygons, 189 * n, "one element per disc");
+    // Compact: no longer a 64-gon of repeated whole pixels per disc
+    // (1.1 MB for these 8 modes).
+    assert!(svg.len() < 150_000, "spread.svg is {} bytes", svg.len());
 }
 
 /// Runs `facenorm compare -q ARGS`, returning the exit code and stderr.
@@ -642,4 +667,42 @@ fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
         err.contains("no readable faces (6 could not be read; first: "),
         "{err}"
     );
+}
+
+#[test]
+fn london_spread_plot_stays_small_for_5_and_20_faces() {
+    let dir = require!(common::faces("frl_london_neutral"));
+    let mut sizes = Vec::new();
+    for n in [5, 20] {
+        let faces = tempfile::tempdir().unwrap();
+        subset(&dir, n, faces.path());
+        let out = tempfile::tempdir().unwrap();
+        let mut j = job(
+            faces.path(),
+            TemplateSpec::Builtin("frl189".into()),
+            64,
+            compare::DEFAULT_MODES,
+            HeldOut::Folds(5),
+            out.path(),
+        );
+        j.worst = 0;
+        compare::run(&j).unwrap();
+        let svg = std::fs::read_to_string(out.path().join("plots/spread.svg")).unwrap();
+        // 7 modes × 189 landmarks: a disc and a dot each, ~50 bytes the
+        // pair (868 KB before: 64 whole-pixel vertices per disc).
+        assert_eq!(
+            svg.matches("<circle ").count() + svg.matches("<polygon ").count(),
+            7 * 189
+        );
+        assert!(
+            svg.len() < 100_000,
+            "{n} faces: spread.svg is {} bytes",
+            svg.len()
+        );
+        let html = std::fs::metadata(out.path().join("index.html"))
+            .unwrap()
+            .len();
+        sizes.push((svg.len(), html));
+    }
+    eprintln!("spread.svg and index.html bytes, 5 and 20 faces: {sizes:?}");
 }

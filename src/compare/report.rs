@@ -515,9 +515,30 @@ pub fn clipped_disc(c: (f64, f64), r: f64, w: f64, h: f64) -> Vec<(f64, f64)> {
     poly
 }
 
+/// A pixel coordinate with one decimal and no trailing `.0`: a tenth of a
+/// pixel is finer than the eye sees, and the plot's size is mostly digits.
+fn px(v: f64) -> String {
+    let t = format!("{:.1}", v);
+    let t = t.strip_suffix(".0").unwrap_or(&t);
+    if t == "-0" {
+        "0".into()
+    } else {
+        t.to_string()
+    }
+}
+
 /// Small multiples of the template, one per mode: a disc at each landmark
 /// whose radius is its spread across images, at the canvas scale, clipped
-/// to the panel's canvas (SVG).
+/// to the panel's canvas, and a black dot at each landmark (SVG).
+///
+/// Plotters draws the frame, captions and panel backgrounds; the discs and
+/// dots are written here: plotters rounds every vertex to a whole pixel and
+/// writes a disc as a 64-gon, so a disc smaller than a few pixels became 64
+/// copies of the same few points (868 KB for 7 modes of 189 landmarks). A
+/// disc inside its canvas is one `<circle>` (exact, not a 64-gon); only a
+/// disc that crosses the canvas's edge is a clipped polygon. Each disc stays
+/// its own element, so overlapping discs still darken as before; the opaque
+/// dots, which look the same merged, are one path per panel.
 pub fn spread_svg(s: &CompareSummary) -> Result<String> {
     let nm = s.modes.len();
     let cols = nm.min(3);
@@ -527,6 +548,7 @@ pub fn spread_svg(s: &CompareSummary) -> Result<String> {
     let pw = 330u32;
     let ph = ((pw as f64 - 20.0) * h / w + 44.0).round() as u32;
     let mut buf = String::new();
+    let mut marks = String::new();
     {
         let root = SVGBackend::with_string(&mut buf, (pw * cols as u32, ph * rows as u32))
             .into_drawing_area();
@@ -535,7 +557,7 @@ pub fn spread_svg(s: &CompareSummary) -> Result<String> {
         for (m, area) in panels.iter().enumerate().take(nm) {
             let ms = &s.modes[m];
             let c = PALETTE[m % PALETTE.len()];
-            let mut chart = ChartBuilder::on(area)
+            let chart = ChartBuilder::on(area)
                 .margin(10)
                 .caption(
                     format!(
@@ -556,37 +578,75 @@ pub fn spread_svg(s: &CompareSummary) -> Result<String> {
                 .plotting_area()
                 .fill(&RGBColor(246, 246, 246))
                 .map_err(plot_err)?;
-            let (x0, _) = chart.backend_coord(&(0.0, 0.0));
-            let (x1, _) = chart.backend_coord(&(w, 0.0));
+            // The chart's map from canvas to SVG pixels, unrounded.
+            let (x0, y0) = chart.backend_coord(&(0.0, 0.0));
+            let (x1, y1) = chart.backend_coord(&(w, h));
             let k = (x1 - x0) as f64 / w;
-            let on_canvas =
-                |p: &&crate::Point| (0.0..=w).contains(&p.x) && (0.0..=h).contains(&p.y);
+            let ky = (y1 - y0) as f64 / h;
+            let at = |x: f64, y: f64| (px(x0 as f64 + x * k), px(y0 as f64 + y * ky));
             // At least one screen pixel, so a landmark of spread 0 still shows.
             let min_r = 1.0 / k.max(1e-9);
-            chart
-                .draw_series(
-                    t.shape
-                        .points
-                        .iter()
-                        .zip(&ms.spread)
-                        .filter(|(_, sd)| sd.is_finite())
-                        .map(|(p, &sd)| clipped_disc((p.x, p.y), sd.max(min_r), w, h))
-                        .filter(|poly| poly.len() >= 3)
-                        .map(|poly| Polygon::new(poly, c.mix(0.35).filled())),
-                )
-                .map_err(plot_err)?;
-            chart
-                .draw_series(
-                    t.shape
-                        .points
-                        .iter()
-                        .filter(on_canvas)
-                        .map(|p| Circle::new((p.x, p.y), 1, BLACK.filled())),
-                )
-                .map_err(plot_err)?;
+            let _ = writeln!(
+                marks,
+                "<g fill=\"#{:02X}{:02X}{:02X}\" fill-opacity=\"0.35\">",
+                c.0, c.1, c.2
+            );
+            for (p, &sd) in t.shape.points.iter().zip(&ms.spread) {
+                if !(sd.is_finite() && p.x.is_finite() && p.y.is_finite()) {
+                    continue;
+                }
+                let r = sd.max(min_r);
+                if p.x - r >= 0.0 && p.x + r <= w && p.y - r >= 0.0 && p.y + r <= h {
+                    let (cx, cy) = at(p.x, p.y);
+                    let _ = writeln!(
+                        marks,
+                        "<circle cx=\"{cx}\" cy=\"{cy}\" r=\"{}\"/>",
+                        px(r * k)
+                    );
+                    continue;
+                }
+                // Vertices that round to the same place are one vertex.
+                let mut pts: Vec<(String, String)> = Vec::new();
+                for (x, y) in clipped_disc((p.x, p.y), r, w, h) {
+                    let q = at(x, y);
+                    if pts.last() != Some(&q) && pts.first() != Some(&q) {
+                        pts.push(q);
+                    }
+                }
+                if pts.len() >= 3 {
+                    marks.push_str("<polygon points=\"");
+                    for (i, (x, y)) in pts.iter().enumerate() {
+                        let sep = if i == 0 { "" } else { " " };
+                        let _ = write!(marks, "{sep}{x},{y}");
+                    }
+                    marks.push_str("\"/>\n");
+                }
+            }
+            marks.push_str("</g>\n");
+            // A zero-length subpath with round caps is a dot of diameter
+            // stroke-width: the old 1 px circles, in a few bytes each.
+            let mut d = String::new();
+            for p in &t.shape.points {
+                if (0.0..=w).contains(&p.x) && (0.0..=h).contains(&p.y) {
+                    let (x, y) = at(p.x, p.y);
+                    let _ = write!(d, "M{x} {y}h0");
+                }
+            }
+            if !d.is_empty() {
+                let _ = writeln!(
+                    marks,
+                    "<path fill=\"none\" stroke=\"#000000\" stroke-width=\"2\" stroke-linecap=\"round\" d=\"{d}\"/>"
+                );
+            }
         }
         root.present().map_err(plot_err)?;
     }
+    // Over everything plotters drew: the panels do not overlap, and within a
+    // panel the discs and dots came last before too.
+    let end = buf
+        .rfind("</svg>")
+        .ok_or_else(|| plot_err("the SVG backend wrote no closing tag"))?;
+    buf.insert_str(end, &marks);
     Ok(buf)
 }
 
@@ -1053,6 +1113,77 @@ mod tests {
         assert!((area - w * h).abs() < 1e-6, "{area}");
         // Entirely outside: nothing.
         assert!(clipped_disc((-50.0, 40.0), 10.0, w, h).is_empty());
+    }
+
+    #[test]
+    fn spread_plot_is_compact_and_keeps_every_disc() {
+        // 7 modes of 189 landmarks on frl189's 1350 px canvas: spreads of
+        // 0 (drawn at the 1 px minimum), sub-pixel, a few px, and one mode
+        // whose discs cover the canvas; one landmark with no spread.
+        let t = crate::template::Template::builtin("frl189").unwrap();
+        let n = t.shape.len();
+        let sds = [0.0, 0.3, 2.0, 5.0, 12.0, 40.0, 5000.0];
+        let modes: Vec<ModeSummary> = sds
+            .iter()
+            .map(|&sd| {
+                let mut m = summary("tps", 1.0, 1.0, 0.0, 10);
+                m.spread = vec![sd; n];
+                m.spread[7] = f64::NAN;
+                m
+            })
+            .collect();
+        let s = CompareSummary {
+            modes,
+            rows: Vec::new(),
+            faces: 10,
+            unread: Vec::new(),
+            template: t,
+            folds: Vec::new(),
+            thumbs: Vec::new(),
+            written: Vec::new(),
+            notes: Vec::new(),
+        };
+        let svg = spread_svg(&s).unwrap();
+        // Plotters wrote each disc as a 64-gon of whole pixels: 868 KB for
+        // this many discs, most of it the same few points repeated.
+        assert!(svg.len() < 100_000, "{} bytes", svg.len());
+        assert!(svg.trim_end().ends_with("</svg>"));
+        let circles = svg.matches("<circle ").count();
+        let polygons: Vec<&str> = svg
+            .split("<polygon points=\"")
+            .skip(1)
+            .map(|p| &p[..p.find('"').unwrap()])
+            .collect();
+        // Every disc with a spread is drawn once: a circle inside the
+        // canvas, a clipped polygon where it crosses the canvas's edge.
+        assert_eq!(circles + polygons.len(), 7 * (n - 1));
+        assert!(polygons.len() >= n - 1, "the covering mode is clipped");
+        for p in &polygons {
+            let v: Vec<&str> = p.split(' ').collect();
+            assert!(v.len() >= 3, "{p}");
+            assert!(v.windows(2).all(|w| w[0] != w[1]), "repeated vertex: {p}");
+        }
+        // One dot path per panel, a dot per landmark on the canvas.
+        assert_eq!(svg.matches("stroke-linecap=\"round\"").count(), 7);
+        let on = s
+            .template
+            .shape
+            .points
+            .iter()
+            .filter(|p| (0.0..=1350.0).contains(&p.x) && (0.0..=1350.0).contains(&p.y))
+            .count();
+        assert_eq!(svg.matches("h0").count(), 7 * on);
+        // The discs and dots (after plotters' part) carry one decimal at most.
+        let marks = &svg[svg.find("<g ").unwrap()..].replace("0.35", "");
+        for num in marks
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .filter(|x| x.contains('.'))
+        {
+            assert!(num.len() - num.find('.').unwrap() <= 2, "{num}");
+        }
+        assert_eq!(px(-0.04), "0");
+        assert_eq!(px(12.0), "12");
+        assert_eq!(px(12.345), "12.3");
     }
 
     #[test]
