@@ -113,10 +113,7 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
         smooth_step: a.smooth_step,
         progress,
     };
-    let s = compare::run(&job).map_err(|e| match e {
-        facenorm::Error::Invalid(m) => usage(m),
-        e => e.into(),
-    })?;
+    let s = compare::run(&job).map_err(super::invalid_is_usage)?;
     for n in &s.notes {
         super::print_note(n);
     }
