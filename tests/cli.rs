@@ -945,28 +945,41 @@ fn options_that_fail_every_face_are_refused_once_as_usage() {
     // They used to fail face after face, each blamed on its landmark line,
     // with exit 1.
     let tmp = tempfile::tempdir().unwrap();
-    for (args, want) in [
-        (&["--mode", "tps", "--lambda=-1"][..], "lambda"),
+    // Options the command can judge alone say so up front; the others are
+    // found on the template itself ("cannot align any face").
+    for (args, want, on_template) in [
+        (&["--mode", "tps", "--lambda=-1"][..], "lambda", true),
         (
             &["--mode", "rbf", "--kernel", "gaussian", "--sigma", "0"],
             "sigma",
+            true,
         ),
         (
             &["--mode", "rbf", "--kernel", "power", "--alpha", "5"],
-            "power exponent",
+            "--alpha: power exponent",
+            false,
         ),
         (
             &["--mode", "similarity", "--points", "0"],
             "at least 2 point pairs",
+            true,
         ),
-        (&["--mode", "affine", "--points", "0,1"], "on one line"),
+        (
+            &["--mode", "affine", "--points", "0,1"],
+            "at least 3 alignment points",
+            true,
+        ),
     ] {
         let out = tmp.path().join(args.join("_").replace(['-', ','], ""));
         let o = run_synthetic("64x64", args, &out);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert_eq!(err.matches(want).count(), 1, "{args:?}: {err}");
-        assert!(err.contains("cannot align any face"), "{args:?}: {err}");
+        assert_eq!(
+            err.contains("cannot align any face"),
+            on_template,
+            "{args:?}: {err}"
+        );
         assert!(!out.join("report.csv").exists(), "{args:?}");
     }
 }

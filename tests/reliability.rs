@@ -1262,6 +1262,56 @@ fn killed_run_resumes_to_identical_outputs() {
 }
 
 #[test]
+fn a_moved_run_folder_resumes_and_a_broken_checkpoint_is_named() {
+    let src = require!(london());
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    copy_london(&src, &dir, 24);
+    let reference = tmp.path().join("reference");
+    assert_eq!(facenorm(resume_args(&dir, &reference, false)).code, 0);
+
+    // --resume with nothing to resume says so, and does the whole job.
+    let fresh = tmp.path().join("fresh");
+    let r = facenorm(resume_args(&dir, &fresh, true));
+    assert_eq!(r.code, 0, "{r}");
+    assert!(r.stderr.contains("--resume: no checkpoint in"), "{r}");
+
+    // A killed run's folder copied elsewhere resumes there.
+    let out = tmp.path().join("out");
+    let state = out.join(".facenorm-resume").join("state.json");
+    kill_after_checkpoint(&resume_args(&dir, &out, false), &state, b"");
+    let moved = tmp.path().join("moved");
+    for e in walkdir::WalkDir::new(&out).into_iter().map(|e| e.unwrap()) {
+        let to = moved.join(e.path().strip_prefix(&out).unwrap());
+        if e.file_type().is_dir() {
+            std::fs::create_dir_all(&to).unwrap();
+        } else {
+            std::fs::copy(e.path(), &to).unwrap();
+        }
+    }
+    // A truncated accumulator is named, with what to do.
+    let acc = walkdir::WalkDir::new(moved.join(".facenorm-resume"))
+        .into_iter()
+        .map(|e| e.unwrap().into_path())
+        .find(|p| p.extension().is_some_and(|e| e == "acc"));
+    let acc = acc.expect("the checkpoint holds the composite's sums");
+    let whole = std::fs::read(&acc).unwrap();
+    std::fs::write(&acc, &whole[..whole.len() / 2]).unwrap();
+    let r = facenorm(resume_args(&dir, &moved, true));
+    assert_eq!(r.code, 1, "{r}");
+    let name = acc.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(
+        r.stderr.contains(&name) && r.stderr.contains("without --resume"),
+        "{r}"
+    );
+    std::fs::write(&acc, &whole).unwrap();
+    let r = facenorm(resume_args(&dir, &moved, true));
+    assert_eq!(r.code, 0, "{r}");
+    without_temp_files(&moved);
+    assert_same_tree(&moved, &reference);
+}
+
+#[test]
 fn composites_are_identical_for_any_thread_count_and_input_order() {
     let src = require!(london());
     let tmp = tempfile::tempdir().unwrap();

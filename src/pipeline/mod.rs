@@ -508,6 +508,14 @@ fn fingerprint(job: &Job, faces: &[Face], template: &Template) -> String {
     j.progress = false;
     j.resume = false;
     j.checkpoint_secs = 0.0;
+    // Where the outputs go is not what they are: a run's folder moved or
+    // copied elsewhere resumes (a composite inside it, by its place there).
+    if let Some(c) = &mut j.composite {
+        if let Ok(rel) = c.strip_prefix(&job.out) {
+            *c = rel.to_path_buf();
+        }
+    }
+    j.out = PathBuf::new();
     eat(format!("{j:?}").as_bytes());
     eat(format!("{template:?}").as_bytes());
     for f in faces {
@@ -545,7 +553,13 @@ fn load_checkpoint(
         Some(name) => {
             let p = dir.join(name);
             let f = std::fs::File::open(&p).map_err(|e| Error::io(&p, e))?;
-            Some(Accumulator::read_from(&mut std::io::BufReader::new(f))?)
+            let acc = Accumulator::read_from(&mut std::io::BufReader::new(f)).map_err(|e| {
+                Error::parse(
+                    crate::Location::file(&p),
+                    format!("{e}; run without --resume to start again"),
+                )
+            })?;
+            Some(acc)
         }
         None => None,
     };
@@ -683,7 +697,14 @@ pub fn run(job: &Job) -> Result<Summary> {
     let state_dir = job.out.join(STATE_DIR);
     let fp = fingerprint(job, &set.faces, &template);
     let resumed = if job.resume {
-        load_checkpoint(&state_dir, &fp)?
+        let r = load_checkpoint(&state_dir, &fp)?;
+        if r.is_none() {
+            set.notes.push(format!(
+                "--resume: no checkpoint in {}, so every face was done from the start",
+                state_dir.display()
+            ));
+        }
+        r
     } else {
         None
     };
