@@ -631,6 +631,38 @@ fn animate_command_writes_frames_and_an_animation() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // Landmarks of a larger photograph for B: refused, naming the file.
+    let far = d.path().join("far.csv");
+    let scaled: String = std::fs::read_to_string(&lb)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            format!("{},{}\n", 6.0 * v[0], 6.0 * v[1])
+        })
+        .collect();
+    std::fs::write(&far, format!("x,y\n{scaled}")).unwrap();
+    let out = bin()
+        .arg("animate")
+        .arg(face_path())
+        .arg("--landmarks")
+        .arg(syn.join("template.csv"))
+        .arg("--morph")
+        .arg(syn.join("copy00.png"))
+        .arg("--morph-landmarks")
+        .arg(&far)
+        .args(["--frames", "3", "--out"])
+        .arg(d.path().join("far.gif"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("far.csv") && err.contains("far outside"),
+        "{err}"
+    );
+    assert!(!d.path().join("far.gif").exists());
     let mid = image::open(d.path().join("morph_gif_frames/frame_001.png")).unwrap();
     let first = image::open(d.path().join("morph_gif_frames/frame_000.png")).unwrap();
     assert!(

@@ -7,7 +7,9 @@ use super::{usage, Outcome};
 use anyhow::{Context, Result};
 use clap::Args;
 use facenorm::composite::Background;
+use facenorm::error::At;
 use facenorm::landmarks::read_shape;
+use facenorm::pipeline::checks::{far_outside, FAR_OUTSIDE};
 use facenorm::tools::animate::{frames, frames_dir_for};
 use facenorm::tools::morph::{morph, MorphPair};
 use facenorm::tools::{flatten, write_animation, write_frames, Sweep};
@@ -127,7 +129,24 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             ));
         };
         let b = load_image(b_path)?;
+        let (la_path, lb_path) = (la, lb);
         let (la, lb) = (read_shape(la)?, read_shape(lb)?);
+        // Landmarks of another image (another size, say) would morph
+        // nonsense without complaint: as in `run`, far outside is an error.
+        for (path, shape, image, which) in
+            [(la_path, &la, &img, "IMAGE"), (lb_path, &lb, &b, "--morph")]
+        {
+            if let Some((i, p)) = far_outside(shape, image.width(), image.height()) {
+                anyhow::bail!(
+                    "{}: landmark {i} at {} lies far outside the {}x{} image of {which} (more than {}% of its size beyond an edge): are these its landmarks?",
+                    path.display(),
+                    At(p.x, p.y, 1),
+                    image.width(),
+                    image.height(),
+                    FAR_OUTSIDE * 100.0
+                );
+            }
+        }
         let pair = MorphPair {
             a: &img,
             la: &la,
