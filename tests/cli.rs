@@ -269,119 +269,128 @@ fn bad_parameter_values_are_usage_errors_naming_the_option() {
     }
 }
 
+/// What `facenorm map` printed for anchors `src` → `dst` (CSV texts) and
+/// queries `q`, with extra `args`.
+struct Mapped {
+    code: Option<i32>,
+    /// The rows after the header, parsed (`NaN,NaN` included).
+    rows: Vec<[f64; 2]>,
+    stderr: String,
+}
+
+fn map_texts(src: &str, dst: &str, q: &str, args: &[&str]) -> Mapped {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = |name: &str, text: &str| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, format!("x,y\n{text}")).unwrap();
+        p
+    };
+    let (a, b, q) = (path("a.csv", src), path("b.csv", dst), path("q.csv", q));
+    let out = map_cmd(&a, &b, &q).args(args).output().unwrap();
+    let rows = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            [v[0], v[1]]
+        })
+        .collect();
+    Mapped {
+        code: out.status.code(),
+        rows,
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// The unit square's corners, then `more` anchors.
+fn square_and(more: &str) -> String {
+    format!("0,0\n100,0\n0,100\n100,100\n{more}")
+}
+
 #[test]
 fn map_flags_query_points_too_large_for_its_arithmetic() {
-    let tmp = tempfile::tempdir().unwrap();
-    let a = tmp.path().join("a.csv");
-    let b = tmp.path().join("b.csv");
-    let q = tmp.path().join("q.csv");
-    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
-    std::fs::write(&b, "x,y\n3,2\n104,1\n1,103\n98,99\n55,48\n").unwrap();
-    std::fs::write(&q, "x,y\n10,10\n1e300,5\n").unwrap();
-    let out = map_cmd(&a, &b, &q).output().unwrap();
+    let m = map_texts(
+        &square_and("50,50\n"),
+        "3,2\n104,1\n1,103\n98,99\n55,48\n",
+        "10,10\n1e300,5\n",
+        &[],
+    );
     // Exit 3 (partial): every row is written, the bad one flagged.
-    assert_eq!(out.status.code(), Some(3));
-    let text = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(text.lines().count(), 3, "{text}");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("warning: query point 1 of"), "{err}");
+    assert_eq!(m.code, Some(3), "{}", m.stderr);
+    assert_eq!(m.rows.len(), 2);
+    assert!(
+        m.stderr.contains("warning: query point 1 of"),
+        "{}",
+        m.stderr
+    );
 }
 
 #[test]
 fn map_merges_coincident_anchors_when_asked_as_its_error_suggests() {
-    let tmp = tempfile::tempdir().unwrap();
-    let a = tmp.path().join("a.csv");
-    let b = tmp.path().join("b.csv");
-    let q = tmp.path().join("q.csv");
-    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n50,50\n").unwrap();
-    std::fs::write(&b, "x,y\n1,1\n101,0\n0,101\n100,100\n52,50\n50,52\n").unwrap();
-    std::fs::write(&q, "x,y\n50,50\n").unwrap();
-    let out = map_cmd(&a, &b, &q).output().unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--merge-distance"), "{err}");
-    let out = map_cmd(&a, &b, &q)
-        .args(["--merge-distance", "0.5"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (a, b) = (
+        square_and("50,50\n50,50\n"),
+        "1,1\n101,0\n0,101\n100,100\n52,50\n50,52\n",
     );
+    let m = map_texts(&a, b, "50,50\n", &[]);
+    assert_eq!(m.code, Some(1));
+    assert!(m.stderr.contains("--merge-distance"), "{}", m.stderr);
+    let m = map_texts(&a, b, "50,50\n", &["--merge-distance", "0.5"]);
+    assert_eq!(m.code, Some(0), "{}", m.stderr);
     // The merged anchor goes to the mean of its targets, (51, 51).
-    let text = String::from_utf8(out.stdout).unwrap();
-    let p: Vec<f64> = text
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let [x, y] = m.rows[0];
     assert!(
-        (p[0] - 51.0).abs() < 1e-9 && (p[1] - 51.0).abs() < 1e-9,
-        "{text}"
+        (x - 51.0).abs() < 1e-9 && (y - 51.0).abs() < 1e-9,
+        "{:?}",
+        m.rows
     );
 }
 
 #[test]
 fn map_inverse_keeps_going_past_a_point_it_cannot_invert() {
-    let tmp = tempfile::tempdir().unwrap();
-    let a = tmp.path().join("a.csv");
-    let b = tmp.path().join("b.csv");
-    let q = tmp.path().join("q.csv");
     // The centre anchor is pulled past the right edge: the map folds, and
     // (120, 50) has no preimage Newton reaches from the affine start.
-    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n50,50\n").unwrap();
-    std::fs::write(&b, "x,y\n0,0\n100,0\n0,100\n100,100\n160,50\n").unwrap();
-    std::fs::write(&q, "x,y\n120,50\n10,10\n").unwrap();
-    let out = map_cmd(&a, &b, &q).arg("--inverse").output().unwrap();
-    assert_eq!(out.status.code(), Some(3));
-    let text = String::from_utf8(out.stdout).unwrap();
-    let rows: Vec<&str> = text.lines().collect();
-    assert_eq!(rows.len(), 3, "{text}");
-    assert_eq!(rows[1], "NaN,NaN");
-    let p: Vec<f64> = rows[2].split(',').map(|v| v.parse().unwrap()).collect();
-    assert!(p.iter().all(|v| v.is_finite()), "{text}");
-    let err = String::from_utf8_lossy(&out.stderr);
+    let m = map_texts(
+        &square_and("50,50\n"),
+        &square_and("160,50\n"),
+        "120,50\n10,10\n",
+        &["--inverse"],
+    );
+    assert_eq!(m.code, Some(3), "{}", m.stderr);
+    assert_eq!(m.rows.len(), 2);
+    assert!(m.rows[0].iter().all(|v| v.is_nan()), "{:?}", m.rows);
+    assert!(m.rows[1].iter().all(|v| v.is_finite()), "{:?}", m.rows);
     assert!(
-        err.contains("warning: query point 0 of") && err.contains("did not converge"),
-        "{err}"
+        m.stderr.contains("warning: query point 0 of") && m.stderr.contains("did not converge"),
+        "{}",
+        m.stderr
     );
 }
 
 #[test]
 fn map_inverse_warns_of_a_preimage_where_the_map_folds() {
-    let tmp = tempfile::tempdir().unwrap();
-    let a = tmp.path().join("a.csv");
-    let b = tmp.path().join("b.csv");
-    let q = tmp.path().join("q.csv");
     // Two anchors swap places: the map reverses orientation between them.
-    std::fs::write(&a, "x,y\n0,0\n100,0\n0,100\n100,100\n40,50\n60,50\n").unwrap();
-    std::fs::write(&b, "x,y\n0,0\n100,0\n0,100\n100,100\n60,50\n40,50\n").unwrap();
-    std::fs::write(&q, "x,y\n50,50\n10,90\n").unwrap();
-    let out = map_cmd(&a, &b, &q).arg("--inverse").output().unwrap();
-    // Still a preimage: written, exit 0, but flagged.
-    assert_eq!(out.status.code(), Some(0));
-    let text = String::from_utf8(out.stdout).unwrap();
-    let first: Vec<f64> = text
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .map(|v| v.parse().unwrap())
-        .collect();
-    assert!(
-        (first[0] - 50.0).abs() < 1e-6 && (first[1] - 50.0).abs() < 1e-6,
-        "{text}"
+    let m = map_texts(
+        &square_and("40,50\n60,50\n"),
+        &square_and("60,50\n40,50\n"),
+        "50,50\n10,90\n",
+        &["--inverse"],
     );
-    let err = String::from_utf8_lossy(&out.stderr);
+    // Still a preimage: written, exit 0, but flagged.
+    assert_eq!(m.code, Some(0), "{}", m.stderr);
+    let [x, y] = m.rows[0];
     assert!(
-        err.contains("query point 0 of") && err.contains("folds"),
-        "{err}"
+        (x - 50.0).abs() < 1e-6 && (y - 50.0).abs() < 1e-6,
+        "{:?}",
+        m.rows
+    );
+    assert!(
+        m.stderr.contains("query point 0 of") && m.stderr.contains("folds"),
+        "{}",
+        m.stderr
     );
     // The second point's preimage is where the map keeps its orientation.
-    assert!(!err.contains("query point 1 of"), "{err}");
+    assert!(!m.stderr.contains("query point 1 of"), "{}", m.stderr);
 }
 
 #[test]

@@ -119,33 +119,6 @@ pub struct Averaged {
     pub failed: Vec<(PathBuf, Error)>,
 }
 
-/// The size `path` decodes to with [`image_io::load`]'s defaults (an EXIF
-/// quarter turn swaps width and height), read from the header alone. A
-/// header that cannot be read fails with the message `load` would give.
-fn header_size(path: &Path) -> Result<(u32, u32)> {
-    use image::metadata::Orientation as O;
-    use image::ImageDecoder;
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
-    if reader.format().is_none() {
-        return Err(Error::image(
-            path,
-            "not an image (unrecognised file format)",
-        ));
-    }
-    let mut decoder = reader
-        .into_decoder()
-        .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
-    let (w, h) = decoder.dimensions();
-    let turned = matches!(
-        decoder.orientation(),
-        Ok(O::Rotate90 | O::Rotate270 | O::Rotate90FlipH | O::Rotate270FlipH)
-    );
-    Ok(if turned { (h, w) } else { (w, h) })
-}
-
 /// The canvas of a composite: the size most of `sizes` have (`None` for an
 /// image whose header could not be read), ties going to the size of the
 /// first path by name. With the canvas comes the reason a differently
@@ -215,7 +188,8 @@ pub fn average(
     }
     // Headers only, so that one odd image (even the first by name) cannot
     // set the canvas for all the others; a broken file fails alone.
-    let headers: Vec<Result<(u32, u32)>> = images.par_iter().map(|p| header_size(p)).collect();
+    let headers: Vec<Result<(u32, u32)>> =
+        images.par_iter().map(|p| image_io::dimensions(p)).collect();
     let sizes: Vec<Option<(u32, u32)>> = headers.iter().map(|r| r.as_ref().ok().copied()).collect();
     let Some(((w, h), why)) = majority_size(images, &sizes) else {
         let failed = images

@@ -58,19 +58,7 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
     if let Some(m) = super::checks::jpeg_incomplete(bytes) {
         return Err(Error::image(path, m));
     }
-    let mut reader = ImageReader::new(std::io::Cursor::new(bytes));
-    if let Ok(f) = ImageFormat::from_path(path) {
-        reader.set_format(f);
-    }
-    let mut reader = reader
-        .with_guessed_format()
-        .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
-    if reader.format().is_none() {
-        return Err(Error::image(
-            path,
-            "not an image (unrecognised file format)",
-        ));
-    }
+    let mut reader = with_format(ImageReader::new(std::io::Cursor::new(bytes)), path)?;
     let mut limits = image::Limits::default();
     // Room for a 16-bit RGBA decode of the allowed size, plus slack.
     limits.max_alloc = Some(opts.max_pixels.saturating_mul(8).saturating_add(1 << 26));
@@ -104,6 +92,46 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         }
     }
     Ok((img, applied))
+}
+
+/// `reader` with its format known: guessed from the contents, else taken
+/// from `path`'s extension; an error naming `path` when neither tells.
+fn with_format<R: std::io::BufRead + std::io::Seek>(
+    mut reader: ImageReader<R>,
+    path: &Path,
+) -> Result<ImageReader<R>> {
+    if let Ok(f) = ImageFormat::from_path(path) {
+        reader.set_format(f);
+    }
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|e| Error::image(path, format!("cannot read image: {e}")))?;
+    if reader.format().is_none() {
+        return Err(Error::image(
+            path,
+            "not an image (unrecognised file format)",
+        ));
+    }
+    Ok(reader)
+}
+
+/// The size `path` decodes to with [`load`]'s defaults (an EXIF quarter
+/// turn swaps width and height), read from the header alone. A header that
+/// cannot be read fails with the message `load` would give.
+pub fn dimensions(path: &Path) -> Result<(u32, u32)> {
+    use image::metadata::Orientation as O;
+    let file = std::fs::File::open(path)
+        .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?;
+    let reader = with_format(ImageReader::new(std::io::BufReader::new(file)), path)?;
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
+    let (w, h) = decoder.dimensions();
+    let turned = matches!(
+        decoder.orientation(),
+        Ok(O::Rotate90 | O::Rotate270 | O::Rotate90FlipH | O::Rotate270FlipH)
+    );
+    Ok(if turned { (h, w) } else { (w, h) })
 }
 
 thread_local! {

@@ -332,12 +332,12 @@ pub fn resolve_template(
                     faces.len()
                 )));
             }
-            // The inputs' frame: the first image's size (all faces of a set
+            // The inputs' frame: the first image's size as decoded (all faces of a set
             // normally share it), else the landmarks' bounding box.
             let (w, h) = faces
                 .iter()
                 .filter_map(|f| f.image.as_ref())
-                .find_map(|p| image::image_dimensions(p).ok())
+                .find_map(|p| image_io::dimensions(p).ok())
                 .unwrap_or_else(|| {
                     let m = shapes
                         .iter()
