@@ -119,6 +119,28 @@ pub struct ImageRow {
     pub time_ms: Option<f64>,
 }
 
+impl ImageRow {
+    /// The row of `image` under mode `mode` with nothing measured yet, and
+    /// `error` (empty: none).
+    pub fn unmeasured(image: String, mode: usize, error: String) -> Self {
+        ImageRow {
+            image,
+            mode,
+            error,
+            heldout_rms: None,
+            heldout_points: 0,
+            worst_fold: 0,
+            heldout_lost: 0,
+            carry_lost: 0,
+            align_rms: None,
+            all_rms: None,
+            bending: None,
+            folded: None,
+            time_ms: None,
+        }
+    }
+}
+
 /// The summary of one mode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModeSummary {
@@ -207,19 +229,9 @@ pub struct CompareSummary {
 fn unread(set: &landmarks::LandmarkSet) -> Vec<Unread> {
     set.skipped
         .iter()
-        .map(|s| {
-            let place = match &s.error {
-                Error::Parse { at, .. } => at.to_string(),
-                _ => String::new(),
-            };
-            Unread {
-                name: s
-                    .name
-                    .clone()
-                    .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
-                    .unwrap_or(place),
-                error: s.error.to_string().trim_end().to_string(),
-            }
+        .map(|s| Unread {
+            name: s.label(),
+            error: s.reason(),
         })
         .collect()
 }
@@ -620,21 +632,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     let mut thumbs_out = Vec::new();
     for ((face, hrow), (per, th)) in faces.iter().zip(&held).zip(done) {
         for (m, p) in per.into_iter().enumerate() {
-            let mut row = ImageRow {
-                image: face.name.clone(),
-                mode: m,
-                error: String::new(),
-                heldout_rms: None,
-                heldout_points: 0,
-                worst_fold: 0,
-                heldout_lost: 0,
-                carry_lost: 0,
-                align_rms: None,
-                all_rms: None,
-                bending: None,
-                folded: None,
-                time_ms: None,
-            };
+            let mut row = ImageRow::unmeasured(face.name.clone(), m, String::new());
             let mut errs = Vec::new();
             match &hrow[m] {
                 Ok((e, n, f, lost)) => {

@@ -241,20 +241,12 @@ pub fn per_image_csv(s: &CompareSummary) -> Result<String> {
         .unread
         .iter()
         .flat_map(|u| {
-            (0..s.modes.len()).map(|mode| ImageRow {
-                image: u.name.clone(),
-                mode,
-                error: format!("could not be read: {}", u.error),
-                heldout_rms: None,
-                heldout_points: 0,
-                worst_fold: 0,
-                heldout_lost: 0,
-                carry_lost: 0,
-                align_rms: None,
-                all_rms: None,
-                bending: None,
-                folded: None,
-                time_ms: None,
+            (0..s.modes.len()).map(|mode| {
+                ImageRow::unmeasured(
+                    u.name.clone(),
+                    mode,
+                    format!("could not be read: {}", u.error),
+                )
             })
         })
         .collect();

@@ -111,6 +111,28 @@ pub struct Skipped {
     pub error: Error,
 }
 
+impl Skipped {
+    /// What a report calls the entry: its face name, else its image, else
+    /// its place in the file (a repeated header line has neither).
+    pub fn label(&self) -> String {
+        if let Some(n) = &self.name {
+            return n.clone();
+        }
+        if let Some(p) = &self.image {
+            return p.display().to_string();
+        }
+        match &self.error {
+            Error::Parse { at, .. } => at.to_string(),
+            _ => String::new(),
+        }
+    }
+
+    /// Why, as one line of a report (no trailing newline).
+    pub fn reason(&self) -> String {
+        self.error.to_string().trim_end().to_string()
+    }
+}
+
 /// The result of reading a batch of landmarks: the faces read, the entries
 /// skipped with their errors, and notes (rows skipped on purpose, such as
 /// OpenFace rows with `success` 0).

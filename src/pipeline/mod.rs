@@ -1006,25 +1006,13 @@ pub fn run(job: &Job) -> Result<Summary> {
 fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
     set.skipped
         .iter()
-        .map(|s| {
-            // An entry with no name (a repeated header line) is named by
-            // its place in the file.
-            let place = match &s.error {
-                Error::Parse { at, .. } => at.to_string(),
-                _ => String::new(),
-            };
-            Row {
-                image: s
-                    .name
-                    .clone()
-                    .or_else(|| s.image.as_ref().map(|p| p.display().to_string()))
-                    .unwrap_or(place),
-                status: Status::Error,
-                message: s.error.to_string().trim_end().to_string(),
-                align_rms_px: None,
-                all_rms_px: None,
-                coverage: None,
-            }
+        .map(|s| Row {
+            image: s.label(),
+            status: Status::Error,
+            message: s.reason(),
+            align_rms_px: None,
+            all_rms_px: None,
+            coverage: None,
         })
         .collect()
 }
