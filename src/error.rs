@@ -134,6 +134,14 @@ impl Error {
             msg: msg.into(),
         }
     }
+    /// The file the error names, if it names one.
+    pub fn path(&self) -> Option<&Path> {
+        match self {
+            Error::Io { path, .. } | Error::Image { path, .. } => Some(path),
+            Error::Parse { at, .. } => Some(&at.path),
+            _ => None,
+        }
+    }
 }
 
 /// The library's result type.

@@ -391,12 +391,30 @@ fn map_inverse_warns_of_a_preimage_where_the_map_folds() {
     );
     // The second point's preimage is where the map keeps its orientation.
     assert!(!m.stderr.contains("query point 1 of"), "{}", m.stderr);
+    // A similarity never folds, even fitted to anchors whose least-squares
+    // affine fit mirrors ((x, y) → (2x, −y/2)).
+    let mirrored = "0,0\n200,0\n0,-50\n200,-50\n";
+    let m = map_texts(
+        &square_and(""),
+        mirrored,
+        "50,50\n",
+        &["--inverse", "--kernel", "similarity"],
+    );
+    assert_eq!(m.code, Some(0), "{}", m.stderr);
+    assert!(!m.stderr.contains("folds"), "{}", m.stderr);
 }
 
 #[test]
 fn template_mean_refuses_to_overwrite_an_input() {
     let tmp = tempfile::tempdir().unwrap();
-    let d = synthetic();
+    // A copy of the synthetic set: should the refusal break, the test's
+    // outputs must not land on the shipped data.
+    let d = tmp.path().join("images");
+    std::fs::create_dir(&d).unwrap();
+    for e in std::fs::read_dir(synthetic()).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, d.join(p.file_name().unwrap())).unwrap();
+    }
     let csv = tmp.path().join("landmarks.csv");
     std::fs::copy(d.join("landmarks.csv"), &csv).unwrap();
     let before = std::fs::read(&csv).unwrap();

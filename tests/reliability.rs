@@ -949,7 +949,7 @@ fn folds_are_warnings_with_their_area_or_errors_under_strict() {
     // The terminal says so too, not only the report.
     assert!(
         r.stderr.contains(&format!(
-            "warning: 1 aligned face(s) have warnings in report.csv (--strict makes them errors), e.g. {}: the map folds over",
+            "warning: 1 aligned face(s) have warnings in report.csv, e.g. {}: the map folds over",
             ids[0]
         )),
         "{r}"

@@ -244,7 +244,7 @@ fn finish(j: &Job) -> Result<Outcome> {
         .collect();
     if let Some((image, first)) = warned.first() {
         eprintln!(
-            "warning: {} aligned face(s) have warnings in report.csv (--strict makes them errors), e.g. {image}: {first}",
+            "warning: {} aligned face(s) have warnings in report.csv, e.g. {image}: {first}",
             warned.len()
         );
     }

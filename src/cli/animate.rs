@@ -7,9 +7,8 @@ use super::{usage, Outcome};
 use anyhow::{Context, Result};
 use clap::Args;
 use facenorm::composite::Background;
-use facenorm::error::At;
 use facenorm::landmarks::read_shape;
-use facenorm::pipeline::checks::{far_outside, FAR_OUTSIDE};
+use facenorm::pipeline::checks::far_outside_message;
 use facenorm::tools::animate::{frames, frames_dir_for};
 use facenorm::tools::morph::{morph, MorphPair};
 use facenorm::tools::{flatten, write_animation, write_frames, Sweep};
@@ -136,14 +135,10 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
         for (path, shape, image, which) in
             [(la_path, &la, &img, "IMAGE"), (lb_path, &lb, &b, "--morph")]
         {
-            if let Some((i, p)) = far_outside(shape, image.width(), image.height()) {
+            if let Some(m) = far_outside_message(shape, image.width(), image.height()) {
                 anyhow::bail!(
-                    "{}: landmark {i} at {} lies far outside the {}x{} image of {which} (more than {}% of its size beyond an edge): are these its landmarks?",
-                    path.display(),
-                    At(p.x, p.y, 1),
-                    image.width(),
-                    image.height(),
-                    FAR_OUTSIDE * 100.0
+                    "{}: {m}, of {which}: are these its landmarks?",
+                    path.display()
                 );
             }
         }

@@ -35,24 +35,13 @@ pub struct BlendArgs {
 pub fn run(a: BlendArgs) -> Result<Outcome> {
     let inputs: Vec<&Path> = a.images.iter().map(|p| p.as_path()).collect();
     not_an_input(&a.out, &inputs)?;
-    if let Some(w) = &a.weights {
-        if w.len() != a.images.len() {
-            return Err(usage(format!(
-                "--weights has {} values for {} images",
-                w.len(),
-                a.images.len()
-            )));
-        }
-        if let Some((i, v)) = w
-            .iter()
-            .enumerate()
-            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
-        {
-            return Err(usage(format!(
-                "--weights: weight {i} is {v}; weights must be finite and ≥ 0"
-            )));
-        }
-    }
+    // Before any image is decoded: the weights are the options'.
+    facenorm::tools::blend::blend_weights(a.weights.as_deref(), a.images.len()).map_err(
+        |e| match e {
+            facenorm::Error::Invalid(m) => usage(format!("--weights: {m}")),
+            e => e.into(),
+        },
+    )?;
     let imgs = a
         .images
         .iter()

@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use facenorm::error::At;
 use facenorm::landmarks::{read_shape, Point};
-use facenorm::transform::{fit, merge_coincident, Model, Units};
+use facenorm::transform::{fit, merge_coincident, Model, Transform, Units};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -75,19 +75,33 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     let t = match &model {
         Model::Rbf(p) if a.merge_distance > 0.0 => {
             let m = merge_coincident(&src.points, &dst.points, a.merge_distance);
-            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)?
+            if !m.groups.is_empty() {
+                eprintln!(
+                    "note: merged coincident anchors {} of {} (targets averaged)",
+                    m.groups_text(),
+                    a.from.display()
+                );
+            }
+            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)
         }
-        _ => fit(&model, &src.points, &dst.points)?,
-    };
+        _ => fit(&model, &src.points, &dst.points),
+    }
+    // λ, σ and c out of range are the options' fault.
+    .map_err(super::invalid_is_usage)?;
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(out, "x,y")?;
-    // The orientation the anchors give the map: the sign of the least-squares
-    // affine fit's determinant. A preimage where the Jacobian's sign differs
-    // lies where the map folds, and is one of several.
-    let orientation = fit(&Model::Affine, &src.points, &dst.points)
-        .ok()
-        .map(|a| a.jacobian(Point::new(0.0, 0.0)).determinant().signum());
+    // The orientation the anchors give a radial map: the sign of their
+    // least-squares affine fit's determinant. A preimage where the Jacobian's
+    // sign differs lies where the map folds, and is one of several. (An
+    // affine or similarity map never folds, and a similarity of mirrored
+    // anchors must not be judged by a mirroring fit.)
+    let orientation = match t {
+        Transform::Affine(_) => None,
+        _ => fit(&Model::Affine, &src.points, &dst.points)
+            .ok()
+            .map(|a| a.jacobian(Point::new(0.0, 0.0)).determinant().signum()),
+    };
     let (mut flagged, mut folded) = (0, 0);
     for (i, p) in q.points.iter().enumerate() {
         let mapped = if a.inverse {

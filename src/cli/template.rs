@@ -100,6 +100,8 @@ pub fn run(a: TemplateArgs) -> Result<Outcome> {
                 let mut inputs: Vec<&Path> = vec![landmarks.as_path()];
                 inputs.extend(set.faces.iter().map(|f| f.source.path.as_path()));
                 inputs.extend(set.faces.iter().filter_map(|f| f.image.as_deref()));
+                // Entries that failed to read are inputs too.
+                inputs.extend(set.skipped.iter().flat_map(|s| s.paths()));
                 inputs.extend(header.as_deref());
                 not_an_input(o, &inputs)?;
             }

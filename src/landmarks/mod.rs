@@ -113,7 +113,8 @@ pub struct Skipped {
 
 impl Skipped {
     /// What a report calls the entry: its face name, else its image, else
-    /// its place in the file (a repeated header line has neither).
+    /// the place its error names (a repeated header line, an unreadable
+    /// file of a folder walked).
     pub fn label(&self) -> String {
         if let Some(n) = &self.name {
             return n.clone();
@@ -123,8 +124,17 @@ impl Skipped {
         }
         match &self.error {
             Error::Parse { at, .. } => at.to_string(),
-            _ => String::new(),
+            e => e
+                .path()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default(),
         }
+    }
+
+    /// The files the entry came from, where known: its image and the file
+    /// its error names.
+    pub fn paths(&self) -> impl Iterator<Item = &Path> {
+        self.image.as_deref().into_iter().chain(self.error.path())
     }
 
     /// Why, as one line of a report (no trailing newline).

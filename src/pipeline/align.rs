@@ -166,19 +166,9 @@ pub fn align_face_cached(
         Model::Rbf(params) => {
             let m = merge_coincident(domain, target, cfg.merge_distance);
             if !m.groups.is_empty() {
-                let groups: Vec<String> = m
-                    .groups
-                    .iter()
-                    .map(|g| {
-                        g.iter()
-                            .map(|i| i.to_string())
-                            .collect::<Vec<_>>()
-                            .join("+")
-                    })
-                    .collect();
                 notes.push(format!(
                     "merged coincident alignment points {} (targets averaged)",
-                    groups.join(", ")
+                    m.groups_text()
                 ));
             }
             let p = m.params(params);

@@ -157,12 +157,7 @@ fn majority_size(images: &[PathBuf], sizes: &[Option<(u32, u32)>]) -> Option<((u
 /// `e`, an error of the image `path`, as one that names `path` exactly
 /// once: most already do, and wrapping those again would repeat the path.
 fn named_once(path: &Path, e: Error) -> Error {
-    let named = match &e {
-        Error::Image { path: p, .. } | Error::Io { path: p, .. } => p == path,
-        Error::Parse { at, .. } => at.path == path,
-        _ => false,
-    };
-    if named {
+    if e.path() == Some(path) {
         e
     } else {
         Error::image(path, e.to_string())
@@ -188,8 +183,10 @@ pub fn average(
     }
     // Headers only, so that one odd image (even the first by name) cannot
     // set the canvas for all the others; a broken file fails alone.
-    let headers: Vec<Result<(u32, u32)>> =
-        images.par_iter().map(|p| image_io::dimensions(p)).collect();
+    let headers: Vec<Result<(u32, u32)>> = images
+        .par_iter()
+        .map(|p| image_io::dimensions(p, image_io::Exif::Apply))
+        .collect();
     let sizes: Vec<Option<(u32, u32)>> = headers.iter().map(|r| r.as_ref().ok().copied()).collect();
     let Some(((w, h), why)) = majority_size(images, &sizes) else {
         let failed = images

@@ -19,6 +19,17 @@ pub fn far_outside(shape: &Shape, w: u32, h: u32) -> Option<(usize, Point)> {
     })
 }
 
+/// Why `shape` cannot hold the landmarks of a `w × h` image: its first
+/// landmark far outside it ([`far_outside`]), as a message; `None` if none is.
+pub fn far_outside_message(shape: &Shape, w: u32, h: u32) -> Option<String> {
+    let (i, p) = far_outside(shape, w, h)?;
+    Some(format!(
+        "landmark {i} at {} lies far outside the {w}x{h} image (more than {}% of its size beyond an edge)",
+        crate::error::At(p.x, p.y, 1),
+        FAR_OUTSIDE * 100.0
+    ))
+}
+
 /// Fraction of points inside a `w × h` image.
 pub fn fraction_inside(shape: &Shape, w: u32, h: u32) -> f64 {
     if shape.is_empty() {

@@ -115,10 +115,10 @@ fn with_format<R: std::io::BufRead + std::io::Seek>(
     Ok(reader)
 }
 
-/// The size `path` decodes to with [`load`]'s defaults (an EXIF quarter
-/// turn swaps width and height), read from the header alone. A header that
-/// cannot be read fails with the message `load` would give.
-pub fn dimensions(path: &Path) -> Result<(u32, u32)> {
+/// The size `path` decodes to with [`load`] under `exif` (applied, an EXIF
+/// quarter turn swaps width and height), read from the header alone. A
+/// header that cannot be read fails with the message `load` would give.
+pub fn dimensions(path: &Path, exif: Exif) -> Result<(u32, u32)> {
     use image::metadata::Orientation as O;
     let file = std::fs::File::open(path)
         .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?;
@@ -127,10 +127,11 @@ pub fn dimensions(path: &Path) -> Result<(u32, u32)> {
         .into_decoder()
         .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
     let (w, h) = decoder.dimensions();
-    let turned = matches!(
-        decoder.orientation(),
-        Ok(O::Rotate90 | O::Rotate270 | O::Rotate90FlipH | O::Rotate270FlipH)
-    );
+    let turned = exif == Exif::Apply
+        && matches!(
+            decoder.orientation(),
+            Ok(O::Rotate90 | O::Rotate270 | O::Rotate90FlipH | O::Rotate270FlipH)
+        );
     Ok(if turned { (h, w) } else { (w, h) })
 }
 

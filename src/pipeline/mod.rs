@@ -332,12 +332,13 @@ pub fn resolve_template(
                     faces.len()
                 )));
             }
-            // The inputs' frame: the first image's size as decoded (all faces of a set
-            // normally share it), else the landmarks' bounding box.
+            // The inputs' frame: the first image's size as decoded by
+            // default, EXIF applied (all faces of a set normally share it),
+            // else the landmarks' bounding box.
             let (w, h) = faces
                 .iter()
                 .filter_map(|f| f.image.as_ref())
-                .find_map(|p| image_io::dimensions(p).ok())
+                .find_map(|p| image_io::dimensions(p, image_io::Exif::Apply).ok())
                 .unwrap_or_else(|| {
                     let m = shapes
                         .iter()
@@ -401,15 +402,21 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
     }
     if let (Some(c), true) = (&job.composite, job.landmarks.is_dir()) {
         // A composite and its mean landmarks (a .tem or .pts beside it) in
-        // the landmarks folder would be read as a face by the next run;
-        // in a subfolder holding the report, reading skips them.
-        let folder = canon(
-            c.parent()
-                .filter(|p| !p.as_os_str().is_empty())
-                .unwrap_or(Path::new(".")),
-        );
-        let (landmarks, out) = (canon(&job.landmarks), canon(&job.out));
-        if folder.starts_with(&landmarks) && (folder != out || out == landmarks) {
+        // the landmarks folder itself would be read as a face by the next
+        // run. (Subfolders are left alone: the walk skips an --out holding
+        // a report, and which others it reads depends on what they hold.)
+        let folder = c
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let same = match (
+            std::fs::canonicalize(folder),
+            std::fs::canonicalize(&job.landmarks),
+        ) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
             return Err(Error::Invalid(format!(
                 "the composite {} would lie in the landmarks folder {}, where the next run would read it and its landmarks as a face; choose another --out (or --composite)",
                 c.display(),
@@ -722,14 +729,8 @@ pub fn run(job: &Job) -> Result<Summary> {
             .ok_or_else(|| Error::Invalid(format!("{}: no image for this face", face.source)))?;
         let (img, rotated) = image_io::load(image_path, &job.load)?;
         let mut notes = Vec::new();
-        if let Some((i, p)) = checks::far_outside(&face.shape, img.width(), img.height()) {
-            return Err(Error::parse(face.source.clone(), format!(
-                "landmark {i} at {} lies far outside the {}x{} image (more than {}% of its size beyond an edge)",
-                crate::error::At(p.x, p.y, 1),
-                img.width(),
-                img.height(),
-                checks::FAR_OUTSIDE * 100.0
-            )));
+        if let Some(m) = checks::far_outside_message(&face.shape, img.width(), img.height()) {
+            return Err(Error::parse(face.source.clone(), m));
         }
         if let Some(w) =
             orientation_warning(face, &template, &cfg, image_path, job.load.exif, rotated)

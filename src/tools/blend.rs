@@ -5,26 +5,18 @@ use crate::composite::{Accumulator, Background};
 use crate::error::{Error, Result};
 use image::{DynamicImage, ImageBuffer, Rgba};
 
-/// Superimposes `images` (all the same size; alpha = coverage, none =
-/// fully covered) with optional non-negative `weights` (default equal).
-/// Each output pixel is `Σ wₖ αₖ vₖ / Σ wₖ αₖ` with alpha
-/// `Σ wₖ αₖ / Σ wₖ`, so a pixel covered by only some images shows those.
-/// The result is RGBA8, or RGBA16 when any input has 16 bits or more.
-pub fn blend(images: &[DynamicImage], weights: Option<&[f64]>) -> Result<DynamicImage> {
-    let first = images
-        .first()
-        .ok_or_else(|| Error::Invalid("nothing to blend: no images".into()))?;
-    let (w, h) = (first.width(), first.height());
+/// The weights of a blend of `n` images: equal when `None`; given ones
+/// must be `n`, finite and ≥ 0, and not all 0 ([`Error::Invalid`] otherwise).
+pub fn blend_weights(weights: Option<&[f64]>, n: usize) -> Result<Vec<f64>> {
     let ws: Vec<f64> = match weights {
-        Some(ws) if ws.len() != images.len() => {
+        Some(ws) if ws.len() != n => {
             return Err(Error::Invalid(format!(
-                "{} weights for {} images",
-                ws.len(),
-                images.len()
+                "{} weights for {n} images",
+                ws.len()
             )))
         }
         Some(ws) => ws.to_vec(),
-        None => vec![1.0; images.len()],
+        None => vec![1.0; n],
     };
     if let Some((k, v)) = ws
         .iter()
@@ -35,10 +27,24 @@ pub fn blend(images: &[DynamicImage], weights: Option<&[f64]>) -> Result<Dynamic
             "weight {k} is {v}: weights must be finite and ≥ 0"
         )));
     }
-    let total: f64 = ws.iter().sum();
-    if total <= 0.0 {
+    if ws.iter().sum::<f64>() <= 0.0 {
         return Err(Error::Invalid("the weights sum to 0".into()));
     }
+    Ok(ws)
+}
+
+/// Superimposes `images` (all the same size; alpha = coverage, none =
+/// fully covered) with optional non-negative `weights` (default equal).
+/// Each output pixel is `Σ wₖ αₖ vₖ / Σ wₖ αₖ` with alpha
+/// `Σ wₖ αₖ / Σ wₖ`, so a pixel covered by only some images shows those.
+/// The result is RGBA8, or RGBA16 when any input has 16 bits or more.
+pub fn blend(images: &[DynamicImage], weights: Option<&[f64]>) -> Result<DynamicImage> {
+    let first = images
+        .first()
+        .ok_or_else(|| Error::Invalid("nothing to blend: no images".into()))?;
+    let (w, h) = (first.width(), first.height());
+    let ws = blend_weights(weights, images.len())?;
+    let total: f64 = ws.iter().sum();
     let n = w as usize * h as usize;
     let mut sum = vec![0f32; n * 3];
     let mut cov = vec![0f32; n];

@@ -679,6 +679,17 @@ pub struct Merged {
 }
 
 impl Merged {
+    /// The merged groups as a message lists them: `2+20, 6+29`.
+    pub fn groups_text(&self) -> String {
+        let group = |g: &Vec<usize>| {
+            g.iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join("+")
+        };
+        self.groups.iter().map(group).collect::<Vec<_>>().join(", ")
+    }
+
     /// `p` for the surviving anchors: a per-anchor λ or σ keeps the value
     /// of each survivor's first member. A value given once, or per anchor
     /// for another number of anchors (which the fit then reports), is
