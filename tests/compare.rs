@@ -626,18 +626,22 @@ fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
     std::fs::write(f.join("006_03.tem"), lines.join("\n") + "\n").unwrap();
     std::fs::remove_file(f.join("005_03.jpg")).unwrap();
     let out = tempfile::tempdir().unwrap();
-    let (code, err) = compare_cli(&[
-        "--landmarks".as_ref(),
-        f.as_os_str(),
-        "--template".as_ref(),
-        "frl189".as_ref(),
-        "--size".as_ref(),
-        "64x64".as_ref(),
-        "--modes".as_ref(),
-        "similarity,tps".as_ref(),
-        "--out".as_ref(),
-        out.path().as_os_str(),
-    ]);
+    // compare on the folder with `modes`, into `to`.
+    let on_folder = |modes: &str, to: &std::path::Path| {
+        compare_cli(&[
+            "--landmarks".as_ref(),
+            f.as_os_str(),
+            "--template".as_ref(),
+            "frl189".as_ref(),
+            "--size".as_ref(),
+            "64x64".as_ref(),
+            "--modes".as_ref(),
+            modes.as_ref(),
+            "--out".as_ref(),
+            to.as_os_str(),
+        ])
+    };
+    let (code, err) = on_folder("similarity,tps", out.path());
     assert_eq!(code, Some(3), "{err}");
     assert_failed_inputs(
         out.path(),
@@ -650,18 +654,7 @@ fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
     for n in ["001_03", "002_03", "003_03", "004_03"] {
         std::fs::remove_file(f.join(format!("{n}.jpg"))).unwrap();
     }
-    let (code, err) = compare_cli(&[
-        "--landmarks".as_ref(),
-        f.as_os_str(),
-        "--template".as_ref(),
-        "frl189".as_ref(),
-        "--size".as_ref(),
-        "64x64".as_ref(),
-        "--modes".as_ref(),
-        "similarity".as_ref(),
-        "--out".as_ref(),
-        out.path().join("none").as_os_str(),
-    ]);
+    let (code, err) = on_folder("similarity", &out.path().join("none"));
     assert_eq!(code, Some(1), "{err}");
     assert!(
         err.contains("no readable faces (6 could not be read; first: "),

@@ -612,20 +612,23 @@ fn animate_command_writes_frames_and_an_animation() {
         s.push_str(&format!("{},{}\n", row[1 + 2 * k], row[2 + 2 * k]));
     }
     std::fs::write(&lb, s).unwrap();
-    let morph = d.path().join("morph.gif");
-    let out = bin()
-        .arg("animate")
-        .arg(face_path())
-        .arg("--landmarks")
-        .arg(syn.join("template.csv"))
-        .arg("--morph")
-        .arg(syn.join("copy00.png"))
-        .arg("--morph-landmarks")
-        .arg(&lb)
-        .args(["--frames", "3", "--out"])
-        .arg(&morph)
-        .output()
-        .unwrap();
+    // The face morphed into copy00, whose landmarks are `lb`, into `out`.
+    let morph_to = |lb: &std::path::Path, out: &std::path::Path| {
+        bin()
+            .arg("animate")
+            .arg(face_path())
+            .arg("--landmarks")
+            .arg(syn.join("template.csv"))
+            .arg("--morph")
+            .arg(syn.join("copy00.png"))
+            .arg("--morph-landmarks")
+            .arg(lb)
+            .args(["--frames", "3", "--out"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let out = morph_to(&lb, &d.path().join("morph.gif"));
     assert!(
         out.status.success(),
         "{}",
@@ -643,19 +646,7 @@ fn animate_command_writes_frames_and_an_animation() {
         })
         .collect();
     std::fs::write(&far, format!("x,y\n{scaled}")).unwrap();
-    let out = bin()
-        .arg("animate")
-        .arg(face_path())
-        .arg("--landmarks")
-        .arg(syn.join("template.csv"))
-        .arg("--morph")
-        .arg(syn.join("copy00.png"))
-        .arg("--morph-landmarks")
-        .arg(&far)
-        .args(["--frames", "3", "--out"])
-        .arg(d.path().join("far.gif"))
-        .output()
-        .unwrap();
+    let out = morph_to(&far, &d.path().join("far.gif"));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
