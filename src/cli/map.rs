@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use facenorm::error::At;
 use facenorm::landmarks::{read_shape, Point};
-use facenorm::transform::{fit, merge_coincident, Model, Transform, Units};
+use facenorm::transform::{fit, fit_merging, Model, Transform, Units};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -72,22 +72,16 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     if !(a.merge_distance.is_finite() && a.merge_distance >= 0.0) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
     }
-    let t = match &model {
-        Model::Rbf(p) if a.merge_distance > 0.0 => {
-            let m = merge_coincident(&src.points, &dst.points, a.merge_distance);
-            if !m.groups.is_empty() {
-                eprintln!(
-                    "note: merged coincident anchors {} of {} (targets averaged)",
-                    m.groups_text(),
-                    a.from.display()
-                );
-            }
-            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)
-        }
-        _ => fit(&model, &src.points, &dst.points),
-    }
     // λ, σ and c out of range are the options' fault.
-    .map_err(super::invalid_is_usage)?;
+    let (t, merged) = fit_merging(&model, &src.points, &dst.points, a.merge_distance)
+        .map_err(super::invalid_is_usage)?;
+    if let Some(m) = merged {
+        eprintln!(
+            "note: merged coincident anchors {} of {} (targets averaged)",
+            m.groups_text(),
+            a.from.display()
+        );
+    }
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(out, "x,y")?;
@@ -111,17 +105,17 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
         };
         // A point the map cannot give keeps its row (rows pair with the
         // query points) as NaN,NaN, and is named.
-        let why = match &mapped {
-            Ok(m) if m.x.is_finite() && m.y.is_finite() => None,
-            Ok(m) => Some(format!(
-                "maps to ({}, {}): its coordinates are too large for the map's arithmetic",
-                m.x, m.y
-            )),
-            Err(e) => Some(format!("cannot be inverted: {e}")),
-        };
-        let m = match (mapped, &why) {
-            (Ok(m), None) => m,
-            _ => Point::new(f64::NAN, f64::NAN),
+        let nan = Point::new(f64::NAN, f64::NAN);
+        let (m, why) = match mapped {
+            Ok(m) if m.x.is_finite() && m.y.is_finite() => (m, None),
+            Ok(m) => (
+                nan,
+                Some(format!(
+                    "maps to ({}, {}): its coordinates are too large for the map's arithmetic",
+                    m.x, m.y
+                )),
+            ),
+            Err(e) => (nan, Some(format!("cannot be inverted: {e}"))),
         };
         if let Some(why) = why {
             if flagged == 0 {

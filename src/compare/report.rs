@@ -1049,21 +1049,24 @@ mod tests {
         assert!(unreliable(&m).unwrap().contains("all 7 faces"));
     }
 
-    /// The data rows of a summary CSV of these modes, as text.
-    fn summary_csv_rows(modes: &[ModeSummary]) -> Vec<String> {
-        let t = crate::template::Template::builtin("frl189").unwrap();
-        let s = CompareSummary {
-            modes: modes.to_vec(),
+    /// A comparison of 10 faces on frl189 with these modes and nothing else.
+    fn comparison(modes: Vec<ModeSummary>) -> CompareSummary {
+        CompareSummary {
+            modes,
             rows: Vec::new(),
             faces: 10,
             unread: Vec::new(),
-            template: t,
+            template: crate::template::Template::builtin("frl189").unwrap(),
             folds: Vec::new(),
             thumbs: Vec::new(),
             written: Vec::new(),
             notes: Vec::new(),
-        };
-        summary_csv(&s)
+        }
+    }
+
+    /// The data rows of a summary CSV of these modes, as text.
+    fn summary_csv_rows(modes: &[ModeSummary]) -> Vec<String> {
+        summary_csv(&comparison(modes.to_vec()))
             .unwrap()
             .lines()
             .skip(1)
@@ -1112,8 +1115,10 @@ mod tests {
         // 7 modes of 189 landmarks on frl189's 1350 px canvas: spreads of
         // 0 (drawn at the 1 px minimum), sub-pixel, a few px, and one mode
         // whose discs cover the canvas; one landmark with no spread.
-        let t = crate::template::Template::builtin("frl189").unwrap();
-        let n = t.shape.len();
+        let n = crate::template::Template::builtin("frl189")
+            .unwrap()
+            .shape
+            .len();
         let sds = [0.0, 0.3, 2.0, 5.0, 12.0, 40.0, 5000.0];
         let modes: Vec<ModeSummary> = sds
             .iter()
@@ -1124,17 +1129,7 @@ mod tests {
                 m
             })
             .collect();
-        let s = CompareSummary {
-            modes,
-            rows: Vec::new(),
-            faces: 10,
-            unread: Vec::new(),
-            template: t,
-            folds: Vec::new(),
-            thumbs: Vec::new(),
-            written: Vec::new(),
-            notes: Vec::new(),
-        };
+        let s = comparison(modes);
         let svg = spread_svg(&s).unwrap();
         // Plotters wrote each disc as a 64-gon of whole pixels: 868 KB for
         // this many discs, most of it the same few points repeated.

@@ -3,7 +3,7 @@
 use super::Anchors;
 use crate::error::{Error, Result};
 use crate::pipeline::on_canvas;
-use crate::transform::{fit, merge_coincident, Model, Transform};
+use crate::transform::{fit_merging, Model, Transform};
 use crate::warp::{warp_backward, warp_forward, Direction, WarpOptions};
 use image::DynamicImage;
 
@@ -56,13 +56,7 @@ pub fn fit_warp(
         Direction::Backward => (&anchors.dst, &anchors.src),
         Direction::Forward => (&anchors.src, &anchors.dst),
     };
-    match &model {
-        Model::Rbf(p) if merge_distance > 0.0 => {
-            let m = merge_coincident(domain, target, merge_distance);
-            fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)
-        }
-        _ => fit(&model, domain, target),
-    }
+    Ok(fit_merging(&model, domain, target, merge_distance)?.0)
 }
 
 /// Warps `img` so that `anchors.src` moves to `anchors.dst`: the output

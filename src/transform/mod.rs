@@ -115,6 +115,26 @@ impl Transform {
     }
 }
 
+/// [`fit`], with a radial map's anchors closer than `tol` px in `src`
+/// merged first ([`merge_coincident`]; per-anchor λ and σ follow,
+/// [`Merged::params`]); the merge is returned when it joined any. Other
+/// models, and `tol` ≤ 0, fit the points as they are.
+pub fn fit_merging(
+    model: &Model,
+    src: &[Point],
+    dst: &[Point],
+    tol: f64,
+) -> Result<(Transform, Option<Merged>)> {
+    match model {
+        Model::Rbf(p) if tol > 0.0 => {
+            let m = merge_coincident(src, dst, tol);
+            let t = fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)?;
+            Ok((t, Some(m).filter(|m| !m.groups.is_empty())))
+        }
+        _ => Ok((fit(model, src, dst)?, None)),
+    }
+}
+
 /// Fits a map of family `model` sending `src[i]` to `dst[i]`.
 pub fn fit(model: &Model, src: &[Point], dst: &[Point]) -> Result<Transform> {
     match model {
