@@ -41,20 +41,36 @@ impl Selection {
 
     /// Parses the selection syntax described in the module docs.
     pub fn parse(text: &str) -> Result<Self> {
+        // A comma with nothing before or after it (`0,,1`, `,5`, `5,`) is
+        // a mistake to report, not a separator to skip.
+        let empty = || Error::Invalid(format!("point selection '{text}': an empty item"));
         let mut items = Vec::new();
         let mut rest = text.trim();
-        while !rest.is_empty() {
-            rest = rest.trim_start_matches(|c: char| c == ',' || c.is_whitespace());
+        let mut first = true;
+        loop {
+            let sep = rest
+                .find(|c: char| c != ',' && !c.is_whitespace())
+                .unwrap_or(rest.len());
+            let commas = rest[..sep].matches(',').count();
+            rest = &rest[sep..];
+            if commas > 1 || (commas == 1 && (first || rest.is_empty())) {
+                return Err(empty());
+            }
             if rest.is_empty() {
                 break;
             }
+            first = false;
             if let Some(inner) = rest.strip_prefix("mean(") {
                 let end = inner.find(')').ok_or_else(|| {
                     Error::Invalid(format!("point selection '{text}': unclosed 'mean('"))
                 })?;
                 let mut idx = Vec::new();
-                for tok in inner[..end].split(|c: char| c == ',' || c == '+' || c.is_whitespace()) {
-                    if !tok.is_empty() {
+                let parts: Vec<&str> = inner[..end].split([',', '+']).collect();
+                for part in &parts {
+                    if part.trim().is_empty() && parts.len() > 1 {
+                        return Err(empty());
+                    }
+                    for tok in part.split_whitespace() {
                         idx.extend(parse_range(tok, text)?);
                     }
                 }
@@ -188,6 +204,20 @@ mod tests {
         assert!(Selection::parse("9-3").is_err());
         assert!(Selection::parse("mean(1 2").is_err());
         assert!(Selection::parse("").is_err());
+        // Empty items between, before or after commas (or pluses).
+        for bad in [
+            "0,,1",
+            "0, ,1",
+            ",5",
+            "5,",
+            "mean(1,,2)",
+            "mean(1+)",
+            "3++4",
+        ] {
+            let e = Selection::parse(bad).unwrap_err().to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+        assert_eq!(Selection::parse(" 0 ,1 ").unwrap().len(), 2);
     }
 
     #[test]
