@@ -328,22 +328,32 @@ fn map_flags_query_points_too_large_for_its_arithmetic() {
 
 #[test]
 fn map_merges_coincident_anchors_when_asked_as_its_error_suggests() {
-    let (a, b) = (
-        square_and("50,50\n50,50\n"),
-        "1,1\n101,0\n0,101\n100,100\n52,50\n50,52\n",
-    );
-    let m = map_texts(&a, b, "50,50\n", &[]);
+    let b = "1,1\n101,0\n0,101\n100,100\n52,50\n50,52\n";
+    let exact = square_and("50,50\n50,50\n");
+    let near = square_and("50,50\n50.000000001,50\n");
+    // Unasked, nothing is merged, and the error names the option.
+    let m = map_texts(&exact, b, "50,50\n", &[]);
     assert_eq!(m.code, Some(1));
     assert!(m.stderr.contains("--merge-distance"), "{}", m.stderr);
-    let m = map_texts(&a, b, "50,50\n", &["--merge-distance", "0.5"]);
-    assert_eq!(m.code, Some(0), "{}", m.stderr);
-    // The merged anchor goes to the mean of its targets, (51, 51).
-    let [x, y] = m.rows[0];
-    assert!(
-        (x - 51.0).abs() < 1e-9 && (y - 51.0).abs() < 1e-9,
-        "{:?}",
-        m.rows
-    );
+    // 0 merges exact duplicates only; 0.5 the near ones too. The merged
+    // anchor goes to the mean of its targets, (51, 51).
+    let m = map_texts(&near, b, "50,50\n", &["--merge-distance", "0"]);
+    assert_eq!(m.code, Some(1), "{}", m.stderr);
+    for (a, d) in [(&exact, "0"), (&near, "0.5")] {
+        let m = map_texts(a, b, "50,50\n", &["--merge-distance", d]);
+        assert_eq!(m.code, Some(0), "{}", m.stderr);
+        assert!(
+            m.stderr.contains("merged coincident anchors 4+5"),
+            "{}",
+            m.stderr
+        );
+        let [x, y] = m.rows[0];
+        assert!(
+            (x - 51.0).abs() < 1e-9 && (y - 51.0).abs() < 1e-9,
+            "{:?}",
+            m.rows
+        );
+    }
 }
 
 #[test]

@@ -779,23 +779,20 @@ fn warp_of_a_real_tem_works_with_default_options() {
         .unwrap();
     assert!(diff < 40, "centre pixel moved too far: {diff}");
 
-    // With merging off, the error says which option to use.
-    let err = common::stderr_of(
-        bin()
-            .arg("warp")
-            .arg(&image)
-            .arg("--from")
-            .arg(&tem)
-            .arg("--to")
-            .arg(&to)
-            .args(["--merge-distance", "0", "--out"])
-            .arg(d.path().join("w0.png")),
-        1,
-    );
-    assert!(
-        err.contains("coincide") && err.contains("--merge-distance"),
-        "{err}"
-    );
+    // At distance 0 the exact duplicate (points 2 and 20) is still merged,
+    // and the pairs 1 px apart are fitted as they are.
+    let o = bin()
+        .arg("warp")
+        .arg(&image)
+        .arg("--from")
+        .arg(&tem)
+        .arg("--to")
+        .arg(&to)
+        .args(["--merge-distance", "0", "--out"])
+        .arg(d.path().join("w0.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

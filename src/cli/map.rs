@@ -41,10 +41,11 @@ pub struct MapArgs {
     /// Map the query points through the inverse map instead.
     #[arg(long)]
     inverse: bool,
-    /// Merge radial anchors closer than this (px) in SRC into one, targets
-    /// averaged (0: never, so that the map is scipy's on the same points).
-    #[arg(long, value_name = "PX", default_value = "0")]
-    merge_distance: f64,
+    /// Merge radial anchors within this distance (px) in SRC into one,
+    /// targets averaged (0: exact duplicates only). Without it nothing is
+    /// merged: coincident anchors are an error, as they are to scipy's fit.
+    #[arg(long, value_name = "PX")]
+    merge_distance: Option<f64>,
 }
 
 pub fn run(a: MapArgs) -> Result<Outcome> {
@@ -69,7 +70,9 @@ pub fn run(a: MapArgs) -> Result<Outcome> {
     // Validate per-anchor files early, with their names.
     number_or_file(&a.params.lambda, "lambda")?;
     let model = a.params.model(a.kernel, units)?;
-    if !(a.merge_distance.is_finite() && a.merge_distance >= 0.0) {
+    if a.merge_distance
+        .is_some_and(|d| !(d.is_finite() && d >= 0.0))
+    {
         return Err(usage("--merge-distance must be a number ≥ 0"));
     }
     // λ, σ and c out of range are the options' fault.

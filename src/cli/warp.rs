@@ -61,10 +61,11 @@ pub struct MapOptions {
     /// Largest error (px) of the fast map evaluation against the exact map.
     #[arg(long, value_name = "PX", default_value = "0.01")]
     pub max_map_error: f64,
-    /// Merge radial anchors closer than this (px) in the map's domain into
-    /// one, targets averaged (0: never). As in `run`, 0.5 px merges the
-    /// points real schemes put on top of each other (closed lips, irises
-    /// under the lids), which a radial fit cannot take twice.
+    /// Merge radial anchors within this distance (px) in the map's domain
+    /// into one, targets averaged (0: exact duplicates only). As in `run`,
+    /// 0.5 px merges the points real schemes put on top of each other
+    /// (closed lips, irises under the lids), which a radial fit cannot take
+    /// twice.
     #[arg(long, value_name = "PX", default_value = "0.5")]
     pub merge_distance: f64,
 }

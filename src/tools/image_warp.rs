@@ -21,7 +21,8 @@ pub struct WarpSpec {
     pub size: Option<(u32, u32)>,
     /// Radial-basis anchors closer than this (px, in the map's domain) are
     /// merged into one at their mean, their targets averaged and their
-    /// per-anchor λ and σ taken from the first; 0 merges nothing (coincident
+    /// λ and σ as [`crate::transform::Merged::params`] gives them; 0 merges
+    /// exact duplicates only, a negative distance nothing (coincident
     /// anchors are then an error).
     pub merge_distance: f64,
 }
@@ -56,7 +57,7 @@ pub fn fit_warp(
         Direction::Backward => (&anchors.dst, &anchors.src),
         Direction::Forward => (&anchors.src, &anchors.dst),
     };
-    Ok(fit_merging(&model, domain, target, merge_distance)?.0)
+    Ok(fit_merging(&model, domain, target, Some(merge_distance))?.0)
 }
 
 /// Warps `img` so that `anchors.src` moves to `anchors.dst`: the output
@@ -139,10 +140,14 @@ mod tests {
         let mut a = square();
         a.dst.push(Point::new(34.0, 27.0));
         a.src.push(Point::new(30.0, 31.0));
-        assert!(fit_warp(&a, &tps(), Direction::Backward, 64, 64, 0.0).is_err());
-        let m = fit_warp(&a, &tps(), Direction::Backward, 64, 64, 0.5).unwrap();
-        // The merged anchor goes to the mean of its two targets.
-        assert!((m.apply(Point::new(34.0, 27.0)) - Point::new(30.0, 30.5)).norm() < 1e-8);
+        // Not merged (a negative distance), the pair is refused; 0 merges
+        // exact duplicates, and the merged anchor goes to the mean of its
+        // two targets.
+        assert!(fit_warp(&a, &tps(), Direction::Backward, 64, 64, -1.0).is_err());
+        for tol in [0.0, 0.5] {
+            let m = fit_warp(&a, &tps(), Direction::Backward, 64, 64, tol).unwrap();
+            assert!((m.apply(Point::new(34.0, 27.0)) - Point::new(30.0, 30.5)).norm() < 1e-8);
+        }
     }
 
     #[test]

@@ -115,18 +115,20 @@ impl Transform {
     }
 }
 
-/// [`fit`], with a radial map's anchors closer than `tol` px in `src`
-/// merged first ([`merge_coincident`]; per-anchor λ and σ follow,
-/// [`Merged::params`]); the merge is returned when it joined any. Other
-/// models, and `tol` ≤ 0, fit the points as they are.
+/// [`fit`], with a radial map's anchors within `merge` px of each other in
+/// `src` merged first when `merge` is given ([`merge_coincident`]; `Some(0.0)`
+/// merges exact duplicates only, which no radial fit takes twice); λ and σ
+/// follow, [`Merged::params`]. The merge is returned when it joined any.
+/// Without `merge`, and for other models, the points are fitted as they are
+/// (coincident radial anchors are then an error).
 pub fn fit_merging(
     model: &Model,
     src: &[Point],
     dst: &[Point],
-    tol: f64,
+    merge: Option<f64>,
 ) -> Result<(Transform, Option<Merged>)> {
-    match model {
-        Model::Rbf(p) if tol > 0.0 => {
+    match (model, merge) {
+        (Model::Rbf(p), Some(tol)) => {
             let m = merge_coincident(src, dst, tol);
             let t = fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)?;
             Ok((t, Some(m).filter(|m| !m.groups.is_empty())))

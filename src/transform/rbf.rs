@@ -690,11 +690,40 @@ impl Merged {
         self.groups.iter().map(group).collect::<Vec<_>>().join(", ")
     }
 
-    /// `p` for the surviving anchors: a per-anchor λ or σ keeps the value
-    /// of each survivor's first member. A value given once, or per anchor
-    /// for another number of anchors (which the fit then reports), is
-    /// left as it is.
+    /// `p` for the surviving anchors. A merged anchor of `k` members
+    /// takes their λ combined as `1 / Σ 1/λᵢ` (`λ/k` for a λ given once;
+    /// 0 if any member's is 0): the regularised fit weighs each anchor's
+    /// misfit by `1/λᵢ`, so `k` anchors at one point are one anchor at
+    /// their mean target with that λ (exactly so when their λ agree), and
+    /// merging exact duplicates leaves a regularised map as it was. A
+    /// per-anchor σ keeps the value of each survivor's first member.
+    /// Values per anchor for another number of anchors (which the fit
+    /// then reports) are left as they are.
     pub fn params(&self, p: &RbfParams) -> RbfParams {
+        if self.groups.is_empty() {
+            return p.clone();
+        }
+        let n = self.index_of.len();
+        let lambda_of = |i: usize| match &p.lambda {
+            PerAnchor::Global(l) => Some(*l),
+            PerAnchor::Each(v) if v.len() == n => Some(v[i]),
+            PerAnchor::Each(_) => None,
+        };
+        let lambda = match (0..n).map(lambda_of).collect::<Option<Vec<f64>>>() {
+            Some(each) => {
+                // Σ 1/λᵢ per survivor; a member with λ = 0 makes it ∞ (λ 0).
+                let mut conductance = vec![0.0; self.src.len()];
+                for (i, &k) in self.index_of.iter().enumerate() {
+                    conductance[k] += 1.0 / each[i];
+                }
+                let merged: Vec<f64> = conductance.iter().map(|c| 1.0 / c).collect();
+                match &p.lambda {
+                    PerAnchor::Global(l) if merged.iter().all(|m| m == l) => p.lambda.clone(),
+                    _ => PerAnchor::Each(merged),
+                }
+            }
+            None => p.lambda.clone(),
+        };
         // Survivors are numbered in the order of their first members.
         let mut seen = vec![false; self.src.len()];
         let firsts: Vec<usize> = self
@@ -703,15 +732,15 @@ impl Merged {
             .enumerate()
             .filter_map(|(i, &k)| (!std::mem::replace(&mut seen[k], true)).then_some(i))
             .collect();
-        let keep = |v: &PerAnchor| match v {
-            PerAnchor::Each(v) if v.len() == self.index_of.len() => {
+        let sigma = match &p.sigma {
+            PerAnchor::Each(v) if v.len() == n => {
                 PerAnchor::Each(firsts.iter().map(|&i| v[i]).collect())
             }
             other => other.clone(),
         };
         RbfParams {
-            lambda: keep(&p.lambda),
-            sigma: keep(&p.sigma),
+            lambda,
+            sigma,
             ..p.clone()
         }
     }
@@ -1304,9 +1333,17 @@ mod tests {
             sigma: each(&[9.0, 8.0]),
             ..tps(0.0)
         };
+        // λ combine as 1/Σ(1/λᵢ): {0, 2, 4} holds a 0, {1, 3} gives 0.75.
         let q = m.params(&p);
-        assert_eq!(q.lambda, each(&[0.0, 1.0, 5.0]));
+        let PerAnchor::Each(l) = &q.lambda else {
+            panic!("{:?}", q.lambda)
+        };
+        assert_eq!((l.len(), l[0], l[2]), (3, 0.0, 5.0));
+        assert!((l[1] - 0.75).abs() < 1e-15, "{l:?}");
         assert_eq!(q.sigma, p.sigma);
+        let q = m.params(&tps(0.6));
+        assert_eq!(q.lambda, each(&[0.2, 0.3, 0.6]));
+        assert_eq!(m.params(&tps(0.0)).lambda, PerAnchor::Global(0.0));
         // tol = 0 merges exact duplicates only; a negative tol merges nothing.
         assert_eq!(merge_coincident(&s, &d, 0.0).groups, vec![vec![1, 3]]);
         let none = merge_coincident(&s, &d, -1.0);
@@ -1320,5 +1357,32 @@ mod tests {
         let mg = merge_coincident(&gs, &gd, 1e-6);
         assert_eq!(mg.groups, vec![vec![2, 7]]);
         assert!(RbfMap::fit(&mg.src, &mg.dst, &tps(0.0)).is_ok());
+    }
+
+    #[test]
+    fn merging_near_duplicates_keeps_a_regularised_map() {
+        // Two anchors 1e-5 px apart with other targets: the regularised fit
+        // of all 17 is (to O(1e-5)) the fit of 16 with the pair merged at
+        // half the λ, which `Merged::params` gives it; with the pair's λ
+        // left as it was the maps differ by far more.
+        let (mut s, mut d) = grid();
+        s.push(Point::new(s[5].x + 1e-5, s[5].y));
+        d.push(Point::new(d[5].x + 3.0, d[5].y - 2.0));
+        let p = tps(50.0);
+        let all = RbfMap::fit(&s, &d, &p).unwrap();
+        let m = merge_coincident(&s, &d, 1e-3);
+        assert_eq!(m.groups, vec![vec![5, 16]]);
+        let merged = RbfMap::fit(&m.src, &m.dst, &m.params(&p)).unwrap();
+        let kept = RbfMap::fit(&m.src, &m.dst, &p).unwrap();
+        let gap = |a: &RbfMap, b: &RbfMap| {
+            (0..40)
+                .map(|k| {
+                    let q = Point::new(10.0 + 7.7 * k as f64, 20.0 + 6.6 * k as f64);
+                    (a.apply(q) - b.apply(q)).norm()
+                })
+                .fold(0.0, f64::max)
+        };
+        let (ok, off) = (gap(&all, &merged), gap(&all, &kept));
+        assert!(ok < 1e-4 && off > 50.0 * ok, "merged {ok}, λ kept {off}");
     }
 }
