@@ -451,6 +451,37 @@ fn template_mean_refuses_to_overwrite_an_input() {
 }
 
 #[test]
+fn template_mean_takes_the_frame_most_images_have() {
+    // The first image by name has another size than the seven others: the
+    // mean is placed on the majority's canvas, and a note says why.
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("images");
+    std::fs::create_dir(&d).unwrap();
+    for e in std::fs::read_dir(synthetic()).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, d.join(p.file_name().unwrap())).unwrap();
+    }
+    image::RgbImage::new(300, 200)
+        .save(d.join("copy00.png"))
+        .unwrap();
+    let out = tmp.path().join("mean.txt");
+    let o = bin()
+        .args(["template", "mean", "--landmarks"])
+        .arg(d.join("landmarks.csv"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let t = std::fs::read_to_string(&out).unwrap();
+    assert!(t.contains("canvas: 256x256\n"), "{t}");
+    assert!(
+        t.contains("note: 7 of the 8 images are 256x256 (the mean template's frame)"),
+        "{t}"
+    );
+}
+
+#[test]
 fn huge_coordinates_print_in_scientific_notation() {
     let tmp = tempfile::tempdir().unwrap();
     let d = synthetic();

@@ -119,11 +119,16 @@ pub struct Averaged {
     pub failed: Vec<(PathBuf, Error)>,
 }
 
-/// The canvas of a composite: the size most of `sizes` have (`None` for an
-/// image whose header could not be read), ties going to the size of the
-/// first path by name. With the canvas comes the reason a differently
-/// sized image is left out, to follow "is WxH, but".
-fn majority_size(images: &[PathBuf], sizes: &[Option<(u32, u32)>]) -> Option<((u32, u32), String)> {
+/// The size most of `sizes` have (`None` for an image whose header could
+/// not be read), ties going to the size of the first path by name: the
+/// canvas of a composite, the frame of a mean template. With it comes the
+/// reason, to follow "is WxH, but", that names the size as `what`, and
+/// whether every readable image has that size.
+pub(crate) fn majority_size(
+    images: &[PathBuf],
+    sizes: &[Option<(u32, u32)>],
+    what: &str,
+) -> Option<((u32, u32), String, bool)> {
     // Per size: how many images have it, and the first of them by name.
     let mut count: HashMap<(u32, u32), (usize, &PathBuf)> = HashMap::new();
     for (p, s) in images.iter().zip(sizes) {
@@ -144,14 +149,14 @@ fn majority_size(images: &[PathBuf], sizes: &[Option<(u32, u32)>]) -> Option<((u
     };
     let why = if tied.len() > 1 {
         format!(
-            "{n} of the {of} are {w}x{h} (the composite's canvas: {} sizes tie at {n} images, and {} comes first by name)",
+            "{n} of the {of} are {w}x{h} ({what}: {} sizes tie at {n} images, and {} comes first by name)",
             tied.len(),
             first.display()
         )
     } else {
-        format!("{n} of the {of} are {w}x{h} (the composite's canvas)")
+        format!("{n} of the {of} are {w}x{h} ({what})")
     };
-    Some(((w, h), why))
+    Some(((w, h), why, n == read))
 }
 
 /// `e`, an error of the image `path`, as one that names `path` exactly
@@ -188,7 +193,7 @@ pub fn average(
         .map(|p| image_io::dimensions(p, image_io::Exif::Apply))
         .collect();
     let sizes: Vec<Option<(u32, u32)>> = headers.iter().map(|r| r.as_ref().ok().copied()).collect();
-    let Some(((w, h), why)) = majority_size(images, &sizes) else {
+    let Some(((w, h), why, _)) = majority_size(images, &sizes, "the composite's canvas") else {
         let failed = images
             .iter()
             .zip(headers)

@@ -24,6 +24,7 @@ use crate::landmarks::{self, Face, Format, LandmarkSet, ReadOptions, Shape};
 use crate::template::{self, MeanPlacement, Template};
 use crate::transform::SystemCache;
 use crate::warp::{self, Direction, WarpOptions};
+use rayon::prelude::*;
 use std::collections::HashSet;
 use std::path::{Component, Path, PathBuf};
 
@@ -332,29 +333,35 @@ pub fn resolve_template(
                     faces.len()
                 )));
             }
-            // The inputs' frame: the first image's size as decoded by
-            // default, EXIF applied (all faces of a set normally share it),
-            // else the landmarks' bounding box.
-            let (w, h) = faces
-                .iter()
-                .filter_map(|f| f.image.as_ref())
-                .find_map(|p| image_io::dimensions(p, image_io::Exif::Apply).ok())
-                .unwrap_or_else(|| {
-                    let m = shapes
-                        .iter()
-                        .flat_map(|s| s.points.iter())
-                        .fold((1.0f64, 1.0f64), |(a, b), p| {
-                            (a.max(p.x + 1.0), b.max(p.y + 1.0))
-                        });
-                    (m.0.ceil() as u32, m.1.ceil() as u32)
-                });
-            template::mean(
+            // The inputs' frame: the size most images decode to by default,
+            // EXIF applied (all faces of a set normally share it), read from
+            // their headers; else the landmarks' bounding box.
+            let images: Vec<PathBuf> = faces.iter().filter_map(|f| f.image.clone()).collect();
+            let sizes: Vec<Option<(u32, u32)>> = images
+                .par_iter()
+                .map(|p| image_io::dimensions(p, image_io::Exif::Apply).ok())
+                .collect();
+            let frame = average::majority_size(&images, &sizes, "the mean template's frame");
+            let (w, h) = frame.as_ref().map(|f| f.0).unwrap_or_else(|| {
+                let m = shapes
+                    .iter()
+                    .flat_map(|s| s.points.iter())
+                    .fold((1.0f64, 1.0f64), |(a, b), p| {
+                        (a.max(p.x + 1.0), b.max(p.y + 1.0))
+                    });
+                (m.0.ceil() as u32, m.1.ceil() as u32)
+            });
+            let mut t = template::mean(
                 &shapes,
                 MeanPlacement {
                     width: w,
                     height: h,
                 },
-            )?
+            )?;
+            if let Some((_, why, false)) = frame {
+                t.notes.push(why);
+            }
+            t
         }
     };
     Ok(match size {
@@ -652,6 +659,11 @@ pub fn run(job: &Job) -> Result<Summary> {
         }
         Err(e) => return Err(e),
     };
+    if job.template == TemplateSpec::Mean {
+        // How the mean was made and placed, which a named template's file
+        // says for itself.
+        set.notes.extend(template.notes.iter().cloned());
+    }
     let selection = template.selection(&job.points)?;
     let cfg = AlignConfig {
         model: on_canvas(&job.model, template.width as f64, template.height as f64),
