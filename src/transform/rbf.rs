@@ -694,7 +694,7 @@ impl Merged {
     /// takes their λ combined as `1 / Σ 1/λᵢ` (`λ/k` for a λ given once;
     /// 0 if any member's is 0): the regularised fit weighs each anchor's
     /// misfit by `1/λᵢ`, so `k` anchors at one point are one anchor at
-    /// their mean target with that λ (exactly so when their λ agree), and
+    /// their mean target with that λ (exactly so when their λ and σ agree), and
     /// merging exact duplicates leaves a regularised map as it was. A
     /// per-anchor σ keeps the value of each survivor's first member.
     /// Values per anchor for another number of anchors (which the fit
