@@ -1221,7 +1221,7 @@ fn killed_run_resumes_to_identical_outputs() {
     let src = require!(london());
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("in");
-    copy_london(&src, &dir, 40);
+    let ids = copy_london(&src, &dir, 40);
     let reference = tmp.path().join("reference");
     let r = facenorm(resume_args(&dir, &reference, false));
     assert_eq!(r.code, 0, "{r}");
@@ -1258,7 +1258,31 @@ fn killed_run_resumes_to_identical_outputs() {
     other[i] = "64x64".into();
     let r = facenorm(other);
     assert_eq!(r.code, 2, "{r}");
-    assert!(r.stderr.contains("different job"), "{r}");
+    assert!(
+        r.stderr.contains("different job (the options differ)"),
+        "{r}"
+    );
+    // So is one whose image was replaced since (here: touched), naming it.
+    let image = dir.join(format!("{}.jpg", ids[0]));
+    let f = std::fs::File::options().write(true).open(&image).unwrap();
+    let was = f.metadata().unwrap().modified().unwrap();
+    f.set_modified(was + std::time::Duration::from_secs(5))
+        .unwrap();
+    let r = facenorm(resume_args(&dir, &out, true));
+    assert_eq!(r.code, 2, "{r}");
+    assert!(
+        r.stderr.contains(&format!(
+            "face {}'s landmarks or image file changed",
+            ids[0]
+        )),
+        "{r}"
+    );
+    f.set_modified(was).unwrap();
+    // The same inputs spelled another way resume, to the same outputs.
+    let r = facenorm(resume_args(&dir.join("."), &out, true));
+    assert_eq!(r.code, 0, "{r}");
+    without_temp_files(&out);
+    assert_same_tree(&out, &reference);
 }
 
 #[test]

@@ -500,7 +500,7 @@ impl Done {
 /// The checkpoint of a run: the faces done and the composite's exact sums.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Checkpoint {
-    fingerprint: String,
+    fingerprint: Fingerprint,
     done: Vec<Done>,
     /// File (in the checkpoint folder) holding the accumulator, if any.
     accumulator: Option<String>,
@@ -508,43 +508,109 @@ struct Checkpoint {
 
 const STATE_DIR: &str = ".facenorm-resume";
 
-/// A fingerprint of everything that determines a run's outputs, so that
-/// `--resume` never mixes two different jobs.
-fn fingerprint(job: &Job, faces: &[Face], template: &Template) -> String {
+/// What determines a run's outputs, so that `--resume` never mixes two
+/// different jobs, hashed in parts so that a refusal can say which differs.
+/// Where the inputs and outputs are does not count (a folder moved, copied
+/// or spelled another way resumes); what they hold does: the options, the
+/// template, and each face's name, landmarks and image file (its size and
+/// modification time, so that an image replaced since is noticed).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct Fingerprint {
+    options: String,
+    template: String,
+    /// Per face, in input order: its name and the hash of the rest.
+    faces: Vec<(String, String)>,
+}
+
+/// FNV-1a of `parts`, as 16 hex digits.
+fn hash(parts: &[&[u8]]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |bytes: &[u8]| {
-        for b in bytes {
-            h ^= *b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    };
+    for b in parts.iter().flat_map(|p| p.iter()) {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+fn fingerprint(job: &Job, faces: &[Face], template: &Template) -> Fingerprint {
     let mut j = job.clone();
     j.progress = false;
     j.resume = false;
     j.checkpoint_secs = 0.0;
-    // Where the outputs go is not what they are: a run's folder moved or
-    // copied elsewhere resumes (a composite inside it, by its place there).
+    // A composite inside the output folder counts by its place there.
     if let Some(c) = &mut j.composite {
         if let Ok(rel) = c.strip_prefix(&job.out) {
             *c = rel.to_path_buf();
         }
     }
     j.out = PathBuf::new();
-    eat(format!("{j:?}").as_bytes());
-    eat(format!("{template:?}").as_bytes());
-    for f in faces {
-        eat(f.name.as_bytes());
-        for p in &f.shape.points {
-            eat(&p.x.to_le_bytes());
-            eat(&p.y.to_le_bytes());
+    j.landmarks = PathBuf::new();
+    j.images = None;
+    let faces = faces
+        .iter()
+        .map(|f| {
+            let points: Vec<u8> = f
+                .shape
+                .points
+                .iter()
+                .flat_map(|p| [p.x.to_le_bytes(), p.y.to_le_bytes()])
+                .flatten()
+                .collect();
+            let file = f.image.as_ref().and_then(|p| std::fs::metadata(p).ok());
+            let modified = file
+                .as_ref()
+                .and_then(|m| m.modified().ok())
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_nanos());
+            let size = file.map_or(u64::MAX, |m| m.len());
+            let image = [size.to_le_bytes().as_slice(), &modified.to_le_bytes()].concat();
+            (f.name.clone(), hash(&[&points, &image]))
+        })
+        .collect();
+    Fingerprint {
+        options: hash(&[format!("{j:?}").as_bytes()]),
+        template: hash(&[format!("{template:?}").as_bytes()]),
+        faces,
+    }
+}
+
+/// What differs between the fingerprint of a checkpoint and the job's, as
+/// a message names it.
+fn difference(saved: &Fingerprint, now: &Fingerprint) -> String {
+    if saved.options != now.options {
+        return "the options differ".into();
+    }
+    if saved.template != now.template {
+        return "the template differs".into();
+    }
+    let then: std::collections::HashMap<&str, &str> = saved
+        .faces
+        .iter()
+        .map(|(n, h)| (n.as_str(), h.as_str()))
+        .collect();
+    let names: HashSet<&str> = now.faces.iter().map(|(n, _)| n.as_str()).collect();
+    for (name, h) in &now.faces {
+        match then.get(name.as_str()) {
+            None => return format!("face {name} is new"),
+            Some(t) if t != h => {
+                return format!("face {name}'s landmarks or image file changed since")
+            }
+            Some(_) => {}
         }
     }
-    format!("{h:016x}")
+    match saved
+        .faces
+        .iter()
+        .find(|(n, _)| !names.contains(n.as_str()))
+    {
+        Some((name, _)) => format!("face {name} is no longer among the inputs"),
+        None => "the faces are in another order".into(),
+    }
 }
 
 fn load_checkpoint(
     dir: &Path,
-    fingerprint: &str,
+    fingerprint: &Fingerprint,
 ) -> Result<Option<(Vec<Done>, Option<Accumulator>)>> {
     let state = dir.join("state.json");
     if !state.is_file() {
@@ -554,13 +620,14 @@ fn load_checkpoint(
     let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| {
         Error::parse(
             crate::Location::file(&state),
-            format!("unreadable checkpoint: {e}"),
+            format!("unreadable checkpoint (or one of another facenorm version): {e}; run without --resume to start again"),
         )
     })?;
-    if cp.fingerprint != fingerprint {
+    if cp.fingerprint != *fingerprint {
         return Err(Error::Invalid(format!(
-            "{} belongs to a different job (other inputs or options); run without --resume to start again",
-            dir.display()
+            "{} belongs to a different job ({}); run without --resume to start again",
+            dir.display(),
+            difference(&cp.fingerprint, fingerprint)
         )));
     }
     let acc = match &cp.accumulator {
@@ -582,7 +649,7 @@ fn load_checkpoint(
 
 fn save_checkpoint(
     dir: &Path,
-    fingerprint: &str,
+    fingerprint: &Fingerprint,
     done: &[Done],
     acc: Option<&Accumulator>,
 ) -> Result<()> {
@@ -601,7 +668,7 @@ fn save_checkpoint(
         None => None,
     };
     let cp = Checkpoint {
-        fingerprint: fingerprint.to_string(),
+        fingerprint: fingerprint.clone(),
         done: done.to_vec(),
         accumulator: accumulator.clone(),
     };
