@@ -625,6 +625,10 @@ fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
     lines[1] = "NaN\tabc";
     std::fs::write(f.join("006_03.tem"), lines.join("\n") + "\n").unwrap();
     std::fs::remove_file(f.join("005_03.jpg")).unwrap();
+    // 004_03: an image cut off after 5000 bytes, which fails only when it
+    // is decoded (it was measured from its landmarks and unranked the modes).
+    let jpg = std::fs::read(f.join("004_03.jpg")).unwrap();
+    std::fs::write(f.join("004_03.jpg"), &jpg[..5000]).unwrap();
     let out = tempfile::tempdir().unwrap();
     // compare on the folder with `modes`, into `to`.
     let on_folder = |modes: &str, to: &std::path::Path| {
@@ -646,8 +650,12 @@ fn cli_compare_on_a_london_folder_names_unreadable_faces_and_exits_3() {
     assert_failed_inputs(
         out.path(),
         &err,
-        4,
-        &[("006_03", "not a finite number"), ("005_03", "no image")],
+        3,
+        &[
+            ("006_03", "not a finite number"),
+            ("005_03", "no image"),
+            ("004_03", "truncated JPEG"),
+        ],
         2,
     );
     // Nothing readable at all: exit 1, saying why.

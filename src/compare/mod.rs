@@ -360,7 +360,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         check_images: true,
     };
     let set = landmarks::read_path(&job.landmarks, &read)?;
-    let unread = unread(&set);
+    let mut unread = unread(&set);
     if set.faces.is_empty() {
         // A data failure (exit 1), not a usage error; say why the entries
         // there were failed.
@@ -478,9 +478,12 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
         .collect::<Result<Vec<Pool>>>()?;
     let thumbs_dir = job.out.join("thumbs");
     let pb = pipeline::progress::bar(faces.len() as u64, job.progress, "comparing");
+    /// Per mode, the face's measures; its thumbnails; or, for an image
+    /// that cannot be decoded, why (an input that cannot be read).
     type PassOut = (
         Vec<std::result::Result<Per, String>>,
         Vec<std::result::Result<Thumb, String>>,
+        Option<String>,
     );
     struct Per {
         lost: usize,
@@ -538,10 +541,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
             .and_then(|p| image_io::load(p, &job.load))
         {
             Ok((img, _)) => img,
-            Err(e) => {
-                let msg = e.to_string();
-                return ((0..nm).map(|_| Err(msg.clone())).collect(), Vec::new());
-            }
+            Err(e) => return (Vec::new(), Vec::new(), Some(e.to_string())),
         };
         // The face's scale against the template, so bending energies are in canvas units.
         let scale = template
@@ -620,7 +620,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
                 r.map_err(|e| format!("thumbnail of {} ({}): {e}", face.name, job_modes[m].label)),
             );
         }
-        (per, thumbs)
+        (per, thumbs, None)
     }
 
     // Collect rows.
@@ -630,7 +630,18 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     let mut rows = Vec::with_capacity(faces.len() * nm);
     let mut carried: Vec<Vec<Shape>> = vec![Vec::new(); nm];
     let mut thumbs_out = Vec::new();
-    for ((face, hrow), (per, th)) in faces.iter().zip(&held).zip(done) {
+    let mut read = faces.len();
+    for ((face, hrow), (per, th, unreadable)) in faces.iter().zip(&held).zip(done) {
+        if let Some(error) = unreadable {
+            // An image that cannot be decoded fails in every mode alike, as
+            // a missing one does: not measured, not counted in any mean.
+            unread.push(Unread {
+                name: face.name.clone(),
+                error,
+            });
+            read -= 1;
+            continue;
+        }
         for (m, p) in per.into_iter().enumerate() {
             let mut row = ImageRow::unmeasured(face.name.clone(), m, String::new());
             let mut errs = Vec::new();
@@ -730,7 +741,7 @@ pub fn run(job: &CompareJob) -> Result<CompareSummary> {
     let mut summary = CompareSummary {
         modes: summaries,
         rows,
-        faces: faces.len(),
+        faces: read,
         unread,
         template,
         folds: plan.held,
