@@ -299,6 +299,12 @@ fn empty_and_truncated_images_are_errors_not_grey_faces() {
     let pbytes = face_png(&jpg(3), &png);
     std::fs::remove_file(jpg(3)).unwrap();
     std::fs::write(&png, &pbytes[..pbytes.len() / 2]).unwrap();
+    // 4: a PNG whose alpha is 0 everywhere (it was an "ok" face of
+    // coverage 0, and a set of such faces an all-black composite).
+    let mut clear = image::open(jpg(4)).unwrap().to_rgba8();
+    clear.pixels_mut().for_each(|p| p[3] = 0);
+    clear.save(dir.join(format!("{}.png", ids[4]))).unwrap();
+    std::fs::remove_file(jpg(4)).unwrap();
 
     let out = tmp.path().join("out");
     let r = run_frl(&dir, &out, &[]);
@@ -312,16 +318,41 @@ fn empty_and_truncated_images_are_errors_not_grey_faces() {
     );
     assert_error(&rows, &ids[2], &[&format!("{}.jpg", ids[2])]);
     assert_error(&rows, &ids[3], &[&format!("{}.png", ids[3])]);
-    assert_eq!(count(&rows, "ok"), 3, "{rows:#?}");
+    let clear = [&format!("{}.png", ids[4]), "covers no pixel"];
+    assert_error(&rows, &ids[4], &clear);
+    assert_eq!(count(&rows, "ok"), 2, "{rows:#?}");
     for r in &rows {
         assert!(!r.message.ends_with('\n'), "{r:?}");
     }
+    // Also where aligned images are written: none for the clear face, and
+    // `composite` over aligned images refuses one that covers nothing.
+    let kept = tmp.path().join("kept");
+    assert_eq!(run_frl(&dir, &kept, &["--keep-aligned"]).code, 3);
+    assert_error(&report(&kept), &ids[4], &clear);
+    let aligned = kept.join("aligned");
+    assert!(!aligned.join(format!("{}.png", ids[4])).exists());
+    let mut none = image::open(aligned.join(format!("{}.png", ids[5])))
+        .unwrap()
+        .to_rgba8();
+    none.pixels_mut().for_each(|p| p[3] = 0);
+    none.save(aligned.join("clear.png")).unwrap();
+    let c = facenorm([
+        OsString::from("composite"),
+        aligned.into(),
+        "--out".into(),
+        tmp.path().join("c.png").into(),
+    ]);
+    assert_eq!(c.code, 3, "{c}");
+    assert!(
+        c.stderr.contains("clear.png") && c.stderr.contains("covers no pixel"),
+        "{c}"
+    );
 
     // The composite holds exactly the good faces: byte-identical to a run
     // over those faces alone.
     let good = tmp.path().join("good");
     copy_london(&src, &good, 7);
-    for id in &ids[..4] {
+    for id in &ids[..5] {
         std::fs::remove_file(good.join(format!("{id}.jpg"))).unwrap();
         std::fs::remove_file(good.join(format!("{id}.tem"))).unwrap();
     }

@@ -230,6 +230,13 @@ pub fn average(
                         ),
                     ));
                 }
+                // Alpha is coverage: an image with none adds nothing.
+                if crate::pipeline::report::covered(&img) == 0.0 {
+                    return Err(Error::image(
+                        p,
+                        "covers no pixel (its alpha is 0 everywhere), so it adds nothing to the composite",
+                    ));
+                }
                 pool.add(&img)?;
                 image_io::recycle(img);
                 Ok(())

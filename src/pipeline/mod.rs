@@ -686,6 +686,20 @@ fn save_checkpoint(
     Ok(())
 }
 
+/// Fails a face whose aligned image covers no pixel of the canvas (`covered`
+/// is 0): its image is fully transparent, or the map takes the whole canvas
+/// outside it. It would add nothing to the composite but its landmarks.
+fn uncovered(face: &Face, covered: f64) -> Result<()> {
+    if covered > 0.0 {
+        return Ok(());
+    }
+    let why = "the aligned face covers no pixel of the canvas (the image is fully transparent, or the map takes the canvas outside it)";
+    Err(match &face.image {
+        Some(p) => Error::image(p, why),
+        None => Error::Degenerate(why.into()),
+    })
+}
+
 /// Rows per band of a streamed warp: a band of RGBA8 rows (64 KiB at
 /// 1024 px) and its rows of narrow sums stay in the core's cache.
 const BAND_ROWS: u32 = 16;
@@ -906,6 +920,8 @@ pub fn run(job: &Job) -> Result<Summary> {
             }
             drop(warp);
             image_io::recycle(img);
+            // Bands that cover nothing added nothing to the sums.
+            uncovered(face, covered)?;
             covered / (w as f64 * h as f64)
         } else {
             let out = match cfg.direction {
@@ -914,6 +930,7 @@ pub fn run(job: &Job) -> Result<Summary> {
             };
             image_io::recycle(img);
             let coverage = report::coverage(&out);
+            uncovered(face, coverage)?;
             if job.write_aligned {
                 let path = aligned_dir.join(&aligned_paths[&face.name]);
                 image_io::save(&path, &out, job.jpeg_quality)?;
