@@ -271,13 +271,70 @@ pub fn read_batch(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
         return discover::walk(path);
     }
     match extension(path).as_deref() {
-        Some("csv") => self::csv::read(path, opts),
+        Some("csv") => self::csv::read(path, opts).map(each_image_once),
         Some("tem") | Some("pts") => read_single(path, opts),
         _ => Err(Error::Invalid(format!(
             "{}: not a landmark file (expected .csv, .tem, .pts or a directory)",
             path.display()
         ))),
     }
+}
+
+/// Keeps the first face of each image file: rows that name one image in
+/// two spellings (`a.png`, `./a.png`, through a link) would weigh it twice
+/// in a composite. Same points: a note; other points: an error entry, as
+/// for a row repeated under the same name.
+fn each_image_once(mut set: LandmarkSet) -> LandmarkSet {
+    let key = |p: &Path| {
+        std::fs::canonicalize(p).unwrap_or_else(|_| {
+            p.components()
+                .filter(|c| *c != std::path::Component::CurDir)
+                .collect()
+        })
+    };
+    let mut first: HashMap<PathBuf, usize> = HashMap::new();
+    let faces = std::mem::take(&mut set.faces);
+    for f in faces {
+        let Some(image) = &f.image else {
+            set.faces.push(f);
+            continue;
+        };
+        let k = key(image);
+        match first.get(&k) {
+            None => {
+                first.insert(k, set.faces.len());
+                set.faces.push(f);
+            }
+            Some(&i) => {
+                let seen = &set.faces[i];
+                let what = format!(
+                    "{} ({}) names the image of {} ({}), {}",
+                    f.name,
+                    f.source,
+                    seen.name,
+                    seen.source,
+                    image.display()
+                );
+                if seen.shape == f.shape {
+                    set.notes
+                        .push(format!("{what}, with the same points; it is ignored"));
+                } else {
+                    set.skipped.push(Skipped {
+                        name: Some(f.name.clone()),
+                        image: Some(image.clone()),
+                        error: Error::parse(
+                            f.source.clone(),
+                            format!(
+                                "{what}, with other points; {} is used, this row is ignored",
+                                seen.name
+                            ),
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    set
 }
 
 /// Reads exactly one shape: an `x,y` CSV, a face CSV with one row, a `.tem`
@@ -582,6 +639,39 @@ pub fn majority_point_count(set: &mut LandmarkSet) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_image_named_twice_in_other_spellings_is_read_once() {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
+        std::fs::create_dir(d.join("sub")).unwrap();
+        for f in ["a face.png", "b.png"] {
+            std::fs::write(d.join(f), b"").unwrap();
+        }
+        let csv = d.join("lm.csv");
+        std::fs::write(
+            &csv,
+            "image,x0,y0,x1,y1\n\
+             a face.png,1,2,3,4\n\
+             ./a face.png,1,2,3,4\n\
+             b.png,5,6,7,8\n\
+             sub/../b.png,5,6,7,9\n",
+        )
+        .unwrap();
+        let set = read_batch(&csv, &ReadOptions::default()).unwrap();
+        let names: Vec<&str> = set.faces.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["a face.png", "b.png"]);
+        assert!(
+            set.notes.iter().any(|n| n.contains("./a face.png")
+                && n.contains("names the image of a face.png")
+                && n.contains("same points")),
+            "{:?}",
+            set.notes
+        );
+        assert_eq!(set.skipped.len(), 1, "{:?}", set.skipped);
+        let e = set.skipped[0].error.to_string();
+        assert!(e.contains("lm.csv:5") && e.contains("other points"), "{e}");
+    }
 
     #[cfg(unix)]
     #[test]
