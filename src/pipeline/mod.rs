@@ -814,7 +814,13 @@ pub fn run(job: &Job) -> Result<Summary> {
     let (mut done, mut master) = resumed.unwrap_or_default();
     let finished: HashSet<String> = done.iter().map(|d| d.name.clone()).collect();
 
-    let pool = Pool::new(w, h, 3)?;
+    // The composite's sums, only when one is asked for (their memory check
+    // would refuse canvases that aligned images alone fit).
+    let pool = job
+        .composite
+        .as_ref()
+        .map(|_| Pool::new(w, h, 3))
+        .transpose()?;
     let process = |face: &Face, outlier_note: Option<String>| -> Result<Done> {
         let image_path = face
             .image
@@ -909,14 +915,13 @@ pub fn run(job: &Job) -> Result<Summary> {
                     }
                     Ok(())
                 };
-            if job.composite.is_some() {
-                pool.with(|acc| {
+            match &pool {
+                Some(pool) => pool.with(|acc| {
                     let mut adding = acc.start_image();
                     bands(&mut |b| adding.push(b))?;
                     adding.finish()
-                })?;
-            } else {
-                bands(&mut |_| Ok(()))?;
+                })?,
+                None => bands(&mut |_| Ok(()))?,
             }
             drop(warp);
             image_io::recycle(img);
@@ -935,7 +940,7 @@ pub fn run(job: &Job) -> Result<Summary> {
                 let path = aligned_dir.join(&aligned_paths[&face.name]);
                 image_io::save(&path, &out, job.jpeg_quality)?;
             }
-            if job.composite.is_some() {
+            if let Some(pool) = &pool {
                 pool.add(&out)?;
             }
             coverage
@@ -1008,12 +1013,16 @@ pub fn run(job: &Job) -> Result<Summary> {
         // writes a whole canvas of sums); they are merged only when a
         // checkpoint must hold every face done, and at the end.
         if last_checkpoint.elapsed().as_secs_f64() >= job.checkpoint_secs {
-            pool.drain_into(&mut master)?;
+            if let Some(pool) = &pool {
+                pool.drain_into(&mut master)?;
+            }
             save_checkpoint(&state_dir, &fp, &done, master.as_ref())?;
             last_checkpoint = std::time::Instant::now();
         }
     }
-    pool.drain_into(&mut master)?;
+    if let Some(pool) = &pool {
+        pool.drain_into(&mut master)?;
+    }
     if let Some(m) = &mut master {
         m.settle();
     }
