@@ -601,6 +601,13 @@ fn exif_orientation_is_applied_and_mismatches_are_warned() {
     assert_eq!(r.code, 0, "{r}");
     let rows = report(&out);
     assert!(rows[0].message.contains("--exif ignore"), "{rows:?}");
+    // (by its roll: a rotation leaves the residual as it was)
+    assert!(
+        rows[0]
+            .message
+            .contains("stand upright in the image's stored (EXIF tag ignored) frame"),
+        "{rows:?}"
+    );
     // ... and with --exif ignore the face aligns as the original does.
     let out = tmp.path().join("ignored");
     let r = run_frl(&phone, &out, &["--keep-aligned", "--exif", "ignore"]);

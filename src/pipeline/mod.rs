@@ -1212,9 +1212,21 @@ fn orientation_warning(
         Exif::Apply => ("stored (EXIF tag ignored)", "--exif ignore"),
         Exif::Ignore => ("displayed (EXIF tag applied)", "--exif apply"),
     };
+    // Say which test it failed: a rotation keeps the residual, so a face on
+    // its side is told by its roll alone.
+    let how = if other.0 < 0.5 * used.0 {
+        format!(
+            "fit the image's {frame} frame much better (residual {:.3} against {:.3}, roll {:.0}° against {:.0}°)",
+            other.0, used.0, other.1, used.1
+        )
+    } else {
+        format!(
+            "stand upright in the image's {frame} frame (roll {:.0}° there, {:.0}° as used)",
+            other.1, used.1
+        )
+    };
     Some(format!(
-        "warning: the landmarks fit the image's {frame} frame much better (roll {:.0}° against {:.0}°, residual {:.3} against {:.3}): were they found in that frame? (try {fix})",
-        other.1, used.1, other.0, used.0
+        "warning: the landmarks {how}: were they found in that frame? (try {fix})"
     ))
 }
 
