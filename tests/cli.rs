@@ -482,6 +482,36 @@ fn template_mean_takes_the_frame_most_images_have() {
 }
 
 #[test]
+fn a_canvas_too_small_for_its_anchors_says_they_were_merged() {
+    // On a 2×2 canvas frl189's points lie within 0.5 px of each other: the
+    // error says the merge left too few anchors (it said "needs at least 3
+    // anchors, got 1" of 189 points).
+    let faces = require!(common::faces("frl_london_neutral"));
+    let tmp = tempfile::tempdir().unwrap();
+    let o = bin()
+        .args(["-q", "run", "--landmarks"])
+        .arg(faces.join("001_03.tem"))
+        .args([
+            "--template",
+            "frl189",
+            "--size",
+            "2x2",
+            "--mode",
+            "tps",
+            "--out",
+        ])
+        .arg(tmp.path().join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_ne!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("--merge-distance 0.5 px merged the 189 alignment points into"),
+        "{err}"
+    );
+}
+
+#[test]
 fn huge_coordinates_print_in_scientific_notation() {
     let tmp = tempfile::tempdir().unwrap();
     let d = synthetic();

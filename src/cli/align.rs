@@ -83,7 +83,7 @@ pub struct PipelineArgs {
     /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
     #[arg(long, value_name = "PX", default_value = "0.01")]
     pub max_map_error: f64,
-    /// Radial-basis anchors within this distance (canvas px) are merged, targets averaged (0: exact duplicates only).
+    /// Radial-basis anchors within this distance are merged, targets averaged (0: exact duplicates only): canvas px, or the image's px with --direction forward (where the anchors are the face's points).
     #[arg(long, value_name = "PX", default_value = "0.5")]
     pub merge_distance: f64,
     /// Output folder: report.csv, and aligned/ (align, or run --keep-aligned); run also writes its composite there.

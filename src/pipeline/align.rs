@@ -165,6 +165,14 @@ pub fn align_face_cached(
     let map = match &cfg.model {
         Model::Rbf(params) => {
             let m = merge_coincident(domain, target, cfg.merge_distance);
+            if m.src.len() < 3 && domain.len() >= 3 {
+                return Err(Error::Degenerate(format!(
+                    "--merge-distance {} px merged the {} alignment points into {} anchor(s) (a canvas or image too small for them?); a radial-basis map needs at least 3: use a larger --size or a smaller --merge-distance",
+                    cfg.merge_distance,
+                    domain.len(),
+                    m.src.len()
+                )));
+            }
             if !m.groups.is_empty() {
                 notes.push(format!(
                     "merged coincident alignment points {} (targets averaged)",
