@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic_with;
 use image::{DynamicImage, ImageBuffer, ImageDecoder, ImageFormat, ImageReader, ImageResult};
+use std::borrow::Cow;
 use std::cell::RefCell;
 use std::path::Path;
 
@@ -189,8 +190,62 @@ fn read_into(decoder: impl ImageDecoder, spare: Option<DynamicImage>) -> ImageRe
     })
 }
 
+/// `img` in a colour type the encoder of `format` (for `path`) takes: the
+/// `image` crate's TIFF encoder has no grey + alpha, BMP and WebP hold 8
+/// bits, GIF only RGBA, and `.ppm` and `.pgm` 8-bit RGB and grey (the PNM
+/// encoder writes a PAM unless told otherwise, see [`save`]; its PAM holds 8
+/// bits). Alpha and 16
+/// bits are kept wherever the format holds them.
+fn storable<'a>(img: &'a DynamicImage, format: ImageFormat, path: &Path) -> Cow<'a, DynamicImage> {
+    use DynamicImage as D;
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    let wide = matches!(
+        img,
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_)
+    ) || matches!(img, D::ImageRgb32F(_) | D::ImageRgba32F(_));
+    let alpha = img.color().has_alpha();
+    let grey = !img.color().has_color();
+    let to = |f: fn(&DynamicImage) -> DynamicImage| Cow::Owned(f(img));
+    match format {
+        ImageFormat::Tiff if matches!(img, D::ImageLumaA8(_)) => {
+            to(|i| D::ImageRgba8(i.to_rgba8()))
+        }
+        ImageFormat::Tiff if matches!(img, D::ImageLumaA16(_)) => {
+            to(|i| D::ImageRgba16(i.to_rgba16()))
+        }
+        ImageFormat::Bmp | ImageFormat::WebP if wide || (alpha && grey) => {
+            if alpha {
+                to(|i| D::ImageRgba8(i.to_rgba8()))
+            } else if grey {
+                to(|i| D::ImageLuma8(i.to_luma8()))
+            } else {
+                to(|i| D::ImageRgb8(i.to_rgb8()))
+            }
+        }
+        ImageFormat::WebP if grey => to(|i| D::ImageRgb8(i.to_rgb8())),
+        ImageFormat::Gif if !matches!(img, D::ImageRgba8(_)) => to(|i| D::ImageRgba8(i.to_rgba8())),
+        // The crate's PPM and PGM encoders write 8 bits only.
+        ImageFormat::Pnm if ext.as_deref() == Some("ppm") && !matches!(img, D::ImageRgb8(_)) => {
+            to(|i| D::ImageRgb8(i.to_rgb8()))
+        }
+        ImageFormat::Pnm if ext.as_deref() == Some("pgm") && !matches!(img, D::ImageLuma8(_)) => {
+            to(|i| D::ImageLuma8(i.to_luma8()))
+        }
+        ImageFormat::Pnm if wide => match (grey, alpha) {
+            (true, false) => to(|i| D::ImageLuma8(i.to_luma8())),
+            (true, true) => to(|i| D::ImageLumaA8(i.to_luma_alpha8())),
+            (false, false) => to(|i| D::ImageRgb8(i.to_rgb8())),
+            (false, true) => to(|i| D::ImageRgba8(i.to_rgba8())),
+        },
+        _ => Cow::Borrowed(img),
+    }
+}
+
 /// Saves an image atomically, in the format its extension names (PNG
-/// keeps 16 bits and alpha; JPEG drops alpha and is written at `quality`).
+/// keeps 16 bits and alpha; JPEG drops alpha and is written at `quality`;
+/// other formats as [`storable`] converts for them).
 pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
     let format = ImageFormat::from_path(path).map_err(|_| {
         Error::Invalid(format!(
@@ -198,6 +253,10 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
             path.display()
         ))
     })?;
+    let img = &*storable(img, format, path);
+    let ext = path
+        .extension()
+        .map_or(String::new(), |e| e.to_string_lossy().to_ascii_lowercase());
     write_atomic_with(path, |w| {
         let r = match format {
             ImageFormat::Jpeg => {
@@ -210,6 +269,17 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
             }
             ImageFormat::Png => super::png_encode::encode(w, img)
                 .map_err(|e| image::ImageError::IoError(std::io::Error::other(e))),
+            ImageFormat::Pnm => {
+                // By the extension: the encoder's default is a PAM.
+                use image::codecs::pnm::{PnmEncoder, PnmSubtype, SampleEncoding};
+                let enc = PnmEncoder::new(&mut *w);
+                let enc = match &ext[..] {
+                    "ppm" => enc.with_subtype(PnmSubtype::Pixmap(SampleEncoding::Binary)),
+                    "pgm" => enc.with_subtype(PnmSubtype::Graymap(SampleEncoding::Binary)),
+                    _ => enc,
+                };
+                img.write_with_encoder(enc)
+            }
             other => {
                 let mut buf = std::io::Cursor::new(Vec::new());
                 img.write_to(&mut buf, other).and_then(|_| {
@@ -225,6 +295,60 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
 mod tests {
     use super::*;
     use image::{Rgb, RgbImage};
+
+    #[test]
+    fn every_colour_type_saves_in_every_output_format() {
+        // What warp and the other commands may hand to `save`: each type
+        // in each format must write a file that reads back at its size,
+        // keeping alpha where the format holds it (TIFF refused grey +
+        // alpha, GIF anything but RGBA, and .ppm became a PAM).
+        let rgba = image::RgbaImage::from_fn(5, 3, |x, y| {
+            image::Rgba([
+                (x * 40) as u8,
+                (y * 60) as u8,
+                7,
+                if x == 0 { 0 } else { 200 },
+            ])
+        });
+        let base = DynamicImage::ImageRgba8(rgba);
+        let types = [
+            DynamicImage::ImageLuma8(base.to_luma8()),
+            DynamicImage::ImageLumaA8(base.to_luma_alpha8()),
+            DynamicImage::ImageRgb8(base.to_rgb8()),
+            base.clone(),
+            DynamicImage::ImageLuma16(base.to_luma16()),
+            DynamicImage::ImageLumaA16(base.to_luma_alpha16()),
+            DynamicImage::ImageRgb16(base.to_rgb16()),
+            DynamicImage::ImageRgba16(base.to_rgba16()),
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        for (k, img) in types.iter().enumerate() {
+            for ext in [
+                "png", "tif", "jpg", "webp", "bmp", "gif", "ppm", "pgm", "pam",
+            ] {
+                let p = dir.path().join(format!("t{k}.{ext}"));
+                save(&p, img, 90).unwrap_or_else(|e| panic!("{:?} as .{ext}: {e}", img.color()));
+                let back =
+                    image::open(&p).unwrap_or_else(|e| panic!("{:?} as .{ext}: {e}", img.color()));
+                assert_eq!((back.width(), back.height()), (5, 3), ".{ext}");
+                let keeps_alpha = matches!(ext, "png" | "tif" | "webp" | "bmp" | "gif" | "pam");
+                if img.color().has_alpha() && keeps_alpha {
+                    assert_eq!(
+                        back.to_rgba8().get_pixel(0, 0)[3],
+                        0,
+                        "{:?} as .{ext}",
+                        img.color()
+                    );
+                }
+                let head = std::fs::read(&p).unwrap();
+                match ext {
+                    "ppm" => assert!(head.starts_with(b"P6"), "{:?}", img.color()),
+                    "pgm" => assert!(head.starts_with(b"P5"), "{:?}", img.color()),
+                    _ => {}
+                }
+            }
+        }
+    }
 
     /// A JPEG of `w × h` with a gradient in blue `b`, encoded in memory.
     fn jpeg(w: u32, h: u32, b: u8) -> Vec<u8> {
