@@ -864,6 +864,22 @@ fn blend_overlay_and_grid_commands() {
         .output()
         .unwrap();
     common::assert_exit(&st, 2);
+    // Images of two sizes: the error names the files.
+    let small = d.path().join("small.png");
+    synthetic_face().thumbnail(64, 64).save(&small).unwrap();
+    let err = common::stderr_of(
+        bin()
+            .arg("blend")
+            .arg(syn.join("face.png"))
+            .arg(&small)
+            .arg("--out")
+            .arg(d.path().join("two.png")),
+        1,
+    );
+    assert!(
+        err.contains("small.png: is 64×64, but") && err.contains("face.png is 256×256"),
+        "{err}"
+    );
 
     let ov = d.path().join("overlay.png");
     let st = bin()

@@ -47,6 +47,24 @@ pub fn run(a: BlendArgs) -> Result<Outcome> {
         .iter()
         .map(|p| load_image(p))
         .collect::<Result<Vec<_>>>()?;
+    // Named by file here (the library can only count them).
+    let size = |i: &image::DynamicImage| (i.width(), i.height());
+    if let Some((p, img)) = a
+        .images
+        .iter()
+        .zip(&imgs)
+        .find(|(_, i)| size(i) != size(&imgs[0]))
+    {
+        anyhow::bail!(
+            "{}: is {}×{}, but {} is {}×{}: blend needs aligned images of one size",
+            p.display(),
+            img.width(),
+            img.height(),
+            a.images[0].display(),
+            imgs[0].width(),
+            imgs[0].height()
+        );
+    }
     let out = facenorm::tools::blend(&imgs, a.weights.as_deref())?;
     save_image(&a.out, &out, a.background, a.quality)?;
     println!("{}", a.out.display());
