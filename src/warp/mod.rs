@@ -10,6 +10,13 @@
 //! alpha channel multiplies into coverage: output alpha = coverage × source
 //! alpha, rounded, and pixels whose output alpha is 0 are all zero.
 //!
+//! Sources with alpha are resampled premultiplied ([`premul`]): α·colour
+//! and α are interpolated and the colour is divided by the result, so that
+//! the colour stored under transparent pixels (invisible there, often green,
+//! black or white) does not fringe the partially transparent pixels along a
+//! transparency edge, nor a composite weighted by alpha. Fully opaque
+//! sources and sources without alpha are sampled as they are.
+//!
 //! Coverage of an output pixel whose source position is `(sx, sy)` on a
 //! `w × h` source is `c(sx, w) · c(sy, h)`, with
 //! `c(s, n) = clamp(2 · min(s + ½, n − ½ − s), 0, 1)`: 1 between the
@@ -30,6 +37,7 @@ mod backward;
 pub mod fastmap;
 mod forward;
 mod kernels;
+mod premul;
 mod sample;
 
 pub use fastmap::{jacobian_determinants, map_error, FieldStats, MapField};
@@ -38,6 +46,7 @@ use crate::error::{Error, Result};
 use crate::transform::Transform;
 use image::{DynamicImage, ImageBuffer, Pixel};
 use sample::{Px, Src};
+use std::borrow::Cow;
 
 /// How the source is sampled between pixel centres.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -100,7 +109,9 @@ pub fn warp_backward(
 /// (the pipeline adding into a composite) never holds, writes or zeroes a
 /// whole canvas. Every band equals the same rows of [`render`](Self::render).
 pub struct Backward<'a> {
-    src: &'a DynamicImage,
+    /// The source as sampled: premultiplied where `premultiplied`.
+    src: Cow<'a, DynamicImage>,
+    premultiplied: bool,
     field: MapField,
     sampling: Sampling,
     height: u32,
@@ -118,9 +129,13 @@ impl<'a> Backward<'a> {
         opts: &WarpOptions,
     ) -> Result<Self> {
         check_sizes(src, width, height)?;
+        let field = MapField::new(map, width, height, opts)?;
+        // Once per warp, not per band.
+        let (src, premultiplied) = premul::prepare(src)?;
         Ok(Backward {
             src,
-            field: MapField::new(map, width, height, opts)?,
+            premultiplied,
+            field,
             sampling: opts.sampling,
             height,
         })
@@ -129,7 +144,15 @@ impl<'a> Backward<'a> {
     /// The whole canvas, its rows rendered in parallel.
     pub fn render(&self) -> Result<DynamicImage> {
         let job = Job::Backward(&self.field);
-        render(self.src, job, self.sampling, 0..self.height, true, None)
+        render(
+            &self.src,
+            self.premultiplied,
+            job,
+            self.sampling,
+            0..self.height,
+            true,
+            None,
+        )
     }
 
     /// Output rows `rows` (clipped to the canvas) as an image of the
@@ -151,7 +174,8 @@ impl<'a> Backward<'a> {
     ) -> Result<DynamicImage> {
         let rows = rows.start.min(self.height)..rows.end.min(self.height);
         render(
-            self.src,
+            &self.src,
+            self.premultiplied,
             Job::Backward(&self.field),
             self.sampling,
             rows,
@@ -178,8 +202,10 @@ pub fn warp_forward(
 ) -> Result<DynamicImage> {
     check_sizes(src, width, height)?;
     let field = MapField::new(map, src.width(), src.height(), opts)?;
+    let (src, premultiplied) = premul::prepare(src)?;
     render(
-        src,
+        &src,
+        premultiplied,
         Job::Forward(&field, width),
         opts.sampling,
         0..height,
@@ -224,9 +250,11 @@ impl Job<'_> {
 /// Renders output rows `rows` of `job` on `src` (all rows in parallel when
 /// `parallel`), monomorphised on the source's channel type and count, into
 /// the buffer of `previous` when it has the output's subpixel type (only
-/// for backward jobs, which write every pixel).
+/// for backward jobs, which write every pixel). `premultiplied`: `src` is
+/// [`premul::premultiplied`]'s copy, and the output is divided back.
 fn render(
     src: &DynamicImage,
+    premultiplied: bool,
     job: Job<'_>,
     sampling: Sampling,
     rows: std::ops::Range<u32>,
@@ -250,6 +278,7 @@ fn render(
         parallel,
         job,
         sampling,
+        premultiplied,
     };
     // One arm per source type: (output variant, subpixel, C, CO, buffer).
     macro_rules! warp_into {
@@ -281,6 +310,8 @@ struct Rows<'a> {
     parallel: bool,
     job: Job<'a>,
     sampling: Sampling,
+    /// The source is premultiplied (it has alpha): divide the output back.
+    premultiplied: bool,
 }
 
 impl Rows<'_> {
@@ -301,7 +332,8 @@ impl Rows<'_> {
             .checked_mul(self.h as usize)
             .and_then(|n| n.checked_mul(CO))
             .ok_or_else(|| Error::Invalid(format!("output canvas {w}×{} is too large", self.h)))?;
-        let src = Src::<T, C>::new(data, sw, sh);
+        let premultiplied = self.premultiplied && C == CO;
+        let src = Src::<T, C>::new(data, sw, sh).premultiplied(premultiplied);
         if out.len() != len || matches!(self.job, Job::Forward(..)) {
             if out.capacity() < len {
                 crate::mem::check_fits(
@@ -324,6 +356,9 @@ impl Rows<'_> {
             Job::Forward(field, _) => {
                 forward::warp::<T, C, CO>(&src, field, self.sampling, w as usize, &mut out)
             }
+        }
+        if premultiplied {
+            premul::unpremultiply::<T, CO>(&mut out, self.parallel);
         }
         Ok(out)
     }

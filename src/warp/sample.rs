@@ -12,9 +12,16 @@
 use super::Sampling;
 
 /// A channel value type: `u8` or `u16`.
-pub(crate) trait Px: Copy + Default + Send + Sync + 'static {
+pub(crate) trait Px: Copy + Default + PartialEq + Send + Sync + 'static {
     /// The type's full-scale value.
     const MAX: f32;
+    /// The full-scale value itself (opaque alpha).
+    const FULL: Self;
+    /// `round(c · a / max)`: colour `c` premultiplied by alpha `a`.
+    fn premultiply(c: Self, a: Self) -> Self;
+    /// `round(c · max / a)` clamped to `max`, for `a > 0`: the inverse of
+    /// [`premultiply`](Self::premultiply).
+    fn unpremultiply(c: Self, a: Self) -> Self;
     /// Bilinear weights prepared once per pixel.
     type W: Copy;
     /// Weights for fractions `fx, fy` in `[0, 1]`.
@@ -36,6 +43,17 @@ pub(crate) trait Px: Copy + Default + Send + Sync + 'static {
 
 impl Px for u8 {
     const MAX: f32 = 255.0;
+    const FULL: u8 = 255;
+    #[inline(always)]
+    fn premultiply(c: u8, a: u8) -> u8 {
+        // 255 is odd, so x / 255 never ties and (x + 127) / 255 rounds it.
+        ((c as u32 * a as u32 + 127) / 255) as u8
+    }
+    #[inline(always)]
+    fn unpremultiply(c: u8, a: u8) -> u8 {
+        let a = a as u32;
+        ((c as u32 * 255 + a / 2) / a).min(255) as u8
+    }
     /// 8-bit fixed-point weights: `wx, wy` in `0..=256`.
     type W = (u32, u32);
     #[inline(always)]
@@ -69,6 +87,16 @@ impl Px for u8 {
 
 impl Px for u16 {
     const MAX: f32 = 65535.0;
+    const FULL: u16 = 65535;
+    #[inline(always)]
+    fn premultiply(c: u16, a: u16) -> u16 {
+        ((c as u64 * a as u64 + 32767) / 65535) as u16
+    }
+    #[inline(always)]
+    fn unpremultiply(c: u16, a: u16) -> u16 {
+        let a = a as u64;
+        ((c as u64 * 65535 + a / 2) / a).min(65535) as u16
+    }
     type W = (f32, f32);
     #[inline(always)]
     fn bilinear_weights(fx: f64, fy: f64) -> (f32, f32) {
@@ -111,6 +139,9 @@ pub(crate) struct Src<'a, T: Clone, const C: usize> {
     /// The image's own size, for coverage and clamping.
     w: usize,
     h: usize,
+    /// The colour is premultiplied by alpha (see `super::premul`): the
+    /// general sampler then writes it premultiplied by the output alpha.
+    premultiplied: bool,
 }
 
 impl<'a, T: Px, const C: usize> Src<'a, T, C> {
@@ -125,6 +156,7 @@ impl<'a, T: Px, const C: usize> Src<'a, T, C> {
                 ph: h,
                 w,
                 h,
+                premultiplied: false,
             };
         }
         let (pw, ph) = (w.max(2), h.max(2));
@@ -143,6 +175,15 @@ impl<'a, T: Px, const C: usize> Src<'a, T, C> {
             ph,
             w,
             h,
+            premultiplied: false,
+        }
+    }
+
+    /// Marks the colour as premultiplied by alpha.
+    pub(crate) fn premultiplied(self, yes: bool) -> Self {
+        Src {
+            premultiplied: yes,
+            ..self
         }
     }
 
@@ -187,8 +228,14 @@ impl<'a, T: Px, const C: usize> Src<'a, T, C> {
         o
     }
 
-    #[inline(always)]
+    #[cfg(test)]
     fn bicubic(&self, sx: f64, sy: f64) -> [T; C] {
+        self.bicubic_acc(sx, sy).map(T::from_f32)
+    }
+
+    /// The bicubic sums, before rounding and clamping to the type.
+    #[inline(always)]
+    fn bicubic_acc(&self, sx: f64, sy: f64) -> [f32; C] {
         let cx = sx.clamp(0.0, (self.w - 1) as f64);
         let cy = sy.clamp(0.0, (self.h - 1) as f64);
         let (x0, y0) = (cx as usize, cy as usize);
@@ -213,11 +260,7 @@ impl<'a, T: Px, const C: usize> Src<'a, T, C> {
                 }
             }
         }
-        let mut o = [T::default(); C];
-        for (oc, a) in o.iter_mut().zip(acc) {
-            *oc = T::from_f32(a);
-        }
-        o
+        acc
     }
 }
 
@@ -932,10 +975,21 @@ fn pixel<T: Px, const C: usize, const CO: usize, const S: u8>(
         return;
     }
     let cov = ramp(sx, src.w) * ramp(sy, src.h);
-    let v = match S {
-        0 => src.nearest(sx, sy),
-        1 => src.bilinear(sx, sy),
-        _ => src.bicubic(sx, sy),
+    // The sample, and as floats (bicubic: before clamping) for the
+    // premultiplied path; unused values are optimised away.
+    let (v, raw) = match S {
+        0 => {
+            let v = src.nearest(sx, sy);
+            (v, v.map(T::to_f32))
+        }
+        1 => {
+            let v = src.bilinear(sx, sy);
+            (v, v.map(T::to_f32))
+        }
+        _ => {
+            let acc = src.bicubic_acc(sx, sy);
+            (acc.map(T::from_f32), acc)
+        }
     };
     let a = if C == CO { v[C - 1].to_f32() } else { T::MAX };
     let alpha = T::from_f32(cov * a);
@@ -944,7 +998,20 @@ fn pixel<T: Px, const C: usize, const CO: usize, const S: u8>(
         o.fill(T::default());
         return;
     }
-    o[..CO - 1].copy_from_slice(&v[..CO - 1]);
+    if C == CO && src.premultiplied {
+        // The colour carries the interpolated source alpha; rescale it to
+        // the output alpha (coverage × source alpha), so that the one
+        // division by that afterwards restores the colour on the border
+        // ramp too. Bicubic divides by its unclamped alpha: where alpha
+        // overshoots full scale the colour overshoots with it, and their
+        // ratio is the colour. `raw[C − 1] ≥ ½` since `alpha > 0`.
+        let k = alpha.to_f32() / raw[C - 1];
+        for (oc, &r) in o.iter_mut().zip(&raw[..CO - 1]) {
+            *oc = T::from_f32(r * k);
+        }
+    } else {
+        o[..CO - 1].copy_from_slice(&v[..CO - 1]);
+    }
     o[CO - 1] = alpha;
 }
 
