@@ -307,13 +307,24 @@ fn identity_reproduces_every_colour_type_exactly() {
                 let sc = &s[p * c..(p + 1) * c];
                 let oc = &o[p * co..(p + 1) * co];
                 let colours = if has_alpha { c - 1 } else { c };
-                assert_eq!(
-                    &sc[..colours],
-                    &oc[..colours],
-                    "{:?} {sampling:?} pixel {p}",
-                    src.color()
-                );
                 let a = if has_alpha { sc[c - 1] } else { max };
+                // Bilinear and bicubic resample alpha sources premultiplied,
+                // whose colour at alpha a is exact to half a level times
+                // max / a; nearest blends nothing and copies it exactly.
+                let tol = if has_alpha && sampling != Sampling::Nearest {
+                    0.5 * max / a + 0.5
+                } else {
+                    0.0
+                };
+                for k in 0..colours {
+                    assert!(
+                        (sc[k] - oc[k]).abs() <= tol,
+                        "{:?} {sampling:?} pixel {p}: {:?} vs {:?}",
+                        src.color(),
+                        &oc[..colours],
+                        &sc[..colours]
+                    );
+                }
                 assert_eq!(
                     oc[co - 1],
                     a,
@@ -349,19 +360,29 @@ fn colour_types_map_to_documented_outputs() {
 fn half_pixel_shift_averages_neighbours() {
     let shift = affine([[1.0, 0.0, 0.5], [0.0, 1.0, 0.0]]);
     for src in all_types(16, 5) {
-        let (c, has_alpha, _) = layout(&src);
+        let (c, has_alpha, deep) = layout(&src);
+        let max = if deep { 65535.0 } else { 255.0 };
         let out = warp_backward(&src, &shift, 16, 5, &WarpOptions::default()).unwrap();
         let co = layout(&out).0;
         let (s, o) = (samples(&src), samples(&out));
         let colours = if has_alpha { c - 1 } else { c };
         for y in 0..5 {
             for x in 0..15 {
+                let (i, j) = ((y * 16 + x) * c, (y * 16 + x + 1) * c);
+                // Alpha sources are averaged premultiplied: the colours
+                // weighted by their alphas, exact to about max / alpha.
+                let (wa, wb, tol) = if has_alpha {
+                    let (wa, wb) = (s[i + c - 1], s[j + c - 1]);
+                    (wa, wb, 0.5 + 2.0 * max / (wa + wb))
+                } else {
+                    (1.0, 1.0, 0.5)
+                };
                 for k in 0..colours {
-                    let a = s[(y * 16 + x) * c + k];
-                    let b = s[(y * 16 + x + 1) * c + k];
+                    let (a, b) = (s[i + k], s[j + k]);
+                    let want = (wa * a + wb * b) / (wa + wb);
                     let got = o[(y * 16 + x) * co + k];
                     assert!(
-                        (got - (a + b) / 2.0).abs() <= 0.5,
+                        (got - want).abs() <= tol,
                         "{:?} ({x},{y}) ch {k}: {got} vs {a},{b}",
                         src.color()
                     );
@@ -410,8 +431,16 @@ fn source_alpha_multiplies_coverage() {
     let out = warp_backward(&src, &map, 8, 8, &WarpOptions::default())
         .unwrap()
         .into_rgba16();
-    assert_eq!(out.get_pixel(0, 0).0, [1000, 2000, 3000, 15000]); // ramp 0.5 × 30000
-    assert_eq!(out.get_pixel(3, 2).0, [1000, 2000, 3000, 30000]);
+    // Colour is resampled premultiplied: premultiplied at 30000, then held
+    // at the output alpha, each to half a level.
+    let near = |p: [u16; 4], want: [u16; 4]| {
+        let tol = 0.5 * 65535.0 * (1.0 / 30000.0 + 1.0 / want[3] as f64) + 0.5;
+        p[3] == want[3] && (0..3).all(|c| (p[c] as f64 - want[c] as f64).abs() <= tol)
+    };
+    let p = out.get_pixel(0, 0).0;
+    assert!(near(p, [1000, 2000, 3000, 15000]), "{p:?}"); // ramp 0.5 × 30000
+    let p = out.get_pixel(3, 2).0;
+    assert!(near(p, [1000, 2000, 3000, 30000]), "{p:?}");
     assert_eq!(out.get_pixel(3, 7).0, [0, 0, 0, 0]); // y + 3 = 10 is outside
 }
 

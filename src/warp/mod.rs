@@ -15,7 +15,9 @@
 //! the colour stored under transparent pixels (invisible there, often green,
 //! black or white) does not fringe the partially transparent pixels along a
 //! transparency edge, nor a composite weighted by alpha. Fully opaque
-//! sources and sources without alpha are sampled as they are.
+//! sources, sources without alpha and nearest sampling (which blends no
+//! pixels) sample the source as it is. An 8-bit colour premultiplied at
+//! alpha `a` is exact to about `127.5 / a` levels.
 //!
 //! Coverage of an output pixel whose source position is `(sx, sy)` on a
 //! `w × h` source is `c(sx, w) · c(sy, h)`, with
@@ -131,7 +133,7 @@ impl<'a> Backward<'a> {
         check_sizes(src, width, height)?;
         let field = MapField::new(map, width, height, opts)?;
         // Once per warp, not per band.
-        let (src, premultiplied) = premul::prepare(src)?;
+        let (src, premultiplied) = premul::prepare(src, opts.sampling)?;
         Ok(Backward {
             src,
             premultiplied,
@@ -202,7 +204,7 @@ pub fn warp_forward(
 ) -> Result<DynamicImage> {
     check_sizes(src, width, height)?;
     let field = MapField::new(map, src.width(), src.height(), opts)?;
-    let (src, premultiplied) = premul::prepare(src)?;
+    let (src, premultiplied) = premul::prepare(src, opts.sampling)?;
     render(
         &src,
         premultiplied,

@@ -15,9 +15,11 @@
 //! An 8-bit colour premultiplied at alpha `a` keeps `a + 1` levels: exact to
 //! about `127.5 / a` levels, half a level once weighted by alpha.
 //! Opaque sources (and sources without alpha) are not copied and give the
-//! same bytes as before.
+//! same bytes as before, and nearest sampling, which blends no pixels,
+//! samples the straight colour.
 
 use super::sample::Px;
+use super::Sampling;
 use crate::error::Result;
 use image::{DynamicImage, ImageBuffer, Pixel};
 use rayon::prelude::*;
@@ -26,10 +28,18 @@ use std::borrow::Cow;
 /// Pixels per parallel chunk of the passes here.
 const CHUNK: usize = 1 << 14;
 
-/// The source the samplers read: `src` itself when it has no alpha or is
-/// fully opaque, else a premultiplied copy (16-bit RGBA for float images,
-/// which the warp converts to that anyway). The flag says which.
-pub(crate) fn prepare(src: &DynamicImage) -> Result<(Cow<'_, DynamicImage>, bool)> {
+/// The source the samplers read: `src` itself when it has no alpha, is
+/// fully opaque, or is sampled by nearest (which blends no pixels, so it
+/// needs no premultiplying and keeps colour exact), else a premultiplied
+/// copy (16-bit RGBA for float images, which the warp converts to that
+/// anyway). The flag says which.
+pub(crate) fn prepare(
+    src: &DynamicImage,
+    sampling: Sampling,
+) -> Result<(Cow<'_, DynamicImage>, bool)> {
+    if sampling == Sampling::Nearest {
+        return Ok((Cow::Borrowed(src), false));
+    }
     Ok(match premultiplied(src)? {
         Some(p) => (Cow::Owned(p), true),
         None => (Cow::Borrowed(src), false),
@@ -116,7 +126,7 @@ pub(crate) fn unpremultiply<T: Px, const CO: usize>(out: &mut [T], parallel: boo
 mod tests {
     use super::*;
     use crate::transform::{Affine2, Transform};
-    use crate::warp::{warp_backward, warp_forward, Sampling, WarpOptions};
+    use crate::warp::{warp_backward, warp_forward, WarpOptions};
     use image::{LumaA, Rgb, Rgba};
 
     #[test]
