@@ -245,7 +245,7 @@ fn storable<'a>(img: &'a DynamicImage, format: ImageFormat, path: &Path) -> Cow<
 
 /// Saves an image atomically, in the format its extension names (PNG
 /// keeps 16 bits and alpha; JPEG drops alpha and is written at `quality`;
-/// other formats as [`storable`] converts for them).
+/// other formats as `storable` converts for them).
 pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
     let format = ImageFormat::from_path(path).map_err(|_| {
         Error::Invalid(format!(

@@ -10,7 +10,7 @@
 //! alpha channel multiplies into coverage: output alpha = coverage × source
 //! alpha, rounded, and pixels whose output alpha is 0 are all zero.
 //!
-//! Sources with alpha are resampled premultiplied ([`premul`]): α·colour
+//! Sources with alpha are resampled premultiplied (the `premul` module): α·colour
 //! and α are interpolated and the colour is divided by the result, so that
 //! the colour stored under transparent pixels (invisible there, often green,
 //! black or white) does not fringe the partially transparent pixels along a
