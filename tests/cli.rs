@@ -4,7 +4,7 @@
 use crate::common;
 
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn bin() -> Command {
@@ -414,17 +414,24 @@ fn map_inverse_warns_of_a_preimage_where_the_map_folds() {
     assert!(!m.stderr.contains("folds"), "{}", m.stderr);
 }
 
-#[test]
-fn template_mean_refuses_to_overwrite_an_input() {
-    let tmp = tempfile::tempdir().unwrap();
-    // A copy of the synthetic set: should the refusal break, the test's
-    // outputs must not land on the shipped data.
-    let d = tmp.path().join("images");
+/// A copy of the shipped synthetic set in `dir/images`, for tests that
+/// change it or could write into it.
+fn synthetic_copy(dir: &Path) -> PathBuf {
+    let d = dir.join("images");
     std::fs::create_dir(&d).unwrap();
     for e in std::fs::read_dir(synthetic()).unwrap() {
         let p = e.unwrap().path();
         std::fs::copy(&p, d.join(p.file_name().unwrap())).unwrap();
     }
+    d
+}
+
+#[test]
+fn template_mean_refuses_to_overwrite_an_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A copy of the synthetic set: should the refusal break, the test's
+    // outputs must not land on the shipped data.
+    let d = synthetic_copy(tmp.path());
     let csv = tmp.path().join("landmarks.csv");
     std::fs::copy(d.join("landmarks.csv"), &csv).unwrap();
     let before = std::fs::read(&csv).unwrap();
@@ -455,12 +462,7 @@ fn template_mean_takes_the_frame_most_images_have() {
     // The first image by name has another size than the seven others: the
     // mean is placed on the majority's canvas, and a note says why.
     let tmp = tempfile::tempdir().unwrap();
-    let d = tmp.path().join("images");
-    std::fs::create_dir(&d).unwrap();
-    for e in std::fs::read_dir(synthetic()).unwrap() {
-        let p = e.unwrap().path();
-        std::fs::copy(&p, d.join(p.file_name().unwrap())).unwrap();
-    }
+    let d = synthetic_copy(tmp.path());
     image::RgbImage::new(300, 200)
         .save(d.join("copy00.png"))
         .unwrap();

@@ -11,7 +11,7 @@ use facenorm::tools::{fit_warp, warp_image, Anchors, WarpSpec};
 use facenorm::transform::{Affine2, Kernel, Model, PerAnchor, RbfParams, Transform, Units};
 use facenorm::warp::{warp_backward, Direction, WarpOptions};
 use image::{DynamicImage, Rgb, RgbImage};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn synthetic_face() -> DynamicImage {
@@ -752,19 +752,24 @@ fn warp_of_a_real_tem_works_with_default_options() {
     let d = tempfile::tempdir().unwrap();
     let (image, tem, to) = require!(london_moves(d.path()));
     let out = d.path().join("w.png");
+    // `facenorm warp` of the face from its .tem to the moved points.
+    let warp = |extra: &[&str], out: &Path| {
+        let o = bin()
+            .arg("warp")
+            .arg(&image)
+            .arg("--from")
+            .arg(&tem)
+            .arg("--to")
+            .arg(&to)
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
     let t = std::time::Instant::now();
-    let o = bin()
-        .arg("warp")
-        .arg(&image)
-        .arg("--from")
-        .arg(&tem)
-        .arg("--to")
-        .arg(&to)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    warp(&[], &out);
     eprintln!("warp of 001_03.jpg: {:.2?}", t.elapsed());
     let w = image::open(&out).unwrap();
     assert_eq!((w.width(), w.height()), (1350, 1350));
@@ -781,18 +786,7 @@ fn warp_of_a_real_tem_works_with_default_options() {
 
     // At distance 0 the exact duplicate (points 2 and 20) is still merged,
     // and the pairs 1 px apart are fitted as they are.
-    let o = bin()
-        .arg("warp")
-        .arg(&image)
-        .arg("--from")
-        .arg(&tem)
-        .arg("--to")
-        .arg(&to)
-        .args(["--merge-distance", "0", "--out"])
-        .arg(d.path().join("w0.png"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    warp(&["--merge-distance", "0"], &d.path().join("w0.png"));
 }
 
 #[test]

@@ -41,18 +41,29 @@ pub(crate) trait Px: Copy + Default + PartialEq + Send + Sync + 'static {
     );
 }
 
+/// `round(c · a / m)` for the channel types' full scale `m` (odd, so the
+/// quotient never ties and adding `m / 2` rounds it).
+#[inline(always)]
+fn premultiply_int(c: u64, a: u64, m: u64) -> u64 {
+    (c * a + m / 2) / m
+}
+
+/// `round(c · m / a)` clamped to `m`, for `a > 0`.
+#[inline(always)]
+fn unpremultiply_int(c: u64, a: u64, m: u64) -> u64 {
+    ((c * m + a / 2) / a).min(m)
+}
+
 impl Px for u8 {
     const MAX: f32 = 255.0;
     const FULL: u8 = 255;
     #[inline(always)]
     fn premultiply(c: u8, a: u8) -> u8 {
-        // 255 is odd, so x / 255 never ties and (x + 127) / 255 rounds it.
-        ((c as u32 * a as u32 + 127) / 255) as u8
+        premultiply_int(c.into(), a.into(), 255) as u8
     }
     #[inline(always)]
     fn unpremultiply(c: u8, a: u8) -> u8 {
-        let a = a as u32;
-        ((c as u32 * 255 + a / 2) / a).min(255) as u8
+        unpremultiply_int(c.into(), a.into(), 255) as u8
     }
     /// 8-bit fixed-point weights: `wx, wy` in `0..=256`.
     type W = (u32, u32);
@@ -90,12 +101,11 @@ impl Px for u16 {
     const FULL: u16 = 65535;
     #[inline(always)]
     fn premultiply(c: u16, a: u16) -> u16 {
-        ((c as u64 * a as u64 + 32767) / 65535) as u16
+        premultiply_int(c.into(), a.into(), 65535) as u16
     }
     #[inline(always)]
     fn unpremultiply(c: u16, a: u16) -> u16 {
-        let a = a as u64;
-        ((c as u64 * 65535 + a / 2) / a).min(65535) as u16
+        unpremultiply_int(c.into(), a.into(), 65535) as u16
     }
     type W = (f32, f32);
     #[inline(always)]
