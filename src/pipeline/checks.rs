@@ -77,13 +77,34 @@ pub fn similarity_fit(template: &[Point], face: &[Point]) -> Option<(f64, f64)> 
     Some((rms / scale, b.atan2(a).to_degrees()))
 }
 
+/// Why landmarks fit another frame of their image better than the one they
+/// are used in (see [`other_frame_fits_better`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BetterFrame {
+    /// A residual less than half as large (a mirrored frame).
+    Residual,
+    /// A face lying on its side that stands upright there (a rotation
+    /// keeps the residual).
+    Upright,
+}
+
 /// Whether landmarks fit another frame of their image much better than the
-/// one they are used in: a residual less than half as large (a mirrored
-/// frame), or, with `by_roll`, a face lying on its side (roll over 45°)
-/// that stands upright (under 20°) in the other frame. `used` and `other`
-/// are [`similarity_fit`]s.
-pub fn other_frame_fits_better(used: (f64, f64), other: (f64, f64), by_roll: bool) -> bool {
-    other.0 < 0.5 * used.0 || (by_roll && used.1.abs() > 45.0 && other.1.abs() < 20.0)
+/// one they are used in, and by which test: a residual less than half as
+/// large, or, with `by_roll`, a face lying on its side (roll over 45°) that
+/// stands upright (under 20°) in the other frame. `used` and `other` are
+/// [`similarity_fit`]s.
+pub fn other_frame_fits_better(
+    used: (f64, f64),
+    other: (f64, f64),
+    by_roll: bool,
+) -> Option<BetterFrame> {
+    if other.0 < 0.5 * used.0 {
+        Some(BetterFrame::Residual)
+    } else if by_roll && used.1.abs() > 45.0 && other.1.abs() < 20.0 {
+        Some(BetterFrame::Upright)
+    } else {
+        None
+    }
 }
 
 /// Radial-basis systems whose reciprocal condition estimate is below this
@@ -398,9 +419,12 @@ mod tests {
         let other: Vec<Point> = side.iter().map(|p| turn(o, p)).collect();
         let other = similarity_fit(&t, &other).unwrap();
         assert!(other.1.abs() < 1e-9 && other.0 < 1e-12, "{other:?}");
-        assert!(other_frame_fits_better(used, other, true));
-        assert!(!other_frame_fits_better(used, other, false));
-        assert!(!other_frame_fits_better(other, used, true));
+        assert_eq!(
+            other_frame_fits_better(used, other, true),
+            Some(BetterFrame::Upright)
+        );
+        assert_eq!(other_frame_fits_better(used, other, false), None);
+        assert_eq!(other_frame_fits_better(other, used, true), None);
         // A mirrored face fits no similarity until it is flipped back.
         let m = orientation_linear(image::metadata::Orientation::FlipHorizontal);
         let mirrored: Vec<Point> = t.iter().map(|p| turn(m, p)).collect();
@@ -408,7 +432,8 @@ mod tests {
         let back: Vec<Point> = mirrored.iter().map(|p| turn(m, p)).collect();
         let other = similarity_fit(&t, &back).unwrap();
         assert!(
-            used.0 > 0.1 && other_frame_fits_better(used, other, false),
+            used.0 > 0.1
+                && other_frame_fits_better(used, other, false) == Some(BetterFrame::Residual),
             "{used:?}"
         );
     }

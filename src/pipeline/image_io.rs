@@ -190,55 +190,43 @@ fn read_into(decoder: impl ImageDecoder, spare: Option<DynamicImage>) -> ImageRe
     })
 }
 
-/// `img` in a colour type the encoder of `format` (for `path`) takes: the
-/// `image` crate's TIFF encoder has no grey + alpha, BMP and WebP hold 8
-/// bits, GIF only RGBA, and `.ppm` and `.pgm` 8-bit RGB and grey (the PNM
-/// encoder writes a PAM unless told otherwise, see [`save`]; its PAM holds 8
-/// bits). Alpha and 16
-/// bits are kept wherever the format holds them.
-fn storable<'a>(img: &'a DynamicImage, format: ImageFormat, path: &Path) -> Cow<'a, DynamicImage> {
+/// `img` in a colour type the encoder of `format` takes (`ext`: the
+/// output's extension, lower case): the `image` crate's TIFF encoder has no
+/// grey + alpha, BMP and WebP hold 8 bits and no grey + alpha, WebP no grey,
+/// GIF only RGBA, its PNM encoders 8 bits, and `.ppm` and `.pgm` RGB and
+/// grey (see [`save`] for their subtypes). Alpha and 16 bits are kept
+/// wherever the format holds them.
+fn storable<'a>(img: &'a DynamicImage, format: ImageFormat, ext: &str) -> Cow<'a, DynamicImage> {
     use DynamicImage as D;
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    let wide = matches!(
-        img,
-        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_)
-    ) || matches!(img, D::ImageRgb32F(_) | D::ImageRgba32F(_));
-    let alpha = img.color().has_alpha();
-    let grey = !img.color().has_color();
+    let c = img.color();
+    let (wide, alpha, grey) = (
+        c.bytes_per_pixel() > c.channel_count(),
+        c.has_alpha(),
+        !c.has_color(),
+    );
     let to = |f: fn(&DynamicImage) -> DynamicImage| Cow::Owned(f(img));
+    // The same channels in 8 bits.
+    let narrow = || match (grey, alpha) {
+        (true, false) => to(|i| D::ImageLuma8(i.to_luma8())),
+        (true, true) => to(|i| D::ImageLumaA8(i.to_luma_alpha8())),
+        (false, false) => to(|i| D::ImageRgb8(i.to_rgb8())),
+        (false, true) => to(|i| D::ImageRgba8(i.to_rgba8())),
+    };
     match format {
-        ImageFormat::Tiff if matches!(img, D::ImageLumaA8(_)) => {
+        ImageFormat::Tiff if grey && alpha && !wide => to(|i| D::ImageRgba8(i.to_rgba8())),
+        ImageFormat::Tiff if grey && alpha => to(|i| D::ImageRgba16(i.to_rgba16())),
+        ImageFormat::Bmp | ImageFormat::WebP if grey && alpha => {
             to(|i| D::ImageRgba8(i.to_rgba8()))
-        }
-        ImageFormat::Tiff if matches!(img, D::ImageLumaA16(_)) => {
-            to(|i| D::ImageRgba16(i.to_rgba16()))
-        }
-        ImageFormat::Bmp | ImageFormat::WebP if wide || (alpha && grey) => {
-            if alpha {
-                to(|i| D::ImageRgba8(i.to_rgba8()))
-            } else if grey {
-                to(|i| D::ImageLuma8(i.to_luma8()))
-            } else {
-                to(|i| D::ImageRgb8(i.to_rgb8()))
-            }
         }
         ImageFormat::WebP if grey => to(|i| D::ImageRgb8(i.to_rgb8())),
         ImageFormat::Gif if !matches!(img, D::ImageRgba8(_)) => to(|i| D::ImageRgba8(i.to_rgba8())),
-        // The crate's PPM and PGM encoders write 8 bits only.
-        ImageFormat::Pnm if ext.as_deref() == Some("ppm") && !matches!(img, D::ImageRgb8(_)) => {
+        ImageFormat::Pnm if ext == "ppm" && !matches!(img, D::ImageRgb8(_)) => {
             to(|i| D::ImageRgb8(i.to_rgb8()))
         }
-        ImageFormat::Pnm if ext.as_deref() == Some("pgm") && !matches!(img, D::ImageLuma8(_)) => {
+        ImageFormat::Pnm if ext == "pgm" && !matches!(img, D::ImageLuma8(_)) => {
             to(|i| D::ImageLuma8(i.to_luma8()))
         }
-        ImageFormat::Pnm if wide => match (grey, alpha) {
-            (true, false) => to(|i| D::ImageLuma8(i.to_luma8())),
-            (true, true) => to(|i| D::ImageLumaA8(i.to_luma_alpha8())),
-            (false, false) => to(|i| D::ImageRgb8(i.to_rgb8())),
-            (false, true) => to(|i| D::ImageRgba8(i.to_rgba8())),
-        },
+        ImageFormat::Bmp | ImageFormat::WebP | ImageFormat::Pnm if wide => narrow(),
         _ => Cow::Borrowed(img),
     }
 }
@@ -253,10 +241,10 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
             path.display()
         ))
     })?;
-    let img = &*storable(img, format, path);
     let ext = path
         .extension()
         .map_or(String::new(), |e| e.to_string_lossy().to_ascii_lowercase());
+    let img = &*storable(img, format, &ext);
     write_atomic_with(path, |w| {
         let r = match format {
             ImageFormat::Jpeg => {

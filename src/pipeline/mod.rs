@@ -1205,25 +1205,20 @@ fn orientation_warning(
         .collect();
     let used = checks::similarity_fit(&tsel, &fsel)?;
     let other = checks::similarity_fit(&tsel, &turned)?;
-    if !checks::other_frame_fits_better(used, other, exif == Exif::Apply) {
-        return None;
-    }
+    let better = checks::other_frame_fits_better(used, other, exif == Exif::Apply)?;
     let (frame, fix) = match exif {
         Exif::Apply => ("stored (EXIF tag ignored)", "--exif ignore"),
         Exif::Ignore => ("displayed (EXIF tag applied)", "--exif apply"),
     };
-    // Say which test it failed: a rotation keeps the residual, so a face on
-    // its side is told by its roll alone.
-    let how = if other.0 < 0.5 * used.0 {
-        format!(
+    let how = match better {
+        checks::BetterFrame::Residual => format!(
             "fit the image's {frame} frame much better (residual {:.3} against {:.3}, roll {:.0}° against {:.0}°)",
             other.0, used.0, other.1, used.1
-        )
-    } else {
-        format!(
+        ),
+        checks::BetterFrame::Upright => format!(
             "stand upright in the image's {frame} frame (roll {:.0}° there, {:.0}° as used)",
             other.1, used.1
-        )
+        ),
     };
     Some(format!(
         "warning: the landmarks {how}: were they found in that frame? (try {fix})"
