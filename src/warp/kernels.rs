@@ -815,6 +815,61 @@ mod avx2 {
         }
     }
 
+    /// [`super::accumulate_row`] for the vectorised kernels, as the AVX-512
+    /// one: the points' coordinates made in registers, the sums added into
+    /// `u`, `v` in place, eight points per step, then four with the tail
+    /// masked. The generic path's staging arrays cost more per call than a
+    /// short near list's terms: on Zen 3 the near terms were 27% of a
+    /// London tps68 field's rows through it.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn accumulate_row(
+        b: Batch,
+        a: &Anchors,
+        which: &[u32],
+        x0: f64,
+        y: f64,
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = u.len().min(v.len());
+        let iota = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+        let lanes = _mm256_set_epi64x(3, 2, 1, 0);
+        let yv = [c(y); 2];
+        let idx = || which.iter().map(|&i| i as usize).filter(|&i| i < a.len());
+        let (pu, pv) = (u.as_mut_ptr(), v.as_mut_ptr());
+        let mut j = 0;
+        while j + 8 <= n {
+            let x = [
+                _mm256_add_pd(c(x0 + j as f64), iota),
+                _mm256_add_pd(c(x0 + (j + 4) as f64), iota),
+            ];
+            let (tu, tv) = terms4::<2, _>(b, a, idx(), x, yv);
+            for k in 0..2 {
+                // SAFETY: j + 8 ≤ n, inside both slices.
+                unsafe {
+                    let (qu, qv) = (pu.add(j + 4 * k), pv.add(j + 4 * k));
+                    _mm256_storeu_pd(qu, _mm256_add_pd(_mm256_loadu_pd(qu), tu[k]));
+                    _mm256_storeu_pd(qv, _mm256_add_pd(_mm256_loadu_pd(qv), tv[k]));
+                }
+            }
+            j += 8;
+        }
+        while j < n {
+            let m = _mm256_cmpgt_epi64(_mm256_set1_epi64x((n - j).min(4) as i64), lanes);
+            let x = [_mm256_add_pd(c(x0 + j as f64), iota)];
+            let (tu, tv) = terms4::<1, _>(b, a, idx(), x, [yv[0]]);
+            // SAFETY: the mask covers only the lanes below n.
+            unsafe {
+                let (qu, qv) = (pu.add(j), pv.add(j));
+                let su = _mm256_add_pd(_mm256_maskload_pd(qu, m), tu[0]);
+                let sv = _mm256_add_pd(_mm256_maskload_pd(qv, m), tv[0]);
+                _mm256_maskstore_pd(qu, m, su);
+                _mm256_maskstore_pd(qv, m, sv);
+            }
+            j += 4;
+        }
+    }
+
     /// The sums of one step of `S = 4·V` points, `V` vectors.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -1259,6 +1314,12 @@ pub(crate) fn accumulate_row(
         unsafe { avx512::accumulate_row(b, a, which, x0, y, u, v) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if b.vectorised() && crate::simd::avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { avx2::accumulate_row(b, a, which, x0, y, u, v) };
+        return;
+    }
     const S: usize = 64;
     let py = [y; S];
     let mut px = [0.0; S];
@@ -1694,7 +1755,8 @@ mod tests {
         // The fast map's corrections add a row run's terms through
         // `accumulate_row`; it must give the same bits as `accumulate` on
         // the same points, for every run length around its step widths
-        // (16 and 8 points, masked tails), every kernel and anchor subset.
+        // (16 and 8 points with AVX-512, 8 and 4 with AVX2, masked tails),
+        // every kernel and anchor subset.
         let a = Anchors {
             x: vec![3.0, 40.5, 17.25, -6.0, 25.0, 9.75, 31.0, 12.5, 2.25],
             y: vec![5.0, -2.0, 7.5, 3.25, 11.0, 6.0, -4.5, 8.75, 5.5],
