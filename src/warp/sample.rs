@@ -635,10 +635,10 @@ mod avx2 {
             bilinear_u8_scalar::<C, CO, P>(src, pts, 0, n, out);
             return;
         };
-        let xl = _mm256_set1_epi32((256 * (src.w - 1)) as i32);
-        let yl = _mm256_set1_epi32((256 * (src.h - 1)) as i32);
-        let kmax1 = _mm256_set1_epi32(kmax + 1);
-        let minus1 = _mm256_set1_epi32(-1);
+        // The largest interior fixed-point positions and tap offset.
+        let xl = _mm256_set1_epi32((256 * (src.w - 1)) as i32 - 1);
+        let yl = _mm256_set1_epi32((256 * (src.h - 1)) as i32 - 1);
+        let kmax = _mm256_set1_epi32(kmax);
         let c256 = _mm256_set1_pd(256.0);
         let half = _mm256_set1_pd(0.5);
         let m255 = _mm256_set1_epi32(255);
@@ -660,13 +660,20 @@ mod avx2 {
             wy: round,
             round,
         };
-        let mut i = 0;
-        while i + 8 <= n {
+        // The first stage of the block at `i`: its tap offsets and weights,
+        // `None` where a pixel is not in the interior (the block then takes
+        // the scalar loop).
+        let prepare = |i: usize| -> Option<([i32; 8], __m256i, __m256i)> {
             let (xs, ys) = pts.at8(i);
-            let sx0 = _mm256_loadu_pd(xs.as_ptr());
-            let sx1 = _mm256_loadu_pd(xs.as_ptr().add(4));
-            let sy0 = _mm256_loadu_pd(ys.as_ptr());
-            let sy1 = _mm256_loadu_pd(ys.as_ptr().add(4));
+            // SAFETY: eight f64 in each.
+            let (sx0, sx1, sy0, sy1) = unsafe {
+                (
+                    _mm256_loadu_pd(xs.as_ptr()),
+                    _mm256_loadu_pd(xs.as_ptr().add(4)),
+                    _mm256_loadu_pd(ys.as_ptr()),
+                    _mm256_loadu_pd(ys.as_ptr().add(4)),
+                )
+            };
             // Sign bits of sx and sy: a block with any set (a negative
             // position, or −0.0) goes to the scalar loop, so that below the
             // positions are ≥ 0 or NaN.
@@ -689,32 +696,47 @@ mod avx2 {
                     _mm256_add_epi32(x0, _mm256_slli_epi32::<1>(x0))
                 },
             );
-            let inside = _mm256_and_si256(
-                _mm256_and_si256(_mm256_cmpgt_epi32(fx, minus1), _mm256_cmpgt_epi32(xl, fx)),
-                _mm256_and_si256(
-                    _mm256_and_si256(_mm256_cmpgt_epi32(fy, minus1), _mm256_cmpgt_epi32(yl, fy)),
-                    _mm256_cmpgt_epi32(kmax1, k),
-                ),
-            );
+            // 0 ≤ a ≤ lim as unsigned comparisons (max(a, lim) = lim):
+            // negative values, i32::MIN included, are large as unsigned.
+            let le = |a: __m256i, lim: __m256i| _mm256_cmpeq_epi32(_mm256_max_epu32(a, lim), lim);
+            let inside = _mm256_and_si256(_mm256_and_si256(le(fx, xl), le(fy, yl)), le(k, kmax));
             if neg != 0 || _mm256_movemask_ps(_mm256_castsi256_ps(inside)) != 0xff {
-                bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 8, out);
-                i += 8;
-                continue;
+                return None;
             }
             let mut ks = [0i32; 8];
-            _mm256_storeu_si256(ks.as_mut_ptr().cast(), k);
-            let wx = _mm256_and_si256(fx, m255);
-            let wy = _mm256_and_si256(fy, m255);
-            // [256 − wx, wx] as two i16 per pixel, for madd.
-            let wxp = _mm256_or_si256(_mm256_sub_epi32(i256, wx), _mm256_slli_epi32::<16>(wx));
+            // SAFETY: eight i32 out.
+            unsafe { _mm256_storeu_si256(ks.as_mut_ptr().cast(), k) };
             // The next output rows read the source rows below these taps.
             // Along a tilted row the taps step from source row to source
             // row, which the hardware prefetcher does not follow, so each
             // block asks for the lines four rows below its first and last
             // pixel (a hint: it never faults, and changes no value). Single-
-            // thread affine warp on Zen 1: −20%.
+            // thread affine warp on Zen 1: −20%; on Zen 3: −5%.
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[0] as usize + 4 * stride).cast());
             _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(ks[7] as usize + 4 * stride).cast());
+            let wx = _mm256_and_si256(fx, m255);
+            let wy = _mm256_and_si256(fy, m255);
+            // [256 − wx, wx] as two i16 per pixel, for madd.
+            let wxp = _mm256_or_si256(_mm256_sub_epi32(i256, wx), _mm256_slli_epi32::<16>(wx));
+            Some((ks, wxp, wy))
+        };
+        // Software-pipelined: the next block's first stage is issued beside
+        // this block's taps, so that the reorder window (a block is some
+        // 170 instructions) holds independent work. With the unsigned
+        // interior test above, which keeps two constants fewer live, a
+        // single-thread London similarity warp took 2.88 ms against 3.13
+        // on Zen 3 (minima of three alternating rounds); either change
+        // alone gained at most 2%.
+        let mut i = 0;
+        let mut cur = if n >= 8 { prepare(0) } else { None };
+        while i + 8 <= n {
+            let next = if i + 16 <= n { prepare(i + 8) } else { None };
+            let Some((ks, wxp, wy)) = cur else {
+                bilinear_u8_scalar::<C, CO, P>(src, pts, i, i + 8, out);
+                cur = next;
+                i += 8;
+                continue;
+            };
             // Pixels k and k + 4 share a vector (low and high half), so
             // their weights are broadcast within the halves (vpshufd) rather
             // than across them (vpermd: four times the throughput cost on
@@ -741,6 +763,7 @@ mod avx2 {
             }
             // SAFETY: i + 8 ≤ n ≤ out.len() / 4, so 32 bytes fit at 4·i.
             _mm256_storeu_si256(out.as_mut_ptr().add(4 * i).cast(), p);
+            cur = next;
             i += 8;
         }
         bilinear_u8_scalar::<C, CO, P>(src, pts, i, n, out);
