@@ -831,6 +831,12 @@ fn landmarks_far_outside_the_image_or_nan_are_errors() {
     let mut lines: Vec<&str> = t.lines().collect();
     lines[8] = "NaN\t300";
     std::fs::write(tem(2), lines.join("\n") + "\n").unwrap();
+    // A long, thin image whose margin holds every landmark, none of them
+    // on it: not this image's landmarks.
+    image::RgbImage::from_pixel(3200, 100, image::Rgb([128, 128, 128]))
+        .save(dir.join(format!("{}.jpg", ids[3])))
+        .unwrap();
+    edit_tem(&tem(3), |_, x, y| (x, y + 200.0));
     let out = tmp.path().join("out");
     let r = run_frl(&dir, &out, &["--keep-outliers"]);
     assert_eq!(r.code, 3, "{r}");
@@ -850,6 +856,15 @@ fn landmarks_far_outside_the_image_or_nan_are_errors() {
         &rows,
         &ids[2],
         &[&format!("{}.tem:9", ids[2]), "point 7", "NaN"],
+    );
+    assert_error(
+        &rows,
+        &ids[3],
+        &[
+            "none of the 189 landmarks",
+            "3200x100",
+            &format!("{}.jpg", ids[3]),
+        ],
     );
 }
 

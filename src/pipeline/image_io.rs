@@ -64,9 +64,12 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
     // Room for a 16-bit RGBA decode of the allowed size, plus slack.
     limits.max_alloc = Some(opts.max_pixels.saturating_mul(8).saturating_add(1 << 26));
     reader.limits(limits);
-    let mut decoder = reader
-        .into_decoder()
-        .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
+    let mut decoder = reader.into_decoder().map_err(|e| {
+        Error::image(
+            path,
+            format!("cannot read image header: {}", decoder_message(&e)),
+        )
+    })?;
     let (w, h) = decoder.dimensions();
     if (w as u64) * (h as u64) > opts.max_pixels {
         return Err(Error::image(
@@ -83,8 +86,12 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         Exif::Ignore => None,
     };
     let spare = SPARE.with(|s| s.borrow_mut().take());
-    let mut img = read_into(decoder, spare)
-        .map_err(|e| Error::image(path, format!("cannot decode image: {e}")))?;
+    let mut img = read_into(decoder, spare).map_err(|e| {
+        Error::image(
+            path,
+            format!("cannot decode image: {}", decoder_message(&e)),
+        )
+    })?;
     let mut applied = false;
     if let Some(o) = orientation {
         if o != image::metadata::Orientation::NoTransforms {
@@ -93,6 +100,22 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         }
     }
     Ok((img, applied))
+}
+
+/// A decoder's error in words a user can act on: its own, except for a
+/// pixel layout it does not read, which it names only by a bit count
+/// (the TIFF decoder's "color type `Unknown(16)`" for grey with alpha).
+fn decoder_message(e: &image::ImageError) -> String {
+    use image::error::{ImageError, UnsupportedErrorKind};
+    if let ImageError::Unsupported(u) = e {
+        if let UnsupportedErrorKind::Color(image::ExtendedColorType::Unknown(bits)) = u.kind() {
+            return format!(
+                "unsupported pixel layout: {bits} bits per pixel in a form the {} decoder does not read (for instance grey with alpha, or floating-point samples); save the image as 8- or 16-bit grey, RGB or RGBA",
+                u.format_hint()
+            );
+        }
+    }
+    e.to_string()
 }
 
 /// `reader` with its format known: guessed from the contents, else taken
@@ -124,9 +147,12 @@ pub fn dimensions(path: &Path, exif: Exif) -> Result<(u32, u32)> {
     let file = std::fs::File::open(path)
         .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?;
     let reader = with_format(ImageReader::new(std::io::BufReader::new(file)), path)?;
-    let mut decoder = reader
-        .into_decoder()
-        .map_err(|e| Error::image(path, format!("cannot read image header: {e}")))?;
+    let mut decoder = reader.into_decoder().map_err(|e| {
+        Error::image(
+            path,
+            format!("cannot read image header: {}", decoder_message(&e)),
+        )
+    })?;
     let (w, h) = decoder.dimensions();
     let turned = exif == Exif::Apply
         && matches!(
@@ -283,6 +309,23 @@ pub fn save(path: &Path, img: &DynamicImage, jpeg_quality: u8) -> Result<()> {
 mod tests {
     use super::*;
     use image::{Rgb, RgbImage};
+
+    #[test]
+    fn unreadable_pixel_layouts_are_named_in_words() {
+        // What the TIFF decoder returns for 8-bit grey with alpha.
+        use image::error::{ImageFormatHint, UnsupportedError, UnsupportedErrorKind};
+        let e = image::ImageError::Unsupported(UnsupportedError::from_format_and_kind(
+            ImageFormatHint::Exact(ImageFormat::Tiff),
+            UnsupportedErrorKind::Color(image::ExtendedColorType::Unknown(16)),
+        ));
+        let m = decoder_message(&e);
+        assert!(!m.contains("Unknown(16)"), "{m}");
+        assert!(m.contains("16 bits per pixel") && m.contains("Tiff"), "{m}");
+        assert!(m.contains("grey with alpha") && m.contains("RGBA"), "{m}");
+        // Other errors keep the decoder's words.
+        let other = image::ImageError::IoError(std::io::Error::other("cut short"));
+        assert_eq!(decoder_message(&other), other.to_string());
+    }
 
     #[test]
     fn every_colour_type_saves_in_every_output_format() {
