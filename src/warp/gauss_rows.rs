@@ -223,11 +223,14 @@ impl GaussRows {
     /// [`GaussRows::row_body`] compiled for AVX2 and FMA: the per-anchor
     /// loop, most of a Gaussian warp, runs four columns per vector with one
     /// fused multiply-add per coordinate (baseline x86-64 has two columns
-    /// and separate multiplies and adds).
+    /// and separate multiplies and adds). Blocks of 32 columns (eight
+    /// vectors of sums per coordinate) beat 16 on Zen 3: London Gaussian
+    /// rows 4.79–4.90 → 4.27–4.48 ms (single thread, min of 20,
+    /// alternating); 8 took 5.5 ms, and 64 spilled its sums (7.1–7.6 ms).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn row_avx2(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        self.row_body::<true, 16>(y, xs, ys);
+        self.row_body::<true, 32>(y, xs, ys);
     }
 
     /// The arithmetic of [`GaussRows::row`]; with `FMA` (callers compiled
