@@ -483,7 +483,9 @@ mod avx2 {
             c(TWO52 + 1023.0),
         );
         // The table is read by four scalar loads of `(1/c_j, ½ ln c_j)`
-        // pairs, not by gathers: those are microcoded on AMD before Zen 4.
+        // pairs, not by gathers: those are microcoded on AMD before Zen 4
+        // (on Zen 3 two gathers made the London thin-plate fields' build
+        // and rows 20% slower).
         let mut js = [0u64; 4];
         // SAFETY: four u64 out.
         unsafe {
