@@ -424,8 +424,18 @@ pub fn run(opts: &Options) -> Result<Report> {
                 _ => None,
             };
             let img = &img;
-            let task: Task<'_> =
-                Box::new(move || warp::warp_backward(img, map, size, size, &wopts).map(|_| ()));
+            // Into the previous run's canvas, as a caller warping many
+            // images would (OpenCV's `warpAffine` gets its output from
+            // malloc's free list after the first run): a fresh canvas is
+            // zeroed and, its large block handed back to the kernel when
+            // freed, faulted in again every run (11% of a similarity warp
+            // on Zen 3).
+            let mut canvas = None;
+            let task: Task<'_> = Box::new(move || {
+                let w = warp::Backward::new(img, map, size, size, &wopts)?;
+                canvas = Some(w.render_reusing(canvas.take())?);
+                Ok(())
+            });
             tasks.push((r, task, 1));
         }
         if m.key == "similarity" && opts.wants("imageproc") {
@@ -575,9 +585,9 @@ fn imageproc_task<'a>(
         0,
     );
     r.map_error = Some(0.0);
+    // One output for every run, as our warp rows reuse theirs.
+    let mut out = image::RgbImage::new(size, size);
     let task: Task<'a> = Box::new(move || {
-        // A fresh output per run, as our warp allocates its own.
-        let mut out = image::RgbImage::new(size, size);
         warp_into(
             src,
             p,

@@ -657,8 +657,8 @@ fn bands_of_rows_equal_the_whole_warp() {
 
 #[test]
 fn bands_rendered_into_old_buffers_equal_fresh_ones() {
-    // A recycled band holds another warp's pixels; every sampler must
-    // overwrite all of them. Also a previous band of another size, of the
+    // A recycled band (or canvas) holds another warp's pixels; every
+    // sampler must overwrite all of them. Also a previous band of another size, of the
     // other bit depth, and of another warp's shorter last band.
     let (w, h) = (97, 61);
     let tps = Transform::Rbf(face_like_tps(20, 97.0, 120.0, 9));
@@ -686,12 +686,17 @@ fn bands_rendered_into_old_buffers_equal_fresh_ones() {
                     wrong_depth.clone(),
                 ];
                 for prev in previous {
-                    let band = warp.render_rows_reusing(16..32, Some(prev)).unwrap();
+                    let band = warp
+                        .render_rows_reusing(16..32, Some(prev.clone()))
+                        .unwrap();
                     assert!(
                         band == whole.crop_imm(0, 16, w, 16),
                         "{:?} {sampling:?}",
                         src.color()
                     );
+                    // The whole canvas, into the same old buffers.
+                    let canvas = warp.render_reusing(Some(prev)).unwrap();
+                    assert!(canvas == whole, "{:?} {sampling:?}", src.color());
                 }
             }
         }

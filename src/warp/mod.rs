@@ -157,6 +157,24 @@ impl<'a> Backward<'a> {
         )
     }
 
+    /// [`render`](Self::render) into the buffer of `previous` (typically
+    /// the last canvas a warp of the same size rendered), which is
+    /// overwritten: a backward warp writes every pixel, so a recycled
+    /// buffer is neither freed, zeroed nor faulted in again. An image of
+    /// another subpixel type than the output's is dropped. Same result as
+    /// `render`.
+    pub fn render_reusing(&self, previous: Option<DynamicImage>) -> Result<DynamicImage> {
+        render(
+            &self.src,
+            self.premultiplied,
+            Job::Backward(&self.field),
+            self.sampling,
+            0..self.height,
+            true,
+            previous,
+        )
+    }
+
     /// Output rows `rows` (clipped to the canvas) as an image of the
     /// canvas width, rendered on the calling thread: bands are meant to be
     /// consumed as they come, by a caller that runs images in parallel.
