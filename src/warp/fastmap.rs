@@ -1074,8 +1074,11 @@ fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f
     const W: usize = 2 * NODES;
     let h = leaf.h;
     let ry = y - leaf.y0;
-    let wy = wt[ry % h];
-    let rows = &leaf.nodes[(ry / h) * NODES..(ry / h + 4) * NODES].as_flattened()[..4 * W];
+    // Cell sides are powers of two (halved from the root tile's), so shifts
+    // and masks instead of a division.
+    debug_assert!(h.is_power_of_two());
+    let (cy, wy) = (ry >> h.trailing_zeros(), wt[ry & (h - 1)]);
+    let rows = &leaf.nodes[cy * NODES..(cy + 4) * NODES].as_flattened()[..4 * W];
     let p = rows.as_ptr();
     // Node columns 0..4, 4..8, 8..12 and 12..14 (two lanes) of the y pass.
     // SAFETY: `rows` holds 4·W = 4·14 f64: each row's loads read its
@@ -1154,8 +1157,12 @@ fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f
                 c[0],
             )
         };
+        // `i` as a float alongside (exact), not converted each step: an
+        // unsigned conversion takes five instructions without AVX-512.
+        let mut fi = 0.0;
         for i in (0..end - start).step_by(4) {
-            let t = _mm256_mul_pd(_mm256_add_pd(k(i as f64), iota), inv);
+            let t = _mm256_mul_pd(_mm256_add_pd(k(fi), iota), inv);
+            fi += 4.0;
             let (eu, ev) = (e(&u, t), e(&v, t));
             let x = start + i;
             // SAFETY: x < end ≤ n ≤ the buffers' lengths; a partial vector

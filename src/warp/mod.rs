@@ -145,16 +145,7 @@ impl<'a> Backward<'a> {
 
     /// The whole canvas, its rows rendered in parallel.
     pub fn render(&self) -> Result<DynamicImage> {
-        let job = Job::Backward(&self.field);
-        render(
-            &self.src,
-            self.premultiplied,
-            job,
-            self.sampling,
-            0..self.height,
-            true,
-            None,
-        )
+        self.render_reusing(None)
     }
 
     /// [`render`](Self::render) into the buffer of `previous` (typically
