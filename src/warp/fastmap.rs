@@ -1064,9 +1064,10 @@ fn leaf_row_avx512(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[
 /// the same order (the same bits), as [`leaf_row_avx512`] lays them out
 /// in four lanes: the y pass as four vectors of node columns, the cells'
 /// coefficients two cells per vector from 128-bit shifts of them, then
-/// broadcast per cell, and the x pass four pixels per vector. The compiled
-/// [`leaf_row_body`] took 2.2 ms of a London tps68 field's 1024 rows on
-/// Zen 3 (single thread), three times the AVX-512 path's on Zen 5.
+/// broadcast per cell, and the x pass four pixels per vector. With the
+/// compiled [`leaf_row_body`] a London tps68 field's rows (near terms
+/// included) took 2.2 ms on Zen 3, one thread, three times the AVX-512
+/// paths' on Zen 5.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn leaf_row_avx2(leaf: &Leaf, y: usize, xs: &mut [f64], ys: &mut [f64], wt: &[[f64; 4]]) {

@@ -821,8 +821,8 @@ mod avx2 {
     /// one: the points' coordinates made in registers, the sums added into
     /// `u`, `v` in place, eight points per step, then four with the tail
     /// masked. The generic path's staging arrays cost more per call than a
-    /// short near list's terms: on Zen 3 the near terms were 27% of a
-    /// London tps68 field's rows through it.
+    /// short near list's terms: this path took a London tps68 field's rows
+    /// from 2.03–2.15 to 1.78 ms on Zen 3 (one thread, min of 20).
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn accumulate_row(
         b: Batch,
