@@ -19,15 +19,23 @@ pub fn far_outside(shape: &Shape, w: u32, h: u32) -> Option<(usize, Point)> {
     })
 }
 
-/// Why `shape` cannot hold the landmarks of a `w × h` image: its first
-/// landmark far outside it ([`far_outside`]), as a message; `None` if none is.
+/// Why `shape` cannot hold the landmarks of a `w × h` image, as a message:
+/// its first landmark far outside it ([`far_outside`]), or not one of them
+/// on it (within the margin of a long, thin image); `None` if it can.
 pub fn far_outside_message(shape: &Shape, w: u32, h: u32) -> Option<String> {
-    let (i, p) = far_outside(shape, w, h)?;
-    Some(format!(
-        "landmark {i} at {} lies far outside the {w}x{h} image (more than {}% of its size beyond an edge)",
-        crate::error::At(p.x, p.y, 1),
-        FAR_OUTSIDE * 100.0
-    ))
+    if let Some((i, p)) = far_outside(shape, w, h) {
+        return Some(format!(
+            "landmark {i} at {} lies far outside the {w}x{h} image (more than {}% of its size beyond an edge)",
+            crate::error::At(p.x, p.y, 1),
+            FAR_OUTSIDE * 100.0
+        ));
+    }
+    (!shape.is_empty() && fraction_inside(shape, w, h) == 0.0).then(|| {
+        format!(
+            "none of the {} landmarks falls inside the {w}x{h} image: are they this image's?",
+            shape.len()
+        )
+    })
 }
 
 /// Fraction of points inside a `w × h` image.
@@ -361,6 +369,21 @@ mod tests {
         assert_eq!(far_outside(&s, 100, 100).map(|x| x.0), Some(1));
         let s = Shape::new(vec![Point::new(f64::NAN, 10.0)]);
         assert!(far_outside(&s, 100, 100).is_some());
+    }
+
+    #[test]
+    fn no_landmark_on_a_thin_image_cannot_be_its_landmarks() {
+        // Within the margin of a 400 × 10 image (200 px), none on it.
+        let s = Shape::new(vec![Point::new(50.0, 30.0), Point::new(60.0, 120.0)]);
+        assert_eq!(far_outside(&s, 400, 10), None);
+        let m = far_outside_message(&s, 400, 10).unwrap();
+        assert!(
+            m.contains("none of the 2 landmarks") && m.contains("400x10"),
+            "{m}"
+        );
+        // One on it is enough.
+        let s = Shape::new(vec![Point::new(50.0, 5.0), Point::new(60.0, 120.0)]);
+        assert_eq!(far_outside_message(&s, 400, 10), None);
     }
 
     #[test]

@@ -829,7 +829,19 @@ pub fn run(job: &Job) -> Result<Summary> {
         let (img, rotated) = image_io::load(image_path, &job.load)?;
         let mut notes = Vec::new();
         if let Some(m) = checks::far_outside_message(&face.shape, img.width(), img.height()) {
-            return Err(Error::parse(face.source.clone(), m));
+            let other = checks::fraction_inside(&face.shape, img.height(), img.width());
+            let hint = if rotated && other > 0.9 {
+                format!(
+                    "; {:.0}% fall inside the stored frame: try --exif ignore",
+                    100.0 * other
+                )
+            } else {
+                String::new()
+            };
+            return Err(Error::parse(
+                face.source.clone(),
+                format!("{m} (image {}){hint}", image_path.display()),
+            ));
         }
         if let Some(w) =
             orientation_warning(face, &template, &cfg, image_path, job.load.exif, rotated)
@@ -846,28 +858,6 @@ pub fn run(job: &Job) -> Result<Summary> {
         let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
         if inside < 0.6 {
             let other = checks::fraction_inside(&face.shape, img.height(), img.width());
-            if inside == 0.0 {
-                // Within the far-outside margin of a long, thin image, yet
-                // not one point on it: not this image's landmarks.
-                let hint = if rotated && other > 0.9 {
-                    format!(
-                        " ({:.0}% fall inside the stored frame: try --exif ignore)",
-                        100.0 * other
-                    )
-                } else {
-                    String::new()
-                };
-                return Err(Error::parse(
-                    face.source.clone(),
-                    format!(
-                        "none of the {} landmarks falls inside the {}x{} image {}{hint}: are they this image's?",
-                        face.shape.len(),
-                        img.width(),
-                        img.height(),
-                        image_path.display()
-                    ),
-                ));
-            }
             if rotated && other > 0.9 {
                 notes.push(format!(
                     "warning: only {:.0}% of the landmarks fall inside the EXIF-rotated image but {:.0}% inside the stored one: were they found with the tag ignored? (try --exif ignore)",
