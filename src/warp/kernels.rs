@@ -579,9 +579,14 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     fn g4_reduce<const K: u8>(r2: __m256d, is2: f64, c2: f64) -> [__m256d; 3] {
         match K {
-            // As for AVX-512: clamped, not masked.
+            // Not clamped: one constant and operation fewer in a loop that
+            // its registers bound (Zen 3, one thread: London tps189 warp
+            // 13.39 → 12.90 ms, tps68 6.00 → 5.87). At r² = 0 the bits
+            // give a finite ½ ln (e = −1023, m = 1) and the product with
+            // r² is 0; NaN and ∞ stay so. Below the smallest normal the
+            // logarithm is off by a bounded amount, times r² < 10⁻³⁰⁷.
             0 => {
-                let [t, b] = half_ln4_reduce(_mm256_max_pd(r2, c(f64::MIN_POSITIVE)));
+                let [t, b] = half_ln4_reduce(r2);
                 [t, b, r2]
             }
             1 => exp4_reduce(_mm256_mul_pd(r2, c(-is2))),
@@ -1750,6 +1755,29 @@ mod tests {
         };
         accumulate(Batch::ThinPlate, &one, None, &[1.0], &[1.0], &mut u, &mut v);
         assert_eq!((u[0], v[0]), (0.0, 0.0));
+        // The vector kernels take the logarithm of r² unclamped: a
+        // subnormal r² still gives a term of about 0, NaN stays NaN and a
+        // point at infinity gives an infinite term.
+        let origin = Anchors {
+            x: vec![0.0],
+            y: vec![0.0],
+            ..one
+        };
+        let px = [1e-160, f64::NAN, f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let (mut u, mut v) = ([0.0; 8], [0.0; 8]);
+        accumulate(
+            Batch::ThinPlate,
+            &origin,
+            None,
+            &px,
+            &[0.0; 8],
+            &mut u,
+            &mut v,
+        );
+        assert!(u[0].abs() < 1e-300, "subnormal r²: {}", u[0]);
+        assert!(u[1].is_nan(), "NaN point: {}", u[1]);
+        assert_eq!(u[2], f64::INFINITY);
+        assert_eq!(u[3..], [0.0; 5]);
     }
 
     #[test]
