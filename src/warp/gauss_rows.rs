@@ -40,9 +40,23 @@ const ROUNDING_ULPS: f64 = 400.0;
 const MAX_TABLE: usize = 1 << 22;
 
 /// The x tables span whole blocks of this many columns (zero outside the
-/// support), so that a row is summed block by block: every block of the
-/// widest kernel ([`GaussRows::row`]) lies in one factor's table or none.
-const PAD: usize = 64;
+/// support), so that a row is summed block by block: every block of each
+/// kernel ([`GaussRows::row`]: 4, [`AVX2_BLOCK`] and 64 columns) lies in
+/// one factor's table or none.
+const PAD: usize = 192;
+
+/// An anchor that reaches the row being summed: (x table start, its
+/// first column, the blocks of the row's chord, weights times the y
+/// factor).
+type Active = (usize, usize, usize, usize, f64, f64);
+
+/// Columns per block of the AVX2 rows: six vectors of sums per
+/// coordinate, which with the two weights and a table vector fill the
+/// sixteen registers.
+const AVX2_BLOCK: usize = 24;
+
+/// Anchors summed per pass over a row's blocks.
+const GROUP: usize = 128;
 
 /// One anchor's factors over its support.
 #[derive(Debug, Clone)]
@@ -220,17 +234,123 @@ impl GaussRows {
         self.row_body::<true, 64>(y, xs, ys);
     }
 
-    /// [`GaussRows::row_body`] compiled for AVX2 and FMA: the per-anchor
-    /// loop, most of a Gaussian warp, runs four columns per vector with one
-    /// fused multiply-add per coordinate (baseline x86-64 has two columns
-    /// and separate multiplies and adds). Blocks of 32 columns (eight
-    /// vectors of sums per coordinate) beat 16 on Zen 3: London Gaussian
-    /// rows 4.79–4.90 → 4.27–4.48 ms (single thread, min of 20,
-    /// alternating); 8 took 5.5 ms, and 64 spilled its sums (7.1–7.6 ms).
+    /// [`GaussRows::row_body`] with AVX2 and FMA intrinsics, in blocks of
+    /// [`AVX2_BLOCK`] columns: the same values. The per-anchor loop, most
+    /// of a Gaussian warp, keeps its twelve vectors of sums, the two
+    /// weights and a table vector in the sixteen registers. Compiled from
+    /// `row_body`, blocks of 32 columns spilled four sums, each reloaded
+    /// and stored again per anchor, and blocks of 24 were not vectorised
+    /// at all (20 ms). London Gaussian rows on Zen 3 (single thread, min
+    /// of 20, alternating): 4.13–4.15 ms with `row_body` and 32 columns,
+    /// 3.65–3.67 here; 3.98 with 16 columns and 3.82–3.96 with 32 by
+    /// hand.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn row_avx2(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
-        self.row_body::<true, 32>(y, xs, ys);
+        use std::arch::x86_64::*;
+        const B: usize = AVX2_BLOCK;
+        const NV: usize = B / 4;
+        const { assert!(PAD.is_multiple_of(B)) };
+        let a = &self.affine;
+        let yf = y as f64;
+        let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
+        let (du, dv) = (_mm256_set1_pd(a[0][1]), _mm256_set1_pd(a[1][1]));
+        let (u0, v0) = (_mm256_set1_pd(u0), _mm256_set1_pd(v0));
+        let n = xs.len().min(ys.len());
+        let iota = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+        let lanes = _mm256_set_epi64x(3, 2, 1, 0);
+        let (pu, pv) = (xs.as_mut_ptr(), ys.as_mut_ptr());
+        let table = &self.table;
+        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
+        let mut factors = self.factors.iter().peekable();
+        let mut first = true;
+        while first || factors.peek().is_some() {
+            let m = self.next_group::<B>(y, n, &mut factors, &mut active);
+            let active: &[Active] = &active[..m];
+            for x0 in (0..n).step_by(B) {
+                let mask = |k: usize| {
+                    _mm256_cmpgt_epi64(_mm256_set1_epi64x(n as i64 - (x0 + 4 * k) as i64), lanes)
+                };
+                let (mut su, mut sv) = ([_mm256_setzero_pd(); NV], [_mm256_setzero_pd(); NV]);
+                for k in 0..NV {
+                    if first {
+                        let fi = _mm256_add_pd(_mm256_set1_pd((x0 + 4 * k) as f64), iota);
+                        su[k] = _mm256_add_pd(u0, _mm256_mul_pd(du, fi));
+                        sv[k] = _mm256_add_pd(v0, _mm256_mul_pd(dv, fi));
+                    } else {
+                        // SAFETY: the mask keeps the lanes below n.
+                        unsafe {
+                            su[k] = _mm256_maskload_pd(pu.add(x0 + 4 * k), mask(k));
+                            sv[k] = _mm256_maskload_pd(pv.add(x0 + 4 * k), mask(k));
+                        }
+                    }
+                }
+                for &(off, bx0, b0, b1, au, av) in active {
+                    if x0 < b0 || x0 >= b1 {
+                        continue;
+                    }
+                    let Some(t) = table[off + (x0 - bx0)..].first_chunk::<B>() else {
+                        continue;
+                    };
+                    let (au, av) = (_mm256_set1_pd(au), _mm256_set1_pd(av));
+                    for k in 0..NV {
+                        // SAFETY: four f64 of the B-entry chunk.
+                        let tk = unsafe { _mm256_loadu_pd(t.as_ptr().add(4 * k)) };
+                        su[k] = _mm256_fmadd_pd(au, tk, su[k]);
+                        sv[k] = _mm256_fmadd_pd(av, tk, sv[k]);
+                    }
+                }
+                for k in 0..NV {
+                    // SAFETY: the mask keeps the lanes below n.
+                    unsafe {
+                        _mm256_maskstore_pd(pu.add(x0 + 4 * k), mask(k), su[k]);
+                        _mm256_maskstore_pd(pv.add(x0 + 4 * k), mask(k), sv[k]);
+                    }
+                }
+            }
+            first = false;
+        }
+    }
+
+    /// The next group of at most [`GROUP`] anchors from `factors` that
+    /// reach row `y` (of `n` columns), in order, into `active`; returns
+    /// how many.
+    #[inline(always)]
+    fn next_group<'a, const B: usize>(
+        &self,
+        y: usize,
+        n: usize,
+        factors: &mut impl Iterator<Item = &'a Factor>,
+        active: &mut [Active; GROUP],
+    ) -> usize {
+        let yf = y as f64;
+        let mut m = 0;
+        for f in factors {
+            if y < f.y0 || y >= f.y1 {
+                continue;
+            }
+            let dy = yf - f.cy;
+            // Columns where (dx² + dy²)/σ² < log_ratio; elsewhere in
+            // this row the term is at most eps.
+            let rem = f.log_ratio - dy * dy * f.is2;
+            if rem <= 0.0 {
+                continue;
+            }
+            let ey = self.table[f.yoff + (y - f.y0)];
+            // The blocks that the row's chord of the support meets:
+            // the terms in the table's other blocks are below eps.
+            let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
+            let (b0, b1) = ((lo / B * B).max(f.bx0), hi.next_multiple_of(B).min(f.bx1));
+            if b0 >= b1 {
+                continue;
+            }
+            active[m] = (f.xoff, f.bx0, b0, b1, f.wu * ey, f.wv * ey);
+            m += 1;
+            if m == GROUP {
+                break;
+            }
+        }
+        m
     }
 
     /// The arithmetic of [`GaussRows::row`]; with `FMA` (callers compiled
@@ -249,47 +369,18 @@ impl GaussRows {
     /// rows 1.82 -> 1.74 ms, min of 6 interleaved).
     #[inline(always)]
     fn row_body<const FMA: bool, const B: usize>(&self, y: usize, xs: &mut [f64], ys: &mut [f64]) {
+        const { assert!(PAD.is_multiple_of(B)) };
         let madd = super::madd::<FMA>;
         let a = &self.affine;
         let yf = y as f64;
         let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
         let (du, dv) = (a[0][1], a[1][1]);
         let n = xs.len().min(ys.len());
-        // The anchors that reach this row, in order, a group at a time: (x
-        // table start, its first column, the blocks of the row's chord,
-        // weights times the y factor).
-        type Active = (usize, usize, usize, usize, f64, f64);
-        const GROUP: usize = 128;
         let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
         let mut factors = self.factors.iter().peekable();
         let mut first = true;
         while first || factors.peek().is_some() {
-            let mut m = 0;
-            for f in factors.by_ref() {
-                if y < f.y0 || y >= f.y1 {
-                    continue;
-                }
-                let dy = yf - f.cy;
-                // Columns where (dx² + dy²)/σ² < log_ratio; elsewhere in
-                // this row the term is at most eps.
-                let rem = f.log_ratio - dy * dy * f.is2;
-                if rem <= 0.0 {
-                    continue;
-                }
-                let ey = self.table[f.yoff + (y - f.y0)];
-                // The blocks that the row's chord of the support meets:
-                // the terms in the table's other blocks are below eps.
-                let (lo, hi) = support(f.cx, (rem / f.is2).sqrt(), n);
-                let (b0, b1) = ((lo / B * B).max(f.bx0), hi.next_multiple_of(B).min(f.bx1));
-                if b0 >= b1 {
-                    continue;
-                }
-                active[m] = (f.xoff, f.bx0, b0, b1, f.wu * ey, f.wv * ey);
-                m += 1;
-                if m == GROUP {
-                    break;
-                }
-            }
+            let m = self.next_group::<B>(y, n, &mut factors, &mut active);
             let active: &[Active] = &active[..m];
             for (b, (cx, cy)) in xs[..n].chunks_mut(B).zip(ys[..n].chunks_mut(B)).enumerate() {
                 let x0 = b * B;
@@ -387,6 +478,22 @@ mod tests {
             "worst {worst:e} > bound {:e}",
             g.bound()
         );
+        // The AVX2 kernel adds each pixel's terms in the same order, with
+        // the same fused multiply-adds and blocks, as the portable loop:
+        // the same bits, on a width (301) that ends in a partial block.
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx2() && !crate::simd::avx512() {
+            let (mut px, mut py) = (vec![0.0; w], vec![0.0; w]);
+            for y in 0..h {
+                g.row(y, &mut xs, &mut ys);
+                g.row_body::<true, AVX2_BLOCK>(y, &mut px, &mut py);
+                assert!(
+                    xs.iter().zip(&px).all(|(a, b)| a.to_bits() == b.to_bits())
+                        && ys.iter().zip(&py).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "row {y} differs from the portable loop"
+                );
+            }
+        }
         // Local support did drop terms: the tables are smaller than full.
         assert!(g.table.len() < anchors.len() * (w + h));
     }
