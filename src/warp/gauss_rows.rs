@@ -261,12 +261,7 @@ impl GaussRows {
         let lanes = _mm256_set_epi64x(3, 2, 1, 0);
         let (pu, pv) = (xs.as_mut_ptr(), ys.as_mut_ptr());
         let table = &self.table;
-        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
-        let mut factors = self.factors.iter().peekable();
-        let mut first = true;
-        while first || factors.peek().is_some() {
-            let m = self.next_group::<B>(y, n, &mut factors, &mut active);
-            let active: &[Active] = &active[..m];
+        self.groups::<B>(y, n, |active, first| {
             for x0 in (0..n).step_by(B) {
                 let mask = |k: usize| {
                     _mm256_cmpgt_epi64(_mm256_set1_epi64x(n as i64 - (x0 + 4 * k) as i64), lanes)
@@ -308,6 +303,20 @@ impl GaussRows {
                     }
                 }
             }
+        });
+    }
+
+    /// Calls `f(group, first)` for each group of at most [`GROUP`] anchors
+    /// that reach row `y` (of `n` columns), in order (once, with an empty
+    /// group, when none does); `first` is true for the first group.
+    #[inline(always)]
+    fn groups<const B: usize>(&self, y: usize, n: usize, mut f: impl FnMut(&[Active], bool)) {
+        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
+        let mut factors = self.factors.iter().peekable();
+        let mut first = true;
+        while first || factors.peek().is_some() {
+            let m = self.next_group::<B>(y, n, &mut factors, &mut active);
+            f(&active[..m], first);
             first = false;
         }
     }
@@ -376,12 +385,7 @@ impl GaussRows {
         let (u0, v0) = (a[0][0] + a[0][2] * yf, a[1][0] + a[1][2] * yf);
         let (du, dv) = (a[0][1], a[1][1]);
         let n = xs.len().min(ys.len());
-        let mut active = [(0, 0, 0, 0, 0.0, 0.0); GROUP];
-        let mut factors = self.factors.iter().peekable();
-        let mut first = true;
-        while first || factors.peek().is_some() {
-            let m = self.next_group::<B>(y, n, &mut factors, &mut active);
-            let active: &[Active] = &active[..m];
+        self.groups::<B>(y, n, |active, first| {
             for (b, (cx, cy)) in xs[..n].chunks_mut(B).zip(ys[..n].chunks_mut(B)).enumerate() {
                 let x0 = b * B;
                 let (mut su, mut sv) = ([0.0; B], [0.0; B]);
@@ -412,8 +416,7 @@ impl GaussRows {
                 cx.copy_from_slice(&su[..cx.len()]);
                 cy.copy_from_slice(&sv[..cy.len()]);
             }
-            first = false;
-        }
+        });
     }
 }
 
