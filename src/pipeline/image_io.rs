@@ -64,12 +64,9 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
     // Room for a 16-bit RGBA decode of the allowed size, plus slack.
     limits.max_alloc = Some(opts.max_pixels.saturating_mul(8).saturating_add(1 << 26));
     reader.limits(limits);
-    let mut decoder = reader.into_decoder().map_err(|e| {
-        Error::image(
-            path,
-            format!("cannot read image header: {}", decoder_message(&e)),
-        )
-    })?;
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| decoder_error(path, "cannot read image header", &e))?;
     let (w, h) = decoder.dimensions();
     if (w as u64) * (h as u64) > opts.max_pixels {
         return Err(Error::image(
@@ -86,12 +83,8 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         Exif::Ignore => None,
     };
     let spare = SPARE.with(|s| s.borrow_mut().take());
-    let mut img = read_into(decoder, spare).map_err(|e| {
-        Error::image(
-            path,
-            format!("cannot decode image: {}", decoder_message(&e)),
-        )
-    })?;
+    let mut img =
+        read_into(decoder, spare).map_err(|e| decoder_error(path, "cannot decode image", &e))?;
     let mut applied = false;
     if let Some(o) = orientation {
         if o != image::metadata::Orientation::NoTransforms {
@@ -100,6 +93,11 @@ pub fn decode(path: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(DynamicI
         }
     }
     Ok((img, applied))
+}
+
+/// The error for `e`, met reading `path` while doing `what`.
+fn decoder_error(path: &Path, what: &str, e: &image::ImageError) -> Error {
+    Error::image(path, format!("{what}: {}", decoder_message(e)))
 }
 
 /// A decoder's error in words a user can act on: its own, except for a
@@ -147,12 +145,9 @@ pub fn dimensions(path: &Path, exif: Exif) -> Result<(u32, u32)> {
     let file = std::fs::File::open(path)
         .map_err(|e| Error::image(path, format!("cannot open image: {e}")))?;
     let reader = with_format(ImageReader::new(std::io::BufReader::new(file)), path)?;
-    let mut decoder = reader.into_decoder().map_err(|e| {
-        Error::image(
-            path,
-            format!("cannot read image header: {}", decoder_message(&e)),
-        )
-    })?;
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| decoder_error(path, "cannot read image header", &e))?;
     let (w, h) = decoder.dimensions();
     let turned = exif == Exif::Apply
         && matches!(
