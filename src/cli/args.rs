@@ -154,11 +154,16 @@ pub fn background(s: &str) -> Result<Background, String> {
         "black" => Ok(c8(0, 0, 0)),
         "white" => Ok(c8(255, 255, 255)),
         "grey" | "gray" => Ok(c8(128, 128, 128)),
-        t if t.starts_with('#') && t.len() == 7 => {
-            let h = |i: usize| {
-                u16::from_str_radix(&t[i..i + 2], 16).map_err(|_| format!("bad colour '{s}'"))
-            };
-            Ok(c8(h(1)?, h(3)?, h(5)?))
+        t if t.starts_with('#') => {
+            // Six hex digits, checked before slicing: a multi-byte
+            // character would put a slice off a char boundary.
+            if t.len() != 7 || !t[1..].bytes().all(|b| b.is_ascii_hexdigit()) {
+                return Err(format!(
+                    "background '{s}': a colour in hex is # and six hex digits, like #808080"
+                ));
+            }
+            let h = |i: usize| u16::from_str_radix(&t[i..i + 2], 16).unwrap_or(0);
+            Ok(c8(h(1), h(3), h(5)))
         }
         t => {
             let v: Vec<u16> = t
@@ -211,6 +216,29 @@ impl From<DirectionArg> for facenorm::warp::Direction {
         match d {
             DirectionArg::Backward => Self::Backward,
             DirectionArg::Forward => Self::Forward,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backgrounds_parse_and_bad_ones_are_errors_not_panics() {
+        assert!(matches!(
+            background("#ff0080"),
+            Ok(Background::Color([65535, 0, 32896]))
+        ));
+        assert!(matches!(background(" Mean "), Ok(Background::MeanBorder)));
+        assert!(matches!(
+            background("0,128,255"),
+            Ok(Background::Color([0, 32896, 65535]))
+        ));
+        // A multi-byte character where the hex digits go, a sign, a short code.
+        for bad in ["#1é234", "#+f+f+f", "#12345", "#1234567", "1,2", "256,0,0"] {
+            let e = background(bad).unwrap_err();
+            assert!(e.contains(bad), "{bad}: {e}");
         }
     }
 }

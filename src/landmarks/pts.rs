@@ -37,7 +37,9 @@ fn shift_decimal(text: &str, delta: i32) -> Option<String> {
     {
         return None;
     }
-    if exp.abs() > MAX_EXP {
+    // `unsigned_abs`: `i64::MIN.abs()` overflows (an exponent of
+    // -9223372036854775808 in a file).
+    if exp.unsigned_abs() > MAX_EXP as u64 {
         let v: f64 = text.parse().ok()?;
         return Some(format!("{}", v + f64::from(delta)));
     }
@@ -260,6 +262,10 @@ mod tests {
         for bad in ["", "-", ".", "nan", "inf", "1e", "0x10", "1.2.3", "1,5"] {
             assert!(shift_decimal(bad, 1).is_none(), "{bad:?}");
         }
+        // Exponents at the ends of i64 take the f64 path, no overflow.
+        assert_eq!(shift("1e-9223372036854775808", -1), "-1");
+        assert_eq!(shift("1e9223372036854775807", -1), "inf");
+        assert_eq!(shift("5e-401", 1), "1");
     }
 
     #[test]

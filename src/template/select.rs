@@ -158,6 +158,9 @@ impl Selection {
     }
 }
 
+/// Most points one range of a selection may name.
+const MAX_RANGE: usize = 100_000;
+
 fn parse_range(tok: &str, whole: &str) -> Result<Vec<usize>> {
     let bad = || {
         Error::Invalid(format!(
@@ -169,6 +172,15 @@ fn parse_range(tok: &str, whole: &str) -> Result<Vec<usize>> {
         let b: usize = b.trim().parse().map_err(|_| bad())?;
         if b < a {
             return Err(bad());
+        }
+        // Checked here, before the range is built: the point count is
+        // checked later, and `0-99999999999` would exhaust memory first.
+        if b - a >= MAX_RANGE {
+            return Err(Error::Invalid(format!(
+                "point selection '{whole}': the range '{tok}' has {} points; \
+                 no landmark scheme has more than {MAX_RANGE}",
+                b - a + 1
+            )));
         }
         Ok((a..=b).collect())
     } else {
@@ -196,6 +208,13 @@ mod tests {
             ]
         );
         assert_eq!(Selection::parse(&s.to_text()).unwrap(), s);
+    }
+
+    #[test]
+    fn huge_ranges_are_refused_before_they_are_built() {
+        let e = Selection::parse("0-99999999999").unwrap_err().to_string();
+        assert!(e.contains("'0-99999999999' has 100000000000 points"), "{e}");
+        assert!(Selection::parse("0-99999").is_ok());
     }
 
     #[test]
