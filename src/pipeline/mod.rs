@@ -1073,7 +1073,23 @@ pub fn run(job: &Job) -> Result<Summary> {
     written.push(report_path);
     if job.write_aligned && !carried_faces.is_empty() {
         let p = aligned_dir.join("landmarks.csv");
-        landmarks::write_faces(&p, &carried_faces, Format::CsvWide)?;
+        // One row per face where every face has the same points; faces of
+        // several schemes (a template's derive rules accept them all) need
+        // one row per point.
+        let counts = carried_faces.iter().map(|f| f.shape.len());
+        let (lo, hi) = (counts.clone().min(), counts.max());
+        let format = if lo == hi {
+            Format::CsvWide
+        } else {
+            set.notes.push(format!(
+                "{} is in the long layout (image,point,x,y): the faces have {} to {} points",
+                p.display(),
+                lo.unwrap_or(0),
+                hi.unwrap_or(0)
+            ));
+            Format::CsvLong
+        };
+        landmarks::write_faces(&p, &carried_faces, format)?;
         written.push(p);
     }
     if job.write_aligned && aligned_dir.is_dir() {
