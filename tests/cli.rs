@@ -1237,3 +1237,21 @@ fn two_alignment_points_are_too_few_for_an_affine_or_radial_map_and_say_so() {
         );
     }
 }
+
+#[test]
+fn too_many_threads_are_refused_naming_the_cap() {
+    // 100 000 threads hung while starting; 5000 took 900 MB.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s");
+    let err = common::stderr_of(
+        bin()
+            .args(["--threads", "100000", "synth", "--copies", "1", "--out"])
+            .arg(&out),
+        2,
+    );
+    assert!(
+        err.contains("--threads 100000") && err.contains("at most"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing is written");
+}

@@ -33,7 +33,8 @@ use std::process::ExitCode;
 #[derive(Parser, Debug)]
 #[command(name = "facenorm", version, about, long_about, max_term_width = 100)]
 pub struct Cli {
-    /// Worker threads (default: RAYON_NUM_THREADS, else all cores).
+    /// Worker threads (default: RAYON_NUM_THREADS, else all cores; at most
+    /// 256 or 4 per core, whichever is more).
     #[arg(long, global = true, value_name = "N")]
     threads: Option<usize>,
     /// No progress bar.
@@ -122,12 +123,29 @@ fn limit_malloc_arenas(n: usize) {
     let _ = n;
 }
 
+/// The most worker threads `--threads` accepts: 256, or 4 per core where
+/// that is more. More only adds stacks and arenas; the work has no more
+/// parallelism to use.
+fn max_threads() -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    cores.saturating_mul(4).max(256)
+}
+
 /// Runs the command line and maps the outcome to an exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         if n == 0 {
             eprintln!("error: --threads must be at least 1");
+            return ExitCode::from(2);
+        }
+        let cap = max_threads();
+        if n > cap {
+            // Each thread has its own stack and malloc arena: 5000 took
+            // 900 MB and 100000 hung while starting them.
+            eprintln!(
+                "error: --threads {n} is more than this machine can use; at most {cap} (256, or 4 per core if that is more)"
+            );
             return ExitCode::from(2);
         }
         if let Err(e) = rayon::ThreadPoolBuilder::new()
