@@ -1255,3 +1255,28 @@ fn too_many_threads_are_refused_naming_the_cap() {
     );
     assert!(!out.exists(), "nothing is written");
 }
+
+#[test]
+fn a_thumbnail_width_beyond_memory_is_refused_before_any_work() {
+    // --thumb-width 100000 aborted: "memory allocation of 49315200000 bytes failed".
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    for (w, code) in [("100000", 2), ("0", 2)] {
+        let out = tmp.path().join(w);
+        let err = common::stderr_of(
+            bin()
+                .args(["--quiet", "compare", "--landmarks"])
+                .arg(d.join("landmarks.csv"))
+                .arg("--template")
+                .arg(d.join("template.csv"))
+                .args(["--size", "64x64", "--thumb-width", w, "--out"])
+                .arg(&out),
+            code,
+        );
+        assert!(
+            err.contains("--thumb-width") && err.contains("16..=4096"),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+}

@@ -64,8 +64,10 @@ pub struct CompareArgs {
     /// Thumbnails per mode of the faces with the largest held-out error.
     #[arg(long, value_name = "N", default_value = "3")]
     pub worst: usize,
-    /// Thumbnail width, px.
-    #[arg(long, value_name = "PX", default_value = "240")]
+    /// Thumbnail width, px (16-4096: each thumbnail is held in memory at
+    /// this width, and a page of them wider than a screen shows nothing more).
+    #[arg(long, value_name = "PX", default_value = "240",
+          value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub thumb_width: u32,
     /// Node spacing (canvas px) of the bending-energy and folding measures.
     #[arg(long, value_name = "PX", default_value = "8")]
@@ -78,9 +80,6 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     }
     if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
-    }
-    if a.thumb_width == 0 {
-        return Err(usage("--thumb-width must be at least 1"));
     }
     let modes = a
         .modes
