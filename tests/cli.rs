@@ -1280,3 +1280,69 @@ fn a_thumbnail_width_beyond_memory_is_refused_before_any_work() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn negative_option_values_reach_their_checks() {
+    // `--weights -1,2` was clap's "unexpected argument '-1'", whose tip
+    // (`-- -1`) does not work; each now gets the option's own message.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (d.join("copy00.png"), d.join("copy01.png"));
+    let pairs = tmp.path().join("p.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("o.png");
+    let cases: Vec<(Command, &str)> = vec![
+        (
+            {
+                let mut c = bin();
+                c.arg("blend").arg(&a).arg(&b).args(["--weights", "-1,2"]);
+                c
+            },
+            "weight 0 is -1",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("warp").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--max-map-error", "-1"]);
+                c
+            },
+            "--max-map-error must be a number ≥ 0",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("warp").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--merge-distance", "-0.5"]);
+                c
+            },
+            "--merge-distance must be a number ≥ 0",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("animate").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--lambdas", "-1,0"]);
+                c
+            },
+            "--lambdas: λ = -1",
+        ),
+    ];
+    for (mut c, want) in cases {
+        let err = common::stderr_of(c.arg("--out").arg(&out), 2);
+        assert!(err.contains(want), "{want}: {err}");
+        assert!(!err.contains("-- -1"), "{err}");
+    }
+    let err = common::stderr_of(
+        on_synthetic("compare")
+            .args(["--size", "64x64", "--smooth-step", "-2", "--out"])
+            .arg(tmp.path().join("c")),
+        2,
+    );
+    assert!(err.contains("--smooth-step must be a number ≥ 1"), "{err}");
+    assert!(!out.exists());
+}

@@ -81,10 +81,20 @@ pub struct PipelineArgs {
     #[arg(long, value_enum, default_value = "bilinear")]
     pub sampling: SamplingArg,
     /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
-    #[arg(long, value_name = "PX", default_value = "0.01")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     pub max_map_error: f64,
     /// Radial-basis anchors within this distance are merged, targets averaged (0: exact duplicates only): canvas px, or the image's px with --direction forward (where the anchors are the face's points).
-    #[arg(long, value_name = "PX", default_value = "0.5")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.5",
+        allow_negative_numbers = true
+    )]
     pub merge_distance: f64,
     /// Output folder: report.csv, and aligned/ (align, or run --keep-aligned); run also writes its composite there.
     #[arg(long, value_name = "DIR")]
@@ -117,7 +127,12 @@ pub struct PipelineArgs {
     #[arg(long)]
     pub resume: bool,
     /// Least seconds between checkpoints (0 = after every chunk of faces).
-    #[arg(long, value_name = "SECS", default_value = "10")]
+    #[arg(
+        long,
+        value_name = "SECS",
+        default_value = "10",
+        allow_negative_numbers = true
+    )]
     pub checkpoint: f64,
 }
 

@@ -41,7 +41,8 @@ pub struct AnimateArgs {
         long,
         value_name = "L,L,...",
         value_delimiter = ',',
-        conflicts_with = "frames"
+        conflicts_with = "frames",
+        allow_hyphen_values = true
     )]
     lambdas: Option<Vec<f64>>,
     /// Number of frames moving the anchors (or morphing) from t = 0 to 1.

@@ -19,7 +19,14 @@ pub struct BlendArgs {
     #[arg(num_args = 2.., required = true)]
     images: Vec<PathBuf>,
     /// Weights, one per image [default: equal].
-    #[arg(long, value_name = "W,W,...", value_delimiter = ',')]
+    // Hyphen values: `-1,2` is no negative number to clap, so it would
+    // take it for an option and suggest `-- -1`, which does not work here.
+    #[arg(
+        long,
+        value_name = "W,W,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     weights: Option<Vec<f64>>,
     /// Background under uncovered pixels for JPEG output.
     #[arg(long, value_name = "COLOUR", value_parser = background, default_value = "white")]

@@ -53,10 +53,20 @@ pub struct CompareArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
-    #[arg(long, value_name = "PX", default_value = "0.01")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     pub max_map_error: f64,
     /// Radial-basis anchors within this distance (canvas px) are merged, targets averaged (0: exact duplicates only).
-    #[arg(long, value_name = "PX", default_value = "0.5")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.5",
+        allow_negative_numbers = true
+    )]
     pub merge_distance: f64,
     /// Background of composite pixels nothing covers.
     #[arg(long, value_parser = background, default_value = "mean")]
@@ -70,7 +80,12 @@ pub struct CompareArgs {
           value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub thumb_width: u32,
     /// Node spacing (canvas px) of the bending-energy and folding measures.
-    #[arg(long, value_name = "PX", default_value = "8")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "8",
+        allow_negative_numbers = true
+    )]
     pub smooth_step: f64,
 }
 
@@ -80,6 +95,9 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     }
     if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
+    }
+    if !(a.smooth_step >= 1.0 && a.smooth_step.is_finite()) {
+        return Err(usage("--smooth-step must be a number ≥ 1 (px)"));
     }
     let modes = a
         .modes

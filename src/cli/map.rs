@@ -44,7 +44,7 @@ pub struct MapArgs {
     /// Merge radial anchors within this distance (px) in SRC into one,
     /// targets averaged (0: exact duplicates only). Without it nothing is
     /// merged: coincident anchors are an error, as they are to scipy's fit.
-    #[arg(long, value_name = "PX")]
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     merge_distance: Option<f64>,
 }
 

@@ -59,14 +59,24 @@ pub struct MapOptions {
     #[arg(long, value_enum, default_value = "bilinear")]
     pub sampling: SamplingArg,
     /// Largest error (px) of the fast map evaluation against the exact map.
-    #[arg(long, value_name = "PX", default_value = "0.01")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     pub max_map_error: f64,
     /// Merge radial anchors within this distance (px) in the map's domain
     /// into one, targets averaged (0: exact duplicates only). As in `run`,
     /// 0.5 px merges the points real schemes put on top of each other
     /// (closed lips, irises under the lids), which a radial fit cannot take
     /// twice.
-    #[arg(long, value_name = "PX", default_value = "0.5")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.5",
+        allow_negative_numbers = true
+    )]
     pub merge_distance: f64,
 }
 
