@@ -1346,3 +1346,20 @@ fn negative_option_values_reach_their_checks() {
     assert!(err.contains("--smooth-step must be a number ≥ 1"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn a_negative_checkpoint_interval_is_refused() {
+    // --checkpoint=-1 was clamped to 0 without a word.
+    let tmp = tempfile::tempdir().unwrap();
+    for v in ["-1", "NaN"] {
+        let out = tmp.path().join(v);
+        let o = run_synthetic("64x64", &["--checkpoint", v], &out);
+        common::assert_exit(&o, 2);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(&format!("--checkpoint {v}")) && err.contains("≥ 0"),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+}

@@ -174,6 +174,14 @@ fn job(
     if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
     }
+    // It was clamped to 0 (a checkpoint after every chunk), so -1 passed
+    // for a valid value, and NaN too.
+    if !(a.checkpoint >= 0.0 && a.checkpoint.is_finite()) {
+        return Err(usage(format!(
+            "--checkpoint {}: give the least seconds between checkpoints, a number ≥ 0 (0 = after every chunk of faces)",
+            a.checkpoint
+        )));
+    }
     // Normalized units are resolved against the output canvas by the
     // pipeline once the template is known.
     let units = match a.units {
@@ -227,7 +235,7 @@ fn job(
         strict: a.strict,
         keep_outliers: a.keep_outliers,
         resume: a.resume,
-        checkpoint_secs: a.checkpoint.max(0.0),
+        checkpoint_secs: a.checkpoint,
     })
 }
 
