@@ -1363,3 +1363,13 @@ fn a_negative_checkpoint_interval_is_refused() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn synth_with_no_copies_is_refused_before_writing() {
+    // It wrote face.png and template.csv, then failed with exit 1.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x");
+    let err = common::stderr_of(bin().args(["synth", "--copies", "0", "--out"]).arg(&out), 2);
+    assert!(err.contains("--copies must be at least 1"), "{err}");
+    assert!(!out.exists());
+}

@@ -1,6 +1,6 @@
 //! `facenorm synth`: make the synthetic example set shipped in `data/`.
 
-use super::Outcome;
+use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
 use facenorm::error::Location;
@@ -27,6 +27,13 @@ pub struct SynthArgs {
 }
 
 pub fn run(a: SynthArgs) -> Result<Outcome> {
+    // Checked first: with none, face.png and template.csv were written
+    // before landmarks.csv failed ("no faces to write").
+    if a.copies == 0 {
+        return Err(usage(
+            "--copies must be at least 1 (the set is the warped copies and their landmarks)",
+        ));
+    }
     let (img, pts) = face();
     std::fs::create_dir_all(&a.out)?;
     facenorm::pipeline::image_io::save(
