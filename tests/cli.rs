@@ -1373,3 +1373,43 @@ fn synth_with_no_copies_is_refused_before_writing() {
     assert!(err.contains("--copies must be at least 1"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn an_output_without_an_image_extension_is_a_usage_error_everywhere() {
+    // warp and blend exited 1 after the work, run and composite 2.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let pairs = tmp.path().join("p.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n",
+    )
+    .unwrap();
+    let x = tmp.path().join("x");
+    let mut warp = bin();
+    warp.arg("warp")
+        .arg(d.join("face.png"))
+        .arg("--pairs")
+        .arg(&pairs);
+    let mut blend = bin();
+    blend
+        .arg("blend")
+        .arg(d.join("copy00.png"))
+        .arg(d.join("copy01.png"));
+    let mut overlay = bin();
+    overlay
+        .arg("overlay")
+        .arg(d.join("face.png"))
+        .arg("--landmarks")
+        .arg(d.join("template.csv"));
+    let mut grid = bin();
+    grid.args(["grid", "--size", "64x64", "--pairs"])
+        .arg(&pairs);
+    let mut composite = bin();
+    composite.arg("composite").arg(&d);
+    for mut c in [warp, blend, overlay, grid, composite] {
+        let err = common::stderr_of(c.arg("--out").arg(&x), 2);
+        assert!(err.contains(&*x.to_string_lossy()), "{err}");
+        assert!(!x.exists());
+    }
+}

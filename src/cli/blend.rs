@@ -1,7 +1,7 @@
 //! `facenorm blend`: superimpose aligned images.
 
 use super::args::background;
-use super::warp::{load_image, not_an_input, save_image};
+use super::warp::{image_out, load_image, not_an_input, save_image};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
@@ -41,6 +41,7 @@ pub struct BlendArgs {
 
 pub fn run(a: BlendArgs) -> Result<Outcome> {
     let inputs: Vec<&Path> = a.images.iter().map(|p| p.as_path()).collect();
+    image_out(&a.out)?;
     not_an_input(&a.out, &inputs)?;
     // Before any image is decoded: the weights are the options'.
     facenorm::tools::blend::blend_weights(a.weights.as_deref(), a.images.len()).map_err(

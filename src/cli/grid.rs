@@ -1,7 +1,7 @@
 //! `facenorm grid`: a checkerboard or grid rendered through a warp.
 
 use super::args::size;
-use super::warp::{save_image, AnchorArgs, MapOptions};
+use super::warp::{image_out, save_image, AnchorArgs, MapOptions};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::{Args, ValueEnum};
@@ -55,6 +55,7 @@ pub struct GridArgs {
 }
 
 pub fn run(a: GridArgs) -> Result<Outcome> {
+    image_out(&a.out)?;
     let anchors = a.anchors.read()?;
     let (w, h) = a.size;
     let spec = a.map.spec(w, h)?;

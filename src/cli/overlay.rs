@@ -1,6 +1,6 @@
 //! `facenorm overlay`: draw landmarks (and a warped grid) over an image.
 
-use super::warp::{load_image, not_an_input, save_image, AnchorArgs, MapOptions};
+use super::warp::{image_out, load_image, not_an_input, save_image, AnchorArgs, MapOptions};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
@@ -65,6 +65,7 @@ pub struct OverlayArgs {
 }
 
 pub fn run(a: OverlayArgs) -> Result<Outcome> {
+    image_out(&a.out)?;
     not_an_input(&a.out, &[&a.image])?;
     let img = load_image(&a.image)?;
     let shape = read_shape(&a.landmarks)?;

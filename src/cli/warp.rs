@@ -148,6 +148,19 @@ pub fn not_an_input(out: &Path, inputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses, as a usage error (exit 2, as `run` and `composite` do), an
+/// output image whose extension names no format this build can write;
+/// checked before any work, which the save would otherwise waste.
+pub fn image_out(out: &Path) -> Result<()> {
+    match image::ImageFormat::from_path(out) {
+        Ok(f) if f.writing_enabled() => Ok(()),
+        _ => Err(usage(format!(
+            "--out {}: give the image an extension it can be written as: .png (keeps alpha = coverage), .jpg, .tif, .webp or .bmp",
+            out.display()
+        ))),
+    }
+}
+
 /// Loads an image, naming it in errors.
 pub fn load_image(path: &Path) -> Result<DynamicImage> {
     Ok(load(path, &LoadOptions::default())?.0)
@@ -185,6 +198,7 @@ pub struct WarpArgs {
 }
 
 pub fn run(a: WarpArgs) -> Result<Outcome> {
+    image_out(&a.out)?;
     not_an_input(&a.out, &[&a.image])?;
     let anchors = a.anchors.read()?;
     let img = load_image(&a.image)?;
