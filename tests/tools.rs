@@ -946,3 +946,70 @@ fn figures_command_writes_the_page_and_its_images() {
         assert!(stdout.contains(name), "{name} not reported");
     }
 }
+
+#[test]
+fn animate_overwrites_no_input_with_the_animation_or_a_frame() {
+    // --out B.png replaced face B of a morph, and a --frames-dir holding
+    // the inputs as frame_NNN.png had them overwritten (or removed as
+    // stale frames): only IMAGE was checked.
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let d = tempfile::tempdir().unwrap();
+    let b = d.path().join("b.png");
+    std::fs::copy(syn.join("copy00.png"), &b).unwrap();
+    let fr = d.path().join("fr");
+    std::fs::create_dir_all(&fr).unwrap();
+    let (f0, f4) = (fr.join("frame_000.png"), fr.join("frame_004.png"));
+    std::fs::copy(face_path(), &f0).unwrap();
+    std::fs::copy(syn.join("copy00.png"), &f4).unwrap();
+    let text = std::fs::read_to_string(syn.join("landmarks.csv")).unwrap();
+    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+    let lb = d.path().join("lb.csv");
+    let pts: String = (0..25)
+        .map(|k| format!("{},{}\n", row[1 + 2 * k], row[2 + 2 * k]))
+        .collect();
+    std::fs::write(&lb, format!("x,y\n{pts}")).unwrap();
+    let before = |p: &Path| std::fs::read(p).unwrap();
+    let (b0, f00, f40) = (before(&b), before(&f0), before(&f4));
+    // A morph of `a` into `b`, written to `out`, frames in `dir`.
+    let morph = |a: &Path, b: &Path, out: &Path, dir: Option<&Path>| {
+        let mut c = bin();
+        c.arg("animate")
+            .arg(a)
+            .arg("--landmarks")
+            .arg(syn.join("template.csv"))
+            .arg("--morph")
+            .arg(b)
+            .arg("--morph-landmarks")
+            .arg(&lb)
+            .args(["--frames", "3", "--out"])
+            .arg(out);
+        if let Some(dir) = dir {
+            c.arg("--frames-dir").arg(dir);
+        }
+        c.output().unwrap()
+    };
+    let o = morph(&face_path(), &b, &b, None);
+    common::assert_exit(&o, 2);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("would overwrite the input") && err.contains("b.png"),
+        "{err}"
+    );
+    let gif = d.path().join("an.gif");
+    for (a, b) in [(&f0, &b), (&face_path(), &f4)] {
+        let o = morph(a, b, &gif, Some(&fr));
+        common::assert_exit(&o, 2);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("frames folder") && err.contains("choose another --frames-dir"),
+            "{err}"
+        );
+    }
+    assert_eq!(before(&b), b0);
+    assert_eq!(before(&f0), f00);
+    assert_eq!(before(&f4), f40);
+    assert!(!gif.exists());
+    // The same folder is fine when no input lies in it as a frame.
+    let o = morph(&face_path(), &b, &gif, Some(&fr));
+    common::assert_exit(&o, 0);
+}

@@ -9,11 +9,11 @@ use clap::Args;
 use facenorm::composite::Background;
 use facenorm::landmarks::read_shape;
 use facenorm::pipeline::checks::far_outside_message;
-use facenorm::tools::animate::{frames, frames_dir_for};
+use facenorm::tools::animate::{frame_index, frames, frames_dir_for};
 use facenorm::tools::morph::{morph, MorphPair};
 use facenorm::tools::{flatten, write_animation, write_frames, Sweep};
 use image::DynamicImage;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Animate a warp of one image, or morph two faces.
 ///
@@ -81,6 +81,34 @@ pub struct AnimateArgs {
     out: PathBuf,
 }
 
+/// Refuses a frames folder that holds an input named as a frame
+/// (`frame_NNN.png`): writing the frames would overwrite it, or remove it
+/// as a frame a longer animation left there.
+fn frames_spare_inputs(dir: &Path, inputs: &[&Path]) -> Result<()> {
+    // A folder that does not exist yet holds no input.
+    let Ok(dir_c) = std::fs::canonicalize(dir) else {
+        return Ok(());
+    };
+    for i in inputs {
+        let Ok(c) = std::fs::canonicalize(i) else {
+            continue;
+        };
+        let is_frame = c
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(frame_index)
+            .is_some();
+        if is_frame && c.parent() == Some(dir_c.as_path()) {
+            return Err(usage(format!(
+                "the frames folder {} holds the input {}: writing the frames there would overwrite or remove it; choose another --frames-dir",
+                dir.display(),
+                i.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: AnimateArgs) -> Result<Outcome> {
     let ext = a
         .out
@@ -93,7 +121,20 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             a.out.display()
         )));
     }
-    not_an_input(&a.out, &[&a.image])?;
+    // Every file read, so that neither the animation nor a frame replaces
+    // one (face B and its landmarks included).
+    let mut inputs = vec![a.image.as_path()];
+    inputs.extend(a.morph.as_deref());
+    inputs.extend(a.landmarks.as_deref());
+    inputs.extend(a.morph_landmarks.as_deref());
+    inputs.extend(a.anchors.files());
+    inputs.extend(a.map.files());
+    not_an_input(&a.out, &inputs)?;
+    let dir = a
+        .frames_dir
+        .clone()
+        .unwrap_or_else(|| frames_dir_for(&a.out));
+    frames_spare_inputs(&dir, &inputs)?;
     if a.delay == 0 {
         return Err(usage("--delay must be at least 1 ms"));
     }
@@ -179,10 +220,6 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
         let anchors = a.anchors.read()?;
         frames(&img, &anchors, &spec, &sweep)?
     };
-    let dir = a
-        .frames_dir
-        .clone()
-        .unwrap_or_else(|| frames_dir_for(&a.out));
     let paths = write_frames(&dir, &fr)?;
     // Shown over the background: GIF transparency is all or nothing.
     let shown: Vec<DynamicImage> = fr

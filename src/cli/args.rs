@@ -93,6 +93,15 @@ pub fn number_or_file(s: &str, what: &str) -> Result<PerAnchor> {
 }
 
 impl KernelArgs {
+    /// The per-anchor files given for λ and σ (values that are not numbers).
+    pub fn files(&self) -> Vec<&Path> {
+        std::iter::once(&self.lambda)
+            .chain(&self.sigma)
+            .filter(|s| s.trim().parse::<f64>().is_err())
+            .map(Path::new)
+            .collect()
+    }
+
     /// The model for `kernel` with these parameters, in `units` on a canvas.
     pub fn model(&self, kernel: KernelArg, units: Units) -> Result<Model> {
         let raw = matches!(units, Units::Raw);

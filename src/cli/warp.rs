@@ -29,6 +29,15 @@ pub struct AnchorArgs {
 }
 
 impl AnchorArgs {
+    /// The files the anchors are read from.
+    pub fn files(&self) -> Vec<&Path> {
+        [&self.from, &self.to, &self.pairs]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path)
+            .collect()
+    }
+
     /// Reads the anchors; a usage error when none are given.
     pub fn read(&self) -> Result<Anchors> {
         match (&self.from, &self.to, &self.pairs) {
@@ -81,6 +90,11 @@ pub struct MapOptions {
 }
 
 impl MapOptions {
+    /// The files the map's options read (per-anchor λ and σ).
+    pub fn files(&self) -> Vec<&Path> {
+        self.params.files()
+    }
+
     /// The warp spec for an output canvas of `w × h`.
     pub fn spec(&self, w: u32, h: u32) -> Result<WarpSpec> {
         if !(self.max_map_error.is_finite() && self.max_map_error >= 0.0) {
@@ -199,7 +213,10 @@ pub struct WarpArgs {
 
 pub fn run(a: WarpArgs) -> Result<Outcome> {
     image_out(&a.out)?;
-    not_an_input(&a.out, &[&a.image])?;
+    let mut inputs = vec![a.image.as_path()];
+    inputs.extend(a.anchors.files());
+    inputs.extend(a.map.files());
+    not_an_input(&a.out, &inputs)?;
     let anchors = a.anchors.read()?;
     let img = load_image(&a.image)?;
     let (w, h) = a.size.unwrap_or((img.width(), img.height()));

@@ -116,6 +116,18 @@ fn frame_name(k: usize) -> String {
     format!("frame_{k:03}.png")
 }
 
+/// The frame number `k` when `name` is the file name [`write_frames`]
+/// gives frame `k` (`frame_007.png` → 7), else `None`. Any such file in a
+/// frames folder may be overwritten, or removed as a stale frame.
+pub fn frame_index(name: &str) -> Option<usize> {
+    let k: usize = name
+        .strip_prefix("frame_")?
+        .strip_suffix(".png")?
+        .parse()
+        .ok()?;
+    (frame_name(k) == name).then_some(k)
+}
+
 /// The default frames folder for an animation written to `out`:
 /// `STEM_EXT_frames` beside it (`anim.gif` → `anim_gif_frames/`,
 /// `anim.apng` → `anim_apng_frames/`). The extension is part of the name
@@ -257,5 +269,15 @@ mod tests {
             frames_dir_for(Path::new("x/anim")),
             PathBuf::from("x/anim_frames")
         );
+        assert_eq!(frame_index("frame_007.png"), Some(7));
+        assert_eq!(frame_index("frame_1234.png"), Some(1234));
+        for other in [
+            "frame_7.png",
+            "frame_0007.png",
+            "frame_+07.png",
+            "frame_007.jpg",
+        ] {
+            assert_eq!(frame_index(other), None, "{other}");
+        }
     }
 }
