@@ -1013,3 +1013,28 @@ fn animate_overwrites_no_input_with_the_animation_or_a_frame() {
     let o = morph(&face_path(), &b, &gif, Some(&fr));
     common::assert_exit(&o, 0);
 }
+
+#[test]
+fn a_landmark_file_given_as_pairs_says_what_a_pairs_file_is() {
+    // It said only "missing column y".
+    let d = tempfile::tempdir().unwrap();
+    let tem = d.path().join("face.tem");
+    std::fs::write(&tem, "3\n10 10\n200 10\n10 200\n").unwrap();
+    let o = bin()
+        .arg("warp")
+        .arg(face_path())
+        .arg("--pairs")
+        .arg(&tem)
+        .arg("--out")
+        .arg(d.path().join("w.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 1);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("face.tem:1")
+            && err.contains("columns x,y,u,v")
+            && err.contains("--from SRC --to DST"),
+        "{err}"
+    );
+}

@@ -14,6 +14,10 @@ pub struct Anchors {
     pub dst: Vec<Point>,
 }
 
+/// What a pairs file is, for its errors: a landmark file given as one
+/// (a `.tem` starts with a bare point count) read as a short first row.
+const PAIRS_FILE: &str = "a pairs file is a CSV with columns x,y,u,v, one anchor a row, (x, y) moving to (u, v); for two point files (.tem, .pts, CSV x,y) give --from SRC --to DST";
+
 impl Anchors {
     /// Pairs `src[i] → dst[i]`. Fails with [`Error::Invalid`] when the
     /// lengths differ, the set is empty, or a coordinate is not finite.
@@ -85,7 +89,7 @@ impl Anchors {
                             .ok_or_else(|| {
                                 Error::parse(
                                     at(),
-                                    format!("pairs header has no '{name}' column (need x,y,u,v)"),
+                                    format!("pairs header has no '{name}' column: {PAIRS_FILE}"),
                                 )
                             })
                     };
@@ -98,9 +102,15 @@ impl Anchors {
             let mut v = [0.0; 4];
             for (k, &j) in c.iter().enumerate() {
                 let name = ["x", "y", "u", "v"][k];
-                let f = fields
-                    .get(j)
-                    .ok_or_else(|| Error::parse(at(), format!("missing column {name}")))?;
+                let f = fields.get(j).ok_or_else(|| {
+                    Error::parse(
+                        at(),
+                        format!(
+                            "missing column {name} (the line has {} field(s)): {PAIRS_FILE}",
+                            fields.len()
+                        ),
+                    )
+                })?;
                 v[k] = match f.parse::<f64>() {
                     Ok(x) if x.is_finite() => x,
                     _ => {
@@ -180,6 +190,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("p.csv:1") && e.contains("'v'"), "{e}");
+        // A .tem given as a pairs file: its first line is a point count.
+        let e = Anchors::parse_pairs("189\n1 2\n", Path::new("f.tem"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("f.tem:1") && e.contains("columns x,y,u,v") && e.contains("--from"),
+            "{e}"
+        );
         assert!(Anchors::parse_pairs("x,y,u,v\n", Path::new("p.csv")).is_err());
     }
 
