@@ -1413,3 +1413,57 @@ fn an_output_without_an_image_extension_is_a_usage_error_everywhere() {
         assert!(!x.exists());
     }
 }
+
+#[test]
+fn align_refuses_the_landmarks_folder_as_out_as_run_does() {
+    // align wrote report.csv and aligned/ among the faces; run refused.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let inp = tmp.path().join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    let text = std::fs::read_to_string(d.join("landmarks.csv")).unwrap();
+    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').skip(1).collect();
+    let body: String = row
+        .chunks(2)
+        .map(|p| format!("{} {}\n", p[0], p[1]))
+        .collect();
+    std::fs::write(
+        inp.join("a.pts"),
+        format!("version: 1\nn_points: 25\n{{\n{body}}}\n"),
+    )
+    .unwrap();
+    std::fs::copy(d.join("copy00.png"), inp.join("a.png")).unwrap();
+    for cmd in ["align", "run"] {
+        let err = common::stderr_of(
+            bin()
+                .args(["--quiet", cmd, "--landmarks"])
+                .arg(&inp)
+                .arg("--template")
+                .arg(d.join("template.csv"))
+                .args(["--size", "64x64", "--out"])
+                .arg(&inp),
+            2,
+        );
+        assert!(
+            err.contains("would lie in the landmarks folder"),
+            "{cmd}: {err}"
+        );
+        let mut names: Vec<_> = std::fs::read_dir(&inp)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["a.png", "a.pts"], "{cmd}: nothing written");
+    }
+    // A subfolder is fine.
+    let o = bin()
+        .args(["--quiet", "align", "--landmarks"])
+        .arg(&inp)
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "64x64", "--out"])
+        .arg(inp.join("out"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+}
