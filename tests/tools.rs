@@ -1038,3 +1038,38 @@ fn a_landmark_file_given_as_pairs_says_what_a_pairs_file_is() {
         "{err}"
     );
 }
+
+#[test]
+fn overlay_warns_of_landmarks_off_the_image() {
+    // All off the image: exit 0 and no word, the output the image alone.
+    let d = tempfile::tempdir().unwrap();
+    let off = d.path().join("off.csv");
+    std::fs::write(&off, "x,y\n1000,1000\n2000,20\n100,100\n").unwrap();
+    let o = bin()
+        .arg("overlay")
+        .arg(face_path())
+        .arg("--landmarks")
+        .arg(&off)
+        .arg("--out")
+        .arg(d.path().join("o.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning: 2 of the 3 points of") && err.contains("256×256"),
+        "{err}"
+    );
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let o = bin()
+        .arg("overlay")
+        .arg(face_path())
+        .arg("--landmarks")
+        .arg(syn.join("template.csv"))
+        .arg("--out")
+        .arg(d.path().join("p.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("outside"));
+}

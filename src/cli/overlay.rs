@@ -6,10 +6,11 @@ use anyhow::Result;
 use clap::Args;
 use facenorm::composite::Background;
 use facenorm::landmarks::read_shape;
+use facenorm::landmarks::Point;
 use facenorm::tools::fit_warp;
 use facenorm::tools::overlay::{draw_grid, draw_landmarks, draw_moves, Style};
 use image::{DynamicImage, Rgba, RgbaImage};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Parses `#rrggbb` or `r,g,b`.
 fn colour(s: &str) -> Result<Rgba<u8>, String> {
@@ -64,12 +65,37 @@ pub struct OverlayArgs {
     out: PathBuf,
 }
 
+/// Warns (stderr) of points that lie off the `w × h` image, where nothing
+/// of them is drawn: with all of them off, the output was the image alone
+/// and exit 0, as if the landmarks had been drawn.
+fn warn_outside(path: &Path, points: &[Point], w: u32, h: u32) {
+    // Pixel centres are at integers: the image spans −0.5 … w − 0.5.
+    let inside = |v: f64, n: u32| v >= -0.5 && v <= n as f64 - 0.5;
+    let off = points
+        .iter()
+        .filter(|p| !(inside(p.x, w) && inside(p.y, h)))
+        .count();
+    if off > 0 {
+        eprintln!(
+            "warning: {off} of the {} points of {} lie outside the {w}×{h} image and are not drawn{}",
+            points.len(),
+            path.display(),
+            if off == points.len() {
+                ": are these this image's landmarks?"
+            } else {
+                ""
+            }
+        );
+    }
+}
+
 pub fn run(a: OverlayArgs) -> Result<Outcome> {
     image_out(&a.out)?;
     not_an_input(&a.out, &[&a.image])?;
     let img = load_image(&a.image)?;
     let shape = read_shape(&a.landmarks)?;
     let (w, h) = (img.width(), img.height());
+    warn_outside(&a.landmarks, &shape.points, w, h);
     let mut style = Style::for_size(w.min(h));
     style.color = a.color;
     style.numbers = a.numbers;
@@ -115,6 +141,7 @@ pub fn run(a: OverlayArgs) -> Result<Outcome> {
     match &a.targets {
         Some(t) => {
             let targets = read_shape(t)?;
+            warn_outside(t, &targets.points, w, h);
             if targets.len() != shape.len() {
                 return Err(usage(format!(
                     "--targets has {} points but --landmarks {}",
