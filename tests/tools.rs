@@ -1073,3 +1073,51 @@ fn overlay_warns_of_landmarks_off_the_image() {
     common::assert_exit(&o, 0);
     assert!(!String::from_utf8_lossy(&o.stderr).contains("outside"));
 }
+
+#[test]
+fn a_morph_takes_the_merge_distance_it_is_given() {
+    // It raised --merge-distance to 0.5 without a word: 0 merged anchors
+    // 0.1 px apart all the same.
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let d = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(syn.join("template.csv")).unwrap();
+    let first: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    // A point 4.2 px right of landmark 0 in A and 4 px left in B: halfway,
+    // 0.1 px from it, where 0.5 merges them and 0 does not.
+    let la = d.path().join("la.csv");
+    let lb = d.path().join("lb.csv");
+    std::fs::write(&la, format!("{text}{},{}\n", first[0] + 4.2, first[1])).unwrap();
+    std::fs::write(&lb, format!("{text}{},{}\n", first[0] - 4.0, first[1])).unwrap();
+    let frame = |merge: &str| {
+        let dir = d.path().join(format!("f{merge}"));
+        let o = bin()
+            .arg("animate")
+            .arg(face_path())
+            .arg("--landmarks")
+            .arg(&la)
+            .arg("--morph")
+            .arg(face_path())
+            .arg("--morph-landmarks")
+            .arg(&lb)
+            .args(["--frames", "3", "--merge-distance", merge])
+            .arg("--frames-dir")
+            .arg(&dir)
+            .arg("--out")
+            .arg(d.path().join(format!("m{merge}.gif")))
+            .output()
+            .unwrap();
+        common::assert_exit(&o, 0);
+        image::open(dir.join("frame_001.png")).unwrap()
+    };
+    let (exact, merged) = (frame("0"), frame("0.5"));
+    assert!(
+        mean_abs_diff(&exact, &merged) > 0.0,
+        "--merge-distance 0 and 0.5 gave the same morph"
+    );
+}

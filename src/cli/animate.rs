@@ -190,8 +190,10 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             b: &b,
             lb: &lb,
         };
-        // Closed lips and covered irises coincide in many schemes: merge them.
-        let merge = a.map.merge_distance.max(0.5);
+        // The user's --merge-distance, as warp takes it (it was raised to
+        // 0.5 without a word); its default 0.5 merges the closed lips and
+        // covered irises many schemes put on top of each other.
+        let merge = a.map.merge_distance;
         (0..n)
             .map(|k| {
                 let t = k as f64 / (n - 1) as f64;
