@@ -1467,3 +1467,43 @@ fn align_refuses_the_landmarks_folder_as_out_as_run_does() {
         .unwrap();
     common::assert_exit(&o, 0);
 }
+
+#[test]
+fn compare_notes_unread_mode_parameters_and_refuses_a_split_too_small() {
+    let tmp = tempfile::tempdir().unwrap();
+    // `tps:sigma=0.1` ignored sigma without a word (run notes --sigma).
+    let o = on_synthetic("compare")
+        .args([
+            "--size",
+            "64x64",
+            "--modes",
+            "tps:sigma=0.1",
+            "--folds",
+            "2",
+        ])
+        .args(["--worst", "0", "--out"])
+        .arg(tmp.path().join("a"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("note: sigma= has no effect in mode 'tps:sigma=0.1'"),
+        "{err}"
+    );
+    // A 2-point split failed every face of every mode but similarity,
+    // each with its own error, and exited 3.
+    let out = tmp.path().join("b");
+    let err = common::stderr_of(
+        on_synthetic("compare")
+            .args(["--size", "64x64", "--split", "0,1", "--out"])
+            .arg(&out),
+        2,
+    );
+    assert!(
+        err.contains("--split 0,1 gives 2 point(s)")
+            && err.contains("affine, tps")
+            && !err.contains("failed:"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

@@ -5,9 +5,11 @@ use super::args::{background, size};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
-use facenorm::compare::{self, CompareJob, HeldOut};
+use facenorm::compare::{self, CompareJob, HeldOut, Mode};
 use facenorm::composite::Background;
-use facenorm::pipeline::{LoadOptions, TemplateSpec};
+use facenorm::landmarks::{read_path, ReadOptions};
+use facenorm::pipeline::{resolve_template, LoadOptions, TemplateSpec};
+use facenorm::transform::{Kernel, Model};
 use facenorm::warp::WarpOptions;
 use std::path::PathBuf;
 
@@ -43,7 +45,10 @@ pub struct CompareArgs {
     /// template has no eyes set]. See docs/compare.md.
     #[arg(long, value_name = "LIST")]
     pub modes: Option<String>,
-    /// Held-out error from a named split: fit on SET, measure the other landmarks.
+    /// Held-out error from a named split: every mode without its own point
+    /// set fits on SET, and the other landmarks are measured. Affine, tps,
+    /// rbf and piecewise-affine modes need 3 points or more (eyes-mouth, say);
+    /// a 2-point SET such as eyes suits similarity modes only.
     #[arg(long, value_name = "SET", conflicts_with = "folds")]
     pub split: Option<String>,
     /// Held-out error from K folds over the landmarks [default: 5].
@@ -105,6 +110,12 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
         .map(compare::parse_modes)
         .transpose()
         .map_err(|e| usage(e.to_string()))?;
+    if let Some(m) = &modes {
+        note_ignored(m);
+    }
+    if let Some(split) = &a.split {
+        check_split(&a, split, modes.as_deref())?;
+    }
     let held_out = match (a.split, a.folds) {
         (Some(s), _) => HeldOut::Split(s),
         (None, k) => HeldOut::Folds(k.unwrap_or(5)),
@@ -179,4 +190,106 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     } else {
         Outcome::Failed
     })
+}
+
+/// Notes the parameters a mode was given that its map does not read
+/// (`tps:sigma=0.1`), as `run` notes `--sigma` with `--mode tps`: the
+/// parser takes them, and a silent no-op reads as if it had worked.
+fn note_ignored(modes: &[Mode]) {
+    for m in modes {
+        let (reads, what): (&[&str], &str) = match &m.model {
+            Model::Rbf(p) => match p.kernel {
+                Kernel::ThinPlate => (&["lambda"], "a thin-plate map takes lambda only"),
+                Kernel::Gaussian => (
+                    &["lambda", "sigma"],
+                    "a gaussian map takes lambda and sigma",
+                ),
+                Kernel::Multiquadric { .. } => (
+                    &["lambda", "alpha", "c"],
+                    "a multiquadric map takes lambda, alpha and c",
+                ),
+                Kernel::ShiftedLog { .. } => {
+                    (&["lambda", "c"], "a shifted-log map takes lambda and c")
+                }
+                Kernel::Power { .. } => {
+                    (&["lambda", "alpha"], "a power map takes lambda and alpha")
+                }
+            },
+            // The parser refuses λ, σ, α and c here; units= is all that passes.
+            _ => (&[], "only tps and rbf modes have parameters"),
+        };
+        for tok in m.label.split(':').skip(1) {
+            let Some((k, _)) = tok.split_once('=') else {
+                continue;
+            };
+            let k = k.trim().to_ascii_lowercase();
+            let ignored = match k.as_str() {
+                "units" => reads.is_empty(),
+                "lambda" | "sigma" | "alpha" | "c" => !reads.contains(&k.as_str()),
+                _ => false,
+            };
+            if ignored {
+                eprintln!("note: {k}= has no effect in mode '{}': {what}", m.label);
+            }
+        }
+    }
+}
+
+/// Refuses, before any work, a `--split` with fewer points than a mode that
+/// fits on it needs (2 for similarity, 3 for the others): each face of that
+/// mode failed on its own, e.g. every mode but `similarity:eyes` with
+/// `--split eyes`. Where the template or the split cannot be resolved here,
+/// the comparison reports that itself.
+fn check_split(a: &CompareArgs, split: &str, modes: Option<&[Mode]>) -> Result<()> {
+    let spec = TemplateSpec::parse(&a.template);
+    // Only a mean template is made from the faces (and takes their scheme's
+    // named sets); the others need none read.
+    let faces = if matches!(spec, TemplateSpec::Mean) {
+        let read = ReadOptions {
+            images_dir: a.images.clone(),
+            check_images: true,
+        };
+        match read_path(&a.landmarks, &read) {
+            Ok(set) => set.faces,
+            Err(_) => return Ok(()),
+        }
+    } else {
+        Vec::new()
+    };
+    let Ok(template) = resolve_template(&spec, a.size, &faces) else {
+        return Ok(());
+    };
+    let Ok(sel) = template.selection(split) else {
+        return Ok(());
+    };
+    let n = sel.items.len();
+    let defaults;
+    let modes = match modes {
+        Some(m) => m,
+        None => {
+            let has_eyes = template.sets.iter().any(|(s, _)| s == "eyes");
+            defaults = compare::default_modes(has_eyes).0;
+            &defaults
+        }
+    };
+    // Modes with a point set of their own fit on that, not on the split.
+    let short: Vec<&str> = modes
+        .iter()
+        .filter(|m| m.points.is_none())
+        .filter(|m| {
+            n < if matches!(m.model, Model::Similarity) {
+                2
+            } else {
+                3
+            }
+        })
+        .map(|m| m.label.as_str())
+        .collect();
+    if short.is_empty() {
+        return Ok(());
+    }
+    Err(usage(format!(
+        "--split {split} gives {n} point(s) to fit on, too few for mode(s) {} (similarity needs 2, the others 3): every face would fail there; choose a larger split (eyes-mouth, say) or use --folds",
+        short.join(", ")
+    )))
 }
