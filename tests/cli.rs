@@ -1237,3 +1237,273 @@ fn two_alignment_points_are_too_few_for_an_affine_or_radial_map_and_say_so() {
         );
     }
 }
+
+#[test]
+fn too_many_threads_are_refused_naming_the_cap() {
+    // 100 000 threads hung while starting; 5000 took 900 MB.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s");
+    let err = common::stderr_of(
+        bin()
+            .args(["--threads", "100000", "synth", "--copies", "1", "--out"])
+            .arg(&out),
+        2,
+    );
+    assert!(
+        err.contains("--threads 100000") && err.contains("at most"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing is written");
+}
+
+#[test]
+fn a_thumbnail_width_beyond_memory_is_refused_before_any_work() {
+    // --thumb-width 100000 aborted: "memory allocation of 49315200000 bytes failed".
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    for (w, code) in [("100000", 2), ("0", 2)] {
+        let out = tmp.path().join(w);
+        let err = common::stderr_of(
+            bin()
+                .args(["--quiet", "compare", "--landmarks"])
+                .arg(d.join("landmarks.csv"))
+                .arg("--template")
+                .arg(d.join("template.csv"))
+                .args(["--size", "64x64", "--thumb-width", w, "--out"])
+                .arg(&out),
+            code,
+        );
+        assert!(
+            err.contains("--thumb-width") && err.contains("16..=4096"),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn negative_option_values_reach_their_checks() {
+    // `--weights -1,2` was clap's "unexpected argument '-1'", whose tip
+    // (`-- -1`) does not work; each now gets the option's own message.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (d.join("copy00.png"), d.join("copy01.png"));
+    let pairs = tmp.path().join("p.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("o.png");
+    let cases: Vec<(Command, &str)> = vec![
+        (
+            {
+                let mut c = bin();
+                c.arg("blend").arg(&a).arg(&b).args(["--weights", "-1,2"]);
+                c
+            },
+            "weight 0 is -1",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("warp").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--max-map-error", "-1"]);
+                c
+            },
+            "--max-map-error must be a number ≥ 0",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("warp").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--merge-distance", "-0.5"]);
+                c
+            },
+            "--merge-distance must be a number ≥ 0",
+        ),
+        (
+            {
+                let mut c = bin();
+                c.arg("animate").arg(&a).arg("--pairs").arg(&pairs);
+                c.args(["--lambdas", "-1,0"]);
+                c
+            },
+            "--lambdas: λ = -1",
+        ),
+    ];
+    for (mut c, want) in cases {
+        let err = common::stderr_of(c.arg("--out").arg(&out), 2);
+        assert!(err.contains(want), "{want}: {err}");
+        assert!(!err.contains("-- -1"), "{err}");
+    }
+    let err = common::stderr_of(
+        on_synthetic("compare")
+            .args(["--size", "64x64", "--smooth-step", "-2", "--out"])
+            .arg(tmp.path().join("c")),
+        2,
+    );
+    assert!(err.contains("--smooth-step must be a number ≥ 1"), "{err}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_negative_checkpoint_interval_is_refused() {
+    // --checkpoint=-1 was clamped to 0 without a word.
+    let tmp = tempfile::tempdir().unwrap();
+    for v in ["-1", "NaN"] {
+        let out = tmp.path().join(v);
+        let o = run_synthetic("64x64", &["--checkpoint", v], &out);
+        common::assert_exit(&o, 2);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(&format!("--checkpoint {v}")) && err.contains("≥ 0"),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn synth_with_no_copies_is_refused_before_writing() {
+    // It wrote face.png and template.csv, then failed with exit 1.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x");
+    let err = common::stderr_of(bin().args(["synth", "--copies", "0", "--out"]).arg(&out), 2);
+    assert!(err.contains("--copies must be at least 1"), "{err}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_output_without_an_image_extension_is_a_usage_error_everywhere() {
+    // warp and blend exited 1 after the work, run and composite 2.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let pairs = tmp.path().join("p.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n",
+    )
+    .unwrap();
+    let x = tmp.path().join("x");
+    let mut warp = bin();
+    warp.arg("warp")
+        .arg(d.join("face.png"))
+        .arg("--pairs")
+        .arg(&pairs);
+    let mut blend = bin();
+    blend
+        .arg("blend")
+        .arg(d.join("copy00.png"))
+        .arg(d.join("copy01.png"));
+    let mut overlay = bin();
+    overlay
+        .arg("overlay")
+        .arg(d.join("face.png"))
+        .arg("--landmarks")
+        .arg(d.join("template.csv"));
+    let mut grid = bin();
+    grid.args(["grid", "--size", "64x64", "--pairs"])
+        .arg(&pairs);
+    let mut composite = bin();
+    composite.arg("composite").arg(&d);
+    for mut c in [warp, blend, overlay, grid, composite] {
+        let err = common::stderr_of(c.arg("--out").arg(&x), 2);
+        assert!(err.contains(&*x.to_string_lossy()), "{err}");
+        assert!(!x.exists());
+    }
+}
+
+#[test]
+fn align_refuses_the_landmarks_folder_as_out_as_run_does() {
+    // align wrote report.csv and aligned/ among the faces; run refused.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let inp = tmp.path().join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    let text = std::fs::read_to_string(d.join("landmarks.csv")).unwrap();
+    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').skip(1).collect();
+    let body: String = row
+        .chunks(2)
+        .map(|p| format!("{} {}\n", p[0], p[1]))
+        .collect();
+    std::fs::write(
+        inp.join("a.pts"),
+        format!("version: 1\nn_points: 25\n{{\n{body}}}\n"),
+    )
+    .unwrap();
+    std::fs::copy(d.join("copy00.png"), inp.join("a.png")).unwrap();
+    for cmd in ["align", "run"] {
+        let err = common::stderr_of(
+            bin()
+                .args(["--quiet", cmd, "--landmarks"])
+                .arg(&inp)
+                .arg("--template")
+                .arg(d.join("template.csv"))
+                .args(["--size", "64x64", "--out"])
+                .arg(&inp),
+            2,
+        );
+        assert!(
+            err.contains("would lie in the landmarks folder"),
+            "{cmd}: {err}"
+        );
+        let mut names: Vec<_> = std::fs::read_dir(&inp)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["a.png", "a.pts"], "{cmd}: nothing written");
+    }
+    // A subfolder is fine.
+    let o = bin()
+        .args(["--quiet", "align", "--landmarks"])
+        .arg(&inp)
+        .arg("--template")
+        .arg(d.join("template.csv"))
+        .args(["--size", "64x64", "--out"])
+        .arg(inp.join("out"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+}
+
+#[test]
+fn compare_notes_unread_mode_parameters_and_refuses_a_split_too_small() {
+    let tmp = tempfile::tempdir().unwrap();
+    // `tps:sigma=0.1` ignored sigma without a word (run notes --sigma).
+    let o = on_synthetic("compare")
+        .args([
+            "--size",
+            "64x64",
+            "--modes",
+            "tps:sigma=0.1",
+            "--folds",
+            "2",
+        ])
+        .args(["--worst", "0", "--out"])
+        .arg(tmp.path().join("a"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("note: sigma= has no effect in mode 'tps:sigma=0.1'"),
+        "{err}"
+    );
+    // A 2-point split failed every face of every mode but similarity,
+    // each with its own error, and exited 3.
+    let out = tmp.path().join("b");
+    let err = common::stderr_of(
+        on_synthetic("compare")
+            .args(["--size", "64x64", "--split", "0,1", "--out"])
+            .arg(&out),
+        2,
+    );
+    assert!(
+        err.contains("--split 0,1 gives 2 point(s)")
+            && err.contains("affine, tps")
+            && !err.contains("failed:"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

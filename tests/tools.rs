@@ -946,3 +946,178 @@ fn figures_command_writes_the_page_and_its_images() {
         assert!(stdout.contains(name), "{name} not reported");
     }
 }
+
+#[test]
+fn animate_overwrites_no_input_with_the_animation_or_a_frame() {
+    // --out B.png replaced face B of a morph, and a --frames-dir holding
+    // the inputs as frame_NNN.png had them overwritten (or removed as
+    // stale frames): only IMAGE was checked.
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let d = tempfile::tempdir().unwrap();
+    let b = d.path().join("b.png");
+    std::fs::copy(syn.join("copy00.png"), &b).unwrap();
+    let fr = d.path().join("fr");
+    std::fs::create_dir_all(&fr).unwrap();
+    let (f0, f4) = (fr.join("frame_000.png"), fr.join("frame_004.png"));
+    std::fs::copy(face_path(), &f0).unwrap();
+    std::fs::copy(syn.join("copy00.png"), &f4).unwrap();
+    let text = std::fs::read_to_string(syn.join("landmarks.csv")).unwrap();
+    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+    let lb = d.path().join("lb.csv");
+    let pts: String = (0..25)
+        .map(|k| format!("{},{}\n", row[1 + 2 * k], row[2 + 2 * k]))
+        .collect();
+    std::fs::write(&lb, format!("x,y\n{pts}")).unwrap();
+    let before = |p: &Path| std::fs::read(p).unwrap();
+    let (b0, f00, f40) = (before(&b), before(&f0), before(&f4));
+    // A morph of `a` into `b`, written to `out`, frames in `dir`.
+    let morph = |a: &Path, b: &Path, out: &Path, dir: Option<&Path>| {
+        let mut c = bin();
+        c.arg("animate")
+            .arg(a)
+            .arg("--landmarks")
+            .arg(syn.join("template.csv"))
+            .arg("--morph")
+            .arg(b)
+            .arg("--morph-landmarks")
+            .arg(&lb)
+            .args(["--frames", "3", "--out"])
+            .arg(out);
+        if let Some(dir) = dir {
+            c.arg("--frames-dir").arg(dir);
+        }
+        c.output().unwrap()
+    };
+    let o = morph(&face_path(), &b, &b, None);
+    common::assert_exit(&o, 2);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("would overwrite the input") && err.contains("b.png"),
+        "{err}"
+    );
+    let gif = d.path().join("an.gif");
+    for (a, b) in [(&f0, &b), (&face_path(), &f4)] {
+        let o = morph(a, b, &gif, Some(&fr));
+        common::assert_exit(&o, 2);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("frames folder") && err.contains("choose another --frames-dir"),
+            "{err}"
+        );
+    }
+    assert_eq!(before(&b), b0);
+    assert_eq!(before(&f0), f00);
+    assert_eq!(before(&f4), f40);
+    assert!(!gif.exists());
+    // The same folder is fine when no input lies in it as a frame.
+    let o = morph(&face_path(), &b, &gif, Some(&fr));
+    common::assert_exit(&o, 0);
+}
+
+#[test]
+fn a_landmark_file_given_as_pairs_says_what_a_pairs_file_is() {
+    // It said only "missing column y".
+    let d = tempfile::tempdir().unwrap();
+    let tem = d.path().join("face.tem");
+    std::fs::write(&tem, "3\n10 10\n200 10\n10 200\n").unwrap();
+    let o = bin()
+        .arg("warp")
+        .arg(face_path())
+        .arg("--pairs")
+        .arg(&tem)
+        .arg("--out")
+        .arg(d.path().join("w.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 1);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("face.tem:1")
+            && err.contains("columns x,y,u,v")
+            && err.contains("--from SRC --to DST"),
+        "{err}"
+    );
+}
+
+#[test]
+fn overlay_warns_of_landmarks_off_the_image() {
+    // All off the image: exit 0 and no word, the output the image alone.
+    let d = tempfile::tempdir().unwrap();
+    let off = d.path().join("off.csv");
+    std::fs::write(&off, "x,y\n1000,1000\n2000,20\n100,100\n").unwrap();
+    let o = bin()
+        .arg("overlay")
+        .arg(face_path())
+        .arg("--landmarks")
+        .arg(&off)
+        .arg("--out")
+        .arg(d.path().join("o.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning: 2 of the 3 points of") && err.contains("256×256"),
+        "{err}"
+    );
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let o = bin()
+        .arg("overlay")
+        .arg(face_path())
+        .arg("--landmarks")
+        .arg(syn.join("template.csv"))
+        .arg("--out")
+        .arg(d.path().join("p.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("outside"));
+}
+
+#[test]
+fn a_morph_takes_the_merge_distance_it_is_given() {
+    // It raised --merge-distance to 0.5 without a word: 0 merged anchors
+    // 0.1 px apart all the same.
+    let syn = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let d = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(syn.join("template.csv")).unwrap();
+    let first: Vec<f64> = text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    // A point 4.2 px right of landmark 0 in A and 4 px left in B: halfway,
+    // 0.1 px from it, where 0.5 merges them and 0 does not.
+    let la = d.path().join("la.csv");
+    let lb = d.path().join("lb.csv");
+    std::fs::write(&la, format!("{text}{},{}\n", first[0] + 4.2, first[1])).unwrap();
+    std::fs::write(&lb, format!("{text}{},{}\n", first[0] - 4.0, first[1])).unwrap();
+    let frame = |merge: &str| {
+        let dir = d.path().join(format!("f{merge}"));
+        let o = bin()
+            .arg("animate")
+            .arg(face_path())
+            .arg("--landmarks")
+            .arg(&la)
+            .arg("--morph")
+            .arg(face_path())
+            .arg("--morph-landmarks")
+            .arg(&lb)
+            .args(["--frames", "3", "--merge-distance", merge])
+            .arg("--frames-dir")
+            .arg(&dir)
+            .arg("--out")
+            .arg(d.path().join(format!("m{merge}.gif")))
+            .output()
+            .unwrap();
+        common::assert_exit(&o, 0);
+        image::open(dir.join("frame_001.png")).unwrap()
+    };
+    let (exact, merged) = (frame("0"), frame("0.5"));
+    assert!(
+        mean_abs_diff(&exact, &merged) > 0.0,
+        "--merge-distance 0 and 0.5 gave the same morph"
+    );
+}

@@ -81,10 +81,20 @@ pub struct PipelineArgs {
     #[arg(long, value_enum, default_value = "bilinear")]
     pub sampling: SamplingArg,
     /// Largest error (source px) allowed to the fast evaluation of radial maps; 0 = exact.
-    #[arg(long, value_name = "PX", default_value = "0.01")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     pub max_map_error: f64,
     /// Radial-basis anchors within this distance are merged, targets averaged (0: exact duplicates only): canvas px, or the image's px with --direction forward (where the anchors are the face's points).
-    #[arg(long, value_name = "PX", default_value = "0.5")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.5",
+        allow_negative_numbers = true
+    )]
     pub merge_distance: f64,
     /// Output folder: report.csv, and aligned/ (align, or run --keep-aligned); run also writes its composite there.
     #[arg(long, value_name = "DIR")]
@@ -117,7 +127,12 @@ pub struct PipelineArgs {
     #[arg(long)]
     pub resume: bool,
     /// Least seconds between checkpoints (0 = after every chunk of faces).
-    #[arg(long, value_name = "SECS", default_value = "10")]
+    #[arg(
+        long,
+        value_name = "SECS",
+        default_value = "10",
+        allow_negative_numbers = true
+    )]
     pub checkpoint: f64,
 }
 
@@ -158,6 +173,28 @@ fn job(
     }
     if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
+    }
+    // The library refuses a composite there (run's default one included),
+    // but align wrote report.csv and aligned/ among the faces, where the
+    // next run over the folder read them back.
+    if a.landmarks.is_dir() {
+        let canon = |p: &std::path::Path| std::fs::canonicalize(p).ok();
+        if canon(&a.out).is_some() && canon(&a.out) == canon(&a.landmarks) {
+            return Err(usage(format!(
+                "--out {}: the report{} would lie in the landmarks folder {}, among the faces the next run reads; choose another --out (a subfolder is fine)",
+                a.out.display(),
+                if write_aligned { " and aligned images" } else { "" },
+                a.landmarks.display()
+            )));
+        }
+    }
+    // It was clamped to 0 (a checkpoint after every chunk), so -1 passed
+    // for a valid value, and NaN too.
+    if !(a.checkpoint >= 0.0 && a.checkpoint.is_finite()) {
+        return Err(usage(format!(
+            "--checkpoint {}: give the least seconds between checkpoints, a number ≥ 0 (0 = after every chunk of faces)",
+            a.checkpoint
+        )));
     }
     // Normalized units are resolved against the output canvas by the
     // pipeline once the template is known.
@@ -212,7 +249,7 @@ fn job(
         strict: a.strict,
         keep_outliers: a.keep_outliers,
         resume: a.resume,
-        checkpoint_secs: a.checkpoint.max(0.0),
+        checkpoint_secs: a.checkpoint,
     })
 }
 

@@ -9,11 +9,11 @@ use clap::Args;
 use facenorm::composite::Background;
 use facenorm::landmarks::read_shape;
 use facenorm::pipeline::checks::far_outside_message;
-use facenorm::tools::animate::{frames, frames_dir_for};
+use facenorm::tools::animate::{frame_index, frames, frames_dir_for};
 use facenorm::tools::morph::{morph, MorphPair};
 use facenorm::tools::{flatten, write_animation, write_frames, Sweep};
 use image::DynamicImage;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Animate a warp of one image, or morph two faces.
 ///
@@ -41,7 +41,8 @@ pub struct AnimateArgs {
         long,
         value_name = "L,L,...",
         value_delimiter = ',',
-        conflicts_with = "frames"
+        conflicts_with = "frames",
+        allow_hyphen_values = true
     )]
     lambdas: Option<Vec<f64>>,
     /// Number of frames moving the anchors (or morphing) from t = 0 to 1.
@@ -80,6 +81,34 @@ pub struct AnimateArgs {
     out: PathBuf,
 }
 
+/// Refuses a frames folder that holds an input named as a frame
+/// (`frame_NNN.png`): writing the frames would overwrite it, or remove it
+/// as a frame a longer animation left there.
+fn frames_spare_inputs(dir: &Path, inputs: &[&Path]) -> Result<()> {
+    // A folder that does not exist yet holds no input.
+    let Ok(dir_c) = std::fs::canonicalize(dir) else {
+        return Ok(());
+    };
+    for i in inputs {
+        let Ok(c) = std::fs::canonicalize(i) else {
+            continue;
+        };
+        let is_frame = c
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(frame_index)
+            .is_some();
+        if is_frame && c.parent() == Some(dir_c.as_path()) {
+            return Err(usage(format!(
+                "the frames folder {} holds the input {}: writing the frames there would overwrite or remove it; choose another --frames-dir",
+                dir.display(),
+                i.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: AnimateArgs) -> Result<Outcome> {
     let ext = a
         .out
@@ -92,7 +121,20 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             a.out.display()
         )));
     }
-    not_an_input(&a.out, &[&a.image])?;
+    // Every file read, so that neither the animation nor a frame replaces
+    // one (face B and its landmarks included).
+    let mut inputs = vec![a.image.as_path()];
+    inputs.extend(a.morph.as_deref());
+    inputs.extend(a.landmarks.as_deref());
+    inputs.extend(a.morph_landmarks.as_deref());
+    inputs.extend(a.anchors.files());
+    inputs.extend(a.map.files());
+    not_an_input(&a.out, &inputs)?;
+    let dir = a
+        .frames_dir
+        .clone()
+        .unwrap_or_else(|| frames_dir_for(&a.out));
+    frames_spare_inputs(&dir, &inputs)?;
     if a.delay == 0 {
         return Err(usage("--delay must be at least 1 ms"));
     }
@@ -148,8 +190,10 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
             b: &b,
             lb: &lb,
         };
-        // Closed lips and covered irises coincide in many schemes: merge them.
-        let merge = a.map.merge_distance.max(0.5);
+        // The user's --merge-distance, as warp takes it (it was raised to
+        // 0.5 without a word); its default 0.5 merges the closed lips and
+        // covered irises many schemes put on top of each other.
+        let merge = a.map.merge_distance;
         (0..n)
             .map(|k| {
                 let t = k as f64 / (n - 1) as f64;
@@ -178,10 +222,6 @@ pub fn run(a: AnimateArgs) -> Result<Outcome> {
         let anchors = a.anchors.read()?;
         frames(&img, &anchors, &spec, &sweep)?
     };
-    let dir = a
-        .frames_dir
-        .clone()
-        .unwrap_or_else(|| frames_dir_for(&a.out));
     let paths = write_frames(&dir, &fr)?;
     // Shown over the background: GIF transparency is all or nothing.
     let shown: Vec<DynamicImage> = fr

@@ -1,7 +1,7 @@
 //! `facenorm blend`: superimpose aligned images.
 
 use super::args::background;
-use super::warp::{load_image, not_an_input, save_image};
+use super::warp::{image_out, load_image, not_an_input, save_image};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
@@ -19,7 +19,14 @@ pub struct BlendArgs {
     #[arg(num_args = 2.., required = true)]
     images: Vec<PathBuf>,
     /// Weights, one per image [default: equal].
-    #[arg(long, value_name = "W,W,...", value_delimiter = ',')]
+    // Hyphen values: `-1,2` is no negative number to clap, so it would
+    // take it for an option and suggest `-- -1`, which does not work here.
+    #[arg(
+        long,
+        value_name = "W,W,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     weights: Option<Vec<f64>>,
     /// Background under uncovered pixels for JPEG output.
     #[arg(long, value_name = "COLOUR", value_parser = background, default_value = "white")]
@@ -34,6 +41,7 @@ pub struct BlendArgs {
 
 pub fn run(a: BlendArgs) -> Result<Outcome> {
     let inputs: Vec<&Path> = a.images.iter().map(|p| p.as_path()).collect();
+    image_out(&a.out)?;
     not_an_input(&a.out, &inputs)?;
     // Before any image is decoded: the weights are the options'.
     facenorm::tools::blend::blend_weights(a.weights.as_deref(), a.images.len()).map_err(

@@ -29,6 +29,15 @@ pub struct AnchorArgs {
 }
 
 impl AnchorArgs {
+    /// The files the anchors are read from.
+    pub fn files(&self) -> Vec<&Path> {
+        [&self.from, &self.to, &self.pairs]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path)
+            .collect()
+    }
+
     /// Reads the anchors; a usage error when none are given.
     pub fn read(&self) -> Result<Anchors> {
         match (&self.from, &self.to, &self.pairs) {
@@ -59,18 +68,33 @@ pub struct MapOptions {
     #[arg(long, value_enum, default_value = "bilinear")]
     pub sampling: SamplingArg,
     /// Largest error (px) of the fast map evaluation against the exact map.
-    #[arg(long, value_name = "PX", default_value = "0.01")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     pub max_map_error: f64,
     /// Merge radial anchors within this distance (px) in the map's domain
     /// into one, targets averaged (0: exact duplicates only). As in `run`,
     /// 0.5 px merges the points real schemes put on top of each other
     /// (closed lips, irises under the lids), which a radial fit cannot take
     /// twice.
-    #[arg(long, value_name = "PX", default_value = "0.5")]
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value = "0.5",
+        allow_negative_numbers = true
+    )]
     pub merge_distance: f64,
 }
 
 impl MapOptions {
+    /// The files the map's options read (per-anchor λ and σ).
+    pub fn files(&self) -> Vec<&Path> {
+        self.params.files()
+    }
+
     /// The warp spec for an output canvas of `w × h`.
     pub fn spec(&self, w: u32, h: u32) -> Result<WarpSpec> {
         if !(self.max_map_error.is_finite() && self.max_map_error >= 0.0) {
@@ -138,6 +162,19 @@ pub fn not_an_input(out: &Path, inputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses, as a usage error (exit 2, as `run` and `composite` do), an
+/// output image whose extension names no format this build can write;
+/// checked before any work, which the save would otherwise waste.
+pub fn image_out(out: &Path) -> Result<()> {
+    match image::ImageFormat::from_path(out) {
+        Ok(f) if f.writing_enabled() => Ok(()),
+        _ => Err(usage(format!(
+            "--out {}: give the image an extension it can be written as: .png (keeps alpha = coverage), .jpg, .tif, .webp or .bmp",
+            out.display()
+        ))),
+    }
+}
+
 /// Loads an image, naming it in errors.
 pub fn load_image(path: &Path) -> Result<DynamicImage> {
     Ok(load(path, &LoadOptions::default())?.0)
@@ -175,7 +212,11 @@ pub struct WarpArgs {
 }
 
 pub fn run(a: WarpArgs) -> Result<Outcome> {
-    not_an_input(&a.out, &[&a.image])?;
+    image_out(&a.out)?;
+    let mut inputs = vec![a.image.as_path()];
+    inputs.extend(a.anchors.files());
+    inputs.extend(a.map.files());
+    not_an_input(&a.out, &inputs)?;
     let anchors = a.anchors.read()?;
     let img = load_image(&a.image)?;
     let (w, h) = a.size.unwrap_or((img.width(), img.height()));
