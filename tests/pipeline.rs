@@ -808,3 +808,55 @@ fn composite_failures_name_their_file_once() {
     }
     assert!(failed[0].contains("cannot decode image"), "{}", failed[0]);
 }
+
+// ------------------------------------------- inputs, outputs and the report
+
+/// A similarity job on the synthetic template, on its 256×256 canvas.
+fn synthetic_job(landmarks: &Path, out: &Path) -> Job {
+    job(
+        landmarks,
+        TemplateSpec::File(data_dir().join("template.csv")),
+        Some((256, 256)),
+        Model::Similarity,
+        out,
+    )
+}
+
+/// The error of a run that must be refused, as text.
+fn refused(j: &Job) -> String {
+    match pipeline::run(j) {
+        Err(e @ facenorm::Error::Invalid(_)) => e.to_string(),
+        Err(e) => panic!("refused with another variant: {e:?}"),
+        Ok(s) => panic!("not refused: {:?}", s.rows),
+    }
+}
+
+#[test]
+fn per_point_lambda_files_count_points_not_merged_anchors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data_dir();
+    let with_lambda = |v: Vec<f64>| {
+        let mut j = synthetic_job(&d.join("landmarks.csv"), tmp.path());
+        j.model = Model::Rbf(RbfParams {
+            kernel: Kernel::ThinPlate,
+            sigma: PerAnchor::Global(0.1),
+            lambda: PerAnchor::Each(v),
+            units: Units::Normalized { w: 1.0, h: 1.0 },
+        });
+        // Anchors within 8 px of each other are merged: 23 anchors for
+        // the 25 points.
+        j.merge_distance = 8.0;
+        j
+    };
+    let e = refused(&with_lambda(vec![0.0; 5]));
+    assert!(
+        e.contains("5 values") && e.contains("25 points") && e.contains("23 anchors once"),
+        "{e}"
+    );
+    // One value per point is the form that does not depend on the merge.
+    let s = pipeline::run(&with_lambda(vec![0.0; 25])).unwrap();
+    assert_eq!(s.failed, 0, "{:?}", s.rows);
+    // One per merged anchor is still taken.
+    let s = pipeline::run(&with_lambda(vec![0.0; 23])).unwrap();
+    assert_eq!(s.failed, 0, "{:?}", s.rows);
+}

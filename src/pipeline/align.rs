@@ -179,7 +179,7 @@ pub fn align_face_cached(
                     m.groups_text()
                 ));
             }
-            let p = m.params(params);
+            let p = m.checked_params(params)?;
             let (map, report) = cache.fit_report(&m.src, &m.dst, &p)?;
             rcond = Some(report.rcond);
             Transform::Rbf(map)

@@ -118,7 +118,8 @@ impl Transform {
 /// [`fit`], with a radial map's anchors within `merge` px of each other in
 /// `src` merged first when `merge` is given ([`merge_coincident`]; `Some(0.0)`
 /// merges exact duplicates only, which no radial fit takes twice); λ and σ
-/// follow, [`Merged::params`]. The merge is returned when it joined any.
+/// follow, [`Merged::checked_params`] (one value per point, or per merged
+/// anchor). The merge is returned when it joined any.
 /// Without `merge`, and for other models, the points are fitted as they are
 /// (coincident radial anchors are then an error).
 pub fn fit_merging(
@@ -130,7 +131,7 @@ pub fn fit_merging(
     match (model, merge) {
         (Model::Rbf(p), Some(tol)) => {
             let m = merge_coincident(src, dst, tol);
-            let t = fit(&Model::Rbf(m.params(p)), &m.src, &m.dst)?;
+            let t = fit(&Model::Rbf(m.checked_params(p)?), &m.src, &m.dst)?;
             Ok((t, Some(m).filter(|m| !m.groups.is_empty())))
         }
         _ => Ok((fit(model, src, dst)?, None)),

@@ -690,6 +690,37 @@ impl Merged {
         self.groups.iter().map(group).collect::<Vec<_>>().join(", ")
     }
 
+    /// [`Merged::params`], refusing a per-anchor λ or σ list that has
+    /// neither one value per original point (the primary form, which does
+    /// not change with the merge distance or the canvas) nor one per
+    /// surviving anchor (also accepted, as before): the error gives both
+    /// counts, so that a list for the wrong `--points` can be told from
+    /// one that a merge made too long.
+    pub fn checked_params(&self, p: &RbfParams) -> Result<RbfParams> {
+        let (points, anchors) = (self.index_of.len(), self.src.len());
+        // σ only counts for the kernel that uses it, as in the fit.
+        let sigma = (p.kernel == Kernel::Gaussian).then_some(("sigma", &p.sigma));
+        for (what, v) in std::iter::once(("lambda", &p.lambda)).chain(sigma) {
+            let PerAnchor::Each(v) = v else { continue };
+            if v.len() == points || v.len() == anchors {
+                continue;
+            }
+            let merged = if anchors == points {
+                String::new()
+            } else {
+                format!(
+                    " ({anchors} anchors once the coincident points {} are merged)",
+                    self.groups_text()
+                )
+            };
+            return Err(Error::Invalid(format!(
+                "{what} is given per anchor with {} values, but there are {points} points{merged}: give one value per point, in point order",
+                v.len()
+            )));
+        }
+        Ok(self.params(p))
+    }
+
     /// `p` for the surviving anchors. A merged anchor of `k` members
     /// takes their λ combined as `1 / Σ 1/λᵢ` (`λ/k` for a λ given once;
     /// 0 if any member's is 0): the regularised fit weighs each anchor's
@@ -1357,6 +1388,55 @@ mod tests {
         let mg = merge_coincident(&gs, &gd, 1e-6);
         assert_eq!(mg.groups, vec![vec![2, 7]]);
         assert!(RbfMap::fit(&mg.src, &mg.dst, &tps(0.0)).is_ok());
+    }
+
+    #[test]
+    fn per_anchor_lists_count_points_or_merged_anchors() {
+        // Six points, merged into three anchors.
+        let s = pts(&[
+            (0.0, 0.0),
+            (5.0, 5.0),
+            (0.2, 0.0),
+            (5.0, 5.0),
+            (0.4, 0.0),
+            (9.0, 9.0),
+        ]);
+        let m = merge_coincident(&s, &s, 0.5);
+        assert_eq!(m.src.len(), 3);
+        let with = |lambda: Vec<f64>, sigma: Vec<f64>| RbfParams {
+            kernel: Kernel::Gaussian,
+            sigma: PerAnchor::Each(sigma),
+            lambda: PerAnchor::Each(lambda),
+            units: Units::Raw,
+        };
+        // One per point (the primary form) and one per merged anchor.
+        let q = m.checked_params(&with(vec![1.0; 6], vec![2.0; 6])).unwrap();
+        assert_eq!(q.sigma, PerAnchor::Each(vec![2.0; 3]));
+        assert!(m.checked_params(&with(vec![1.0; 3], vec![2.0; 3])).is_ok());
+        // Anything else names both counts.
+        let e = m
+            .checked_params(&with(vec![1.0; 5], vec![2.0; 6]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("lambda is given per anchor with 5 values")
+                && e.contains("6 points")
+                && e.contains("3 anchors once the coincident points 0+2+4, 1+3 are merged"),
+            "{e}"
+        );
+        let e = m
+            .checked_params(&with(vec![1.0; 6], vec![2.0; 4]))
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("sigma is given per anchor with 4"),
+            "{e}"
+        );
+        // σ counts only for the Gaussian kernel, which uses it.
+        let tps_sigma = RbfParams {
+            kernel: Kernel::ThinPlate,
+            ..with(vec![1.0; 6], vec![2.0; 4])
+        };
+        assert!(m.checked_params(&tps_sigma).is_ok());
     }
 
     #[test]
