@@ -83,7 +83,12 @@ impl Template {
             .find(|t| t.shape.len() == n && t.scheme != "arcface5")
     }
 
-    /// Parses the template text format (see `templates/README.md`).
+    /// Parses the template text format (see `templates/README.md`). A `#`
+    /// at the start of a line or after a space or tab starts a comment, to
+    /// the end of the line, on every kind of line: a label or note cannot
+    /// hold ` #` (none of the built-in templates' does), but `a#b` stays.
+    /// Errors name the file and line, also those of a `set` or `derive`
+    /// rule that does not fit the points listed after it.
     pub fn parse(text: &str, path: &Path) -> Result<Template> {
         let mut t = Template {
             name: path
@@ -100,10 +105,14 @@ impl Template {
             notes: Vec::new(),
         };
         let mut in_points = false;
+        // The line of each set and derive rule, checked once the points
+        // are known (they come after).
+        let mut set_lines = Vec::new();
+        let mut derive_lines = Vec::new();
         for (i, raw) in text.lines().enumerate() {
             let at = || Location::line(path, i + 1);
-            let line = raw.trim();
-            if line.is_empty() || line.starts_with('#') {
+            let line = without_comment(raw).trim();
+            if line.is_empty() {
                 continue;
             }
             if in_points {
@@ -144,9 +153,9 @@ impl Template {
                 }
                 "note" => t.notes.push(value.to_string()),
                 k if k.starts_with("set ") => {
-                    let sel =
-                        Selection::parse(value).map_err(|e| Error::parse(at(), e.to_string()))?;
+                    let sel = Selection::parse(value).map_err(|e| located(at(), e))?;
                     t.sets.push((k[4..].trim().to_string(), sel));
+                    set_lines.push(i + 1);
                 }
                 k if k.starts_with("derive ") => {
                     let mut words = k[7..].split_whitespace();
@@ -154,15 +163,15 @@ impl Template {
                     let points = words.next().and_then(|w| w.parse().ok()).ok_or_else(|| {
                         Error::parse(at(), "expected 'derive SCHEME NPOINTS: items'")
                     })?;
-                    let rule =
-                        Selection::parse(value).map_err(|e| Error::parse(at(), e.to_string()))?;
+                    let rule = Selection::parse(value).map_err(|e| located(at(), e))?;
                     rule.check(points, &format!("scheme {scheme}"))
-                        .map_err(|e| Error::parse(at(), e.to_string()))?;
+                        .map_err(|e| located(at(), e))?;
                     t.derive.push(Derive {
                         scheme,
                         points,
                         rule,
                     });
+                    derive_lines.push(i + 1);
                 }
                 "points" => in_points = true,
                 other => return Err(Error::parse(at(), format!("unknown key '{other}'"))),
@@ -180,13 +189,14 @@ impl Template {
                 "the template has no 'canvas: WxH' line",
             ));
         }
-        for (name, sel) in &t.sets {
-            sel.check(t.shape.len(), &format!("template {} (set {name})", t.name))?;
+        for ((name, sel), &line) in t.sets.iter().zip(&set_lines) {
+            sel.check(t.shape.len(), &format!("template {} (set {name})", t.name))
+                .map_err(|e| located(Location::line(path, line), e))?;
         }
-        for d in &t.derive {
+        for (d, &line) in t.derive.iter().zip(&derive_lines) {
             if d.rule.len() != t.shape.len() {
                 return Err(Error::parse(
-                    Location::file(path),
+                    Location::line(path, line),
                     format!(
                         "derive rule for {} has {} items, the template has {} points",
                         d.scheme,
@@ -199,7 +209,9 @@ impl Template {
         Ok(t)
     }
 
-    /// Writes the template in its text format.
+    /// Writes the template in its text format (labels and notes that hold
+    /// a ` #` would lose what follows it when read back: see
+    /// [`Template::parse`]).
     pub fn to_text(&self) -> String {
         let mut s = String::new();
         s.push_str(&format!(
@@ -366,6 +378,23 @@ impl Template {
     }
 }
 
+/// `e`, an error of a rule on a line of a template file, as a parse error
+/// at `at` (its message without the variant's prefix).
+fn located(at: Location, e: Error) -> Error {
+    match e {
+        Error::Invalid(m) | Error::Degenerate(m) => Error::parse(at, m),
+        e => Error::parse(at, e.to_string()),
+    }
+}
+
+/// `line` without its comment: from the first `#` at its start or after
+/// whitespace to the end (so a label such as `pupil#2` keeps its `#`).
+fn without_comment(line: &str) -> &str {
+    let b = line.as_bytes();
+    let start = (0..b.len()).find(|&i| b[i] == b'#' && (i == 0 || b[i - 1].is_ascii_whitespace()));
+    start.map_or(line, |i| &line[..i])
+}
+
 /// Parses `WxH` (e.g. `1024x1024`).
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
@@ -490,6 +519,51 @@ mod tests {
             "{e}"
         );
         assert!(t.selection("189").is_err());
+    }
+
+    /// The first fenced block of `templates/README.md`, as it stands there.
+    fn readme_example() -> &'static str {
+        let readme = include_str!("../../templates/README.md");
+        let start = readme.find("```\n").expect("a fenced block") + 4;
+        let len = readme[start..].find("```").expect("its end");
+        &readme[start..start + len]
+    }
+
+    #[test]
+    fn the_readme_example_with_trailing_comments_parses() {
+        let text = readme_example();
+        assert!(text.contains("canvas: 112x112   "), "{text}");
+        let t = Template::parse(text, Path::new("README.md")).unwrap();
+        assert_eq!((t.width, t.height, t.shape.len()), (112, 112, 5));
+        // The comments are not part of the label or the set.
+        assert_eq!(t.labels[0], "left eye centre");
+        assert_eq!(t.selection("eyes").unwrap().len(), 2);
+        assert_eq!(t.selection("eyes-mouth").unwrap().len(), 3);
+        assert_eq!(t.shape, Template::builtin("arcface").unwrap().shape);
+        // A `#` inside a word stays; one after a space starts a comment.
+        let t = Template::parse(
+            "canvas: 9x9 # size\npoints:\n1 2 pupil#2\n3 4\t# none\n5 6 a # b\n",
+            Path::new("t.txt"),
+        )
+        .unwrap();
+        assert_eq!(t.labels, ["pupil#2", "", "a"]);
+    }
+
+    #[test]
+    fn set_and_derive_errors_name_their_line() {
+        let text = "canvas: 9x9\nset eyes: 0 7\nderive ibug68 68: 1 2\npoints:\n1 1\n2 3\n5 5\n";
+        let e = Template::parse(text, Path::new("t.txt")).unwrap_err();
+        let m = e.to_string();
+        assert!(
+            m.starts_with("t.txt:2: ") && m.contains("landmark 7") && m.contains("set eyes"),
+            "{m}"
+        );
+        assert!(!m.contains("invalid parameter"), "{m}");
+        let text = text.replace("0 7", "0 2");
+        let m = Template::parse(&text, Path::new("t.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(m.starts_with("t.txt:3: ") && m.contains("2 items"), "{m}");
     }
 
     #[test]
