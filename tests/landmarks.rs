@@ -517,6 +517,51 @@ fn long_layout_rules() {
 }
 
 #[test]
+fn long_layout_stray_point_index_names_its_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut text = String::from("image,point,x,y\n");
+    for img in ["a.jpg", "b.jpg", "c.jpg"] {
+        for i in 0..68 {
+            // c.jpg leaves out point 30: a point missing from the middle.
+            if !(img == "c.jpg" && i == 30) {
+                text.push_str(&format!("{img},{i},{i},{i}\n"));
+            }
+        }
+    }
+    // Lines 2-69 are a.jpg's, 70-137 b.jpg's, 138-204 c.jpg's; a stray row
+    // for b.jpg comes after them, on line 205.
+    text.push_str("b.jpg,99,1,1\n");
+    let p = write(tmp.path(), "long_oor.csv", &text);
+    let set = read_path(&p, &opts()).unwrap();
+    let names: Vec<&str> = set.faces.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["a.jpg"]);
+    let b = set
+        .skipped
+        .iter()
+        .find(|s| s.name.as_deref() == Some("b.jpg"))
+        .unwrap();
+    let m = b.error.to_string();
+    assert_eq!(line_of(&b.error), Some(205), "{m}");
+    assert!(
+        m.contains("point 99") && m.contains("numbered 0-67") && !m.contains("68 is missing"),
+        "{m}"
+    );
+    let c = set
+        .skipped
+        .iter()
+        .find(|s| s.name.as_deref() == Some("c.jpg"))
+        .unwrap();
+    let m = c.error.to_string();
+    assert_eq!(line_of(&c.error), Some(138), "{m}");
+    assert!(
+        m.contains("point 30 is missing") && m.contains("0-29, 31-67"),
+        "{m}"
+    );
+    // The skipped entries keep the image they name.
+    assert_eq!(b.image.as_deref(), Some(tmp.path().join("b.jpg").as_path()));
+}
+
+#[test]
 fn openface_split_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let text = "frame, face_id, timestamp, confidence, success, input, x_0, x_1, y_0, y_1, X_0, X_1, Y_0, Y_1\n\

@@ -440,9 +440,12 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
             } => {
                 let name = rec.get(*image).unwrap_or("").to_string();
                 let known = (!name.is_empty()).then(|| name.clone());
+                // The image the row names, kept with its error: an output
+                // must not overwrite it, and its report row is the image's.
+                let named = known.as_ref().map(|n| base.join(n));
                 let skip = |error| Skipped {
                     name: known.clone(),
-                    image: None,
+                    image: named.clone(),
                     error,
                 };
                 if let Some(e) = wrong_width {
@@ -532,29 +535,20 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
         Layout::Long { .. } => {
             for g in groups {
                 let at = Location::line(path, g.line);
+                let image = Some(base.join(&g.name));
                 if let Some(error) = g.error {
                     set.skipped.push(Skipped {
                         name: Some(g.name),
-                        image: None,
+                        image,
                         error,
                     });
                     continue;
                 }
-                let n = g.points.len();
-                // Keys are sorted and distinct: 0..n-1 are all there iff the last is n-1.
-                if g.points.keys().next_back() != Some(&(n - 1)) {
-                    let missing = (0..)
-                        .zip(g.points.keys())
-                        .find(|(i, k)| i != *k)
-                        .map_or(n, |(i, _)| i);
-                    let msg = format!(
-                        "{}: point {missing} is missing (each point 0..n-1 needs one row)",
-                        g.name
-                    );
+                if let Some(error) = numbering_error(&g, path) {
                     set.skipped.push(Skipped {
                         name: Some(g.name),
-                        image: None,
-                        error: Error::parse(at, msg),
+                        image,
+                        error,
                     });
                     continue;
                 }
@@ -565,6 +559,71 @@ pub(crate) fn read(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
         Layout::Columns { .. } => {}
     }
     Ok(set)
+}
+
+/// Why the point indices of a long-layout image are not `0..n-1`, if they
+/// are not. Indices are distinct, so there is a gap below the largest. A
+/// run of indices that goes on right after the gap (`0-30, 32-67`) is a
+/// point missing from the middle: named at the image's first line. Indices
+/// that start further on (`0-67, 99`) are more likely a stray row (a typo in
+/// the index, another scheme's row): named at the line of the first of them.
+fn numbering_error(g: &Group, path: &Path) -> Option<Error> {
+    let n = g.points.len();
+    // Keys are sorted and distinct: 0..n-1 are all there iff the last is n-1.
+    if g.points.keys().next_back() == Some(&(n - 1)) {
+        return None;
+    }
+    let missing = (0..)
+        .zip(g.points.keys())
+        .find(|(i, k)| i != *k)
+        .map_or(n, |(i, _)| i);
+    let given = ranges(g.points.keys().copied());
+    let (&next, &(_, line)) = g.points.range(missing..).next()?;
+    let (at, msg) = if next > missing + 1 {
+        let before = if missing == 0 {
+            "no point 0 to start from".to_string()
+        } else {
+            format!("the points before it are numbered 0-{}", missing - 1)
+        };
+        (
+            Location::line(path, line),
+            format!(
+                "{}: point {next} skips over {missing}-{}: {before} (the rows give points {given}; each image's points are numbered 0..n-1, one row each)",
+                g.name,
+                next - 1
+            ),
+        )
+    } else {
+        (
+            Location::line(path, g.line),
+            format!(
+                "{}: point {missing} is missing (the rows give points {given}; each image's points are numbered 0..n-1, one row each)",
+                g.name
+            ),
+        )
+    };
+    Some(Error::parse(at, msg))
+}
+
+/// Sorted distinct indices as ranges: `0-67, 99`.
+fn ranges(indices: impl Iterator<Item = usize>) -> String {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for i in indices {
+        match runs.last_mut() {
+            Some((_, hi)) if *hi + 1 == i => *hi = i,
+            _ => runs.push((i, i)),
+        }
+    }
+    runs.iter()
+        .map(|&(a, b)| {
+            if a == b {
+                a.to_string()
+            } else {
+                format!("{a}-{b}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Parses the point index and coordinates of one long-layout row.
