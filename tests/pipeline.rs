@@ -811,6 +811,20 @@ fn composite_failures_name_their_file_once() {
 
 // ------------------------------------------- inputs, outputs and the report
 
+/// The synthetic faces: their images copied into `dir`, their landmarks read.
+fn synthetic_in(dir: &Path) -> Vec<facenorm::landmarks::Face> {
+    let set = read_path(&data_dir().join("landmarks.csv"), &ReadOptions::default()).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    set.faces
+        .into_iter()
+        .map(|mut f| {
+            std::fs::copy(data_dir().join(&f.name), dir.join(&f.name)).unwrap();
+            f.image = Some(dir.join(&f.name));
+            f
+        })
+        .collect()
+}
+
 /// A similarity job on the synthetic template, on its 256×256 canvas.
 fn synthetic_job(landmarks: &Path, out: &Path) -> Job {
     job(
@@ -829,6 +843,109 @@ fn refused(j: &Job) -> String {
         Err(e) => panic!("refused with another variant: {e:?}"),
         Ok(s) => panic!("not refused: {:?}", s.rows),
     }
+}
+
+#[test]
+fn a_composite_never_overwrites_the_photo_of_a_skipped_face() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    let faces = synthetic_in(&dir);
+    let photo = std::fs::read(dir.join("copy03.png")).unwrap();
+    // A wide CSV whose copy03.png row has a bad coordinate: the row is
+    // skipped, but the photo is still the user's.
+    let csv = dir.join("lm.csv");
+    facenorm::landmarks::write_faces(&csv, &faces, facenorm::landmarks::Format::CsvWide).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let bad: Vec<String> = text
+        .lines()
+        .map(|l| match l.strip_prefix("copy03.png,") {
+            Some(rest) => format!("copy03.png,abc,{}", rest.split_once(',').unwrap().1),
+            None => l.to_string(),
+        })
+        .collect();
+    std::fs::write(&csv, bad.join("\n") + "\n").unwrap();
+    let mut j = synthetic_job(&csv, &tmp.path().join("out"));
+    let s = pipeline::run(&j).unwrap();
+    assert_eq!((s.ok, s.failed), (7, 1), "{:?}", s.rows);
+    j.composite = Some(dir.join("copy03.png"));
+    let e = refused(&j);
+    assert!(
+        e.contains("copy03.png would overwrite an input") && e.contains("--composite"),
+        "{e}"
+    );
+
+    // A long CSV where copy05.png has one point fewer: `--template mean`
+    // skips it for its point count.
+    let long = dir.join("long.csv");
+    let mut short = faces.clone();
+    short[5].shape.points.pop();
+    facenorm::landmarks::write_faces(&long, &short, facenorm::landmarks::Format::CsvLong).unwrap();
+    let mut j = synthetic_job(&long, &tmp.path().join("out_mean"));
+    j.template = TemplateSpec::Mean;
+    let s = pipeline::run(&j).unwrap();
+    let row = s.rows.iter().find(|r| r.image == "copy05.png").unwrap();
+    assert!(
+        row.status == Status::Error && row.message.contains("24 points"),
+        "{row:?}"
+    );
+    j.composite = Some(dir.join("copy05.png"));
+    let e = refused(&j);
+    assert!(e.contains("copy05.png would overwrite an input"), "{e}");
+    assert_eq!(std::fs::read(dir.join("copy03.png")).unwrap(), photo);
+}
+
+#[test]
+fn a_composite_is_refused_anywhere_the_next_read_would_take_it_for_a_face() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s3 = tmp.path().join("s3");
+    for f in synthetic_in(&s3) {
+        let pts = s3.join(&f.name).with_extension("pts");
+        facenorm::landmarks::write_faces(&pts, &[f], facenorm::landmarks::Format::Pts).unwrap();
+    }
+    // Below the landmarks folder, in a folder that does not exist yet.
+    let mut j = synthetic_job(&s3, &tmp.path().join("out"));
+    j.composite = Some(s3.join("aligned").join("comp.png"));
+    let e = refused(&j);
+    assert!(
+        e.contains("inside the landmarks folder") && e.contains("comp.png"),
+        "{e}"
+    );
+    assert!(!s3.join("aligned").exists());
+    // Under --out inside it: the report there makes the next walk skip it.
+    let mut j = synthetic_job(&s3, &s3.join("out"));
+    j.composite = Some(s3.join("out").join("sub").join("comp.png"));
+    std::fs::create_dir_all(s3.join("out").join("sub")).unwrap();
+    assert_eq!(pipeline::run(&j).unwrap().ok, 8);
+    let again = pipeline::run(&synthetic_job(&s3, &tmp.path().join("again"))).unwrap();
+    assert_eq!((again.ok, again.rows.len()), (8, 8), "{:?}", again.rows);
+
+    // `composite` of aligned images into their own folder, at any depth.
+    let mut j = synthetic_job(&s3, &tmp.path().join("al"));
+    j.write_aligned = true;
+    pipeline::run(&j).unwrap();
+    let aligned = tmp.path().join("al").join("aligned");
+    let images = pipeline::average::aligned_images(&aligned).unwrap();
+    assert_eq!(images.len(), 8);
+    let bg = facenorm::composite::Background::MeanBorder;
+    for out in [
+        aligned.join("mean.png"),
+        aligned.join("deeper").join("m.png"),
+    ] {
+        let e = pipeline::average::average(&images, &out, bg, None, false).unwrap_err();
+        assert!(
+            matches!(e, facenorm::Error::Invalid(_))
+                && e.to_string().contains("among the aligned images"),
+            "{e}"
+        );
+        assert!(!out.exists());
+    }
+    let beside = tmp.path().join("al").join("mean.png");
+    let r = pipeline::average::average(&images, &beside, bg, None, false).unwrap();
+    assert_eq!(r.averaged.len(), 8);
+    // `run` does not put one among its own aligned images either.
+    j.composite = Some(aligned.join("c.png"));
+    let e = refused(&j);
+    assert!(e.contains("among the aligned images"), "{e}");
 }
 
 #[test]

@@ -1682,9 +1682,20 @@ fn a_composite_is_not_written_where_the_next_run_would_read_it_as_a_face() {
     let r = run_frl(&dir, &dir, &[]);
     assert_eq!(r.code, 2, "{r}");
     assert!(
-        r.stderr.contains("would lie in the landmarks folder"),
+        r.stderr.contains("would lie inside the landmarks folder"),
         "{r}"
     );
+    // Or deeper down, where the walk goes too (a folder not yet there).
+    let r = run_frl(
+        &dir,
+        &tmp.path().join("out"),
+        &[
+            "--composite",
+            &dir.join("aligned").join("comp.png").to_string_lossy(),
+        ],
+    );
+    assert_eq!(r.code, 2, "{r}");
+    assert!(r.stderr.contains("inside the landmarks folder"), "{r}");
     let r = run_frl(
         &dir,
         &tmp.path().join("out"),

@@ -32,6 +32,33 @@ fn is_facenorm_output(dir: &Path) -> bool {
         && first.starts_with(&crate::pipeline::report::HEADER[..3].join(","))
 }
 
+/// Whether a walk of `root` would visit the file `file` (which need not
+/// exist yet): it lies below `root`, and no folder on the way, nor the file
+/// itself, is hidden or a facenorm job's output folder. `out`, where given,
+/// counts as an output folder (a job about to write its report there).
+pub(crate) fn walk_reaches(root: &Path, file: &Path, out: Option<&Path>) -> bool {
+    let root = super::resolved(root);
+    let file = super::resolved(file);
+    let out = out.map(super::resolved);
+    let Ok(rel) = file.strip_prefix(&root) else {
+        return false;
+    };
+    let mut dir = root.clone();
+    for c in rel.components() {
+        if c.as_os_str().to_string_lossy().starts_with('.') {
+            return false;
+        }
+        dir.push(c);
+        if dir == file {
+            break;
+        }
+        if out.as_ref() == Some(&dir) || is_facenorm_output(&dir) {
+            return false;
+        }
+    }
+    true
+}
+
 /// The files found for one `folder/stem`.
 #[derive(Default)]
 struct Entry {

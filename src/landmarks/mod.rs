@@ -486,6 +486,42 @@ fn output_name(name: &str, ext: &str) -> PathBuf {
     PathBuf::from(file)
 }
 
+/// `path` as the file system will resolve it, also where it does not
+/// exist yet: its deepest existing folder canonicalised (links followed),
+/// the missing rest appended. Two spellings of one place compare equal,
+/// which an output check needs before anything is written. (A `..` below
+/// a missing folder leaves the path as written.)
+pub(crate) fn resolved(path: &Path) -> PathBuf {
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut base = abs.as_path();
+    let mut rest = Vec::new();
+    let canon = loop {
+        if let Ok(c) = std::fs::canonicalize(base) {
+            break c;
+        }
+        match (base.parent(), base.file_name()) {
+            (Some(p), Some(n)) => {
+                rest.push(n.to_os_string());
+                base = p;
+            }
+            // `..` last, or the root itself unreadable: as written.
+            _ => return abs,
+        }
+    };
+    // File names only (never `.` or `..`): appended as they are.
+    let mut out = canon;
+    out.extend(rest.iter().rev());
+    out
+}
+
+/// Whether a walk of the folder `root` (as [`read_path`] does it) would
+/// visit `file`, so that a composite written there would be read back as
+/// a face by the next run over `root`. `out` counts as a job's output
+/// folder, which the walk skips once its report is written.
+pub fn walk_would_read(root: &Path, file: &Path, out: Option<&Path>) -> bool {
+    discover::walk_reaches(root, file, out)
+}
+
 /// A path's extension, lower-cased.
 pub(crate) fn extension(path: &Path) -> Option<String> {
     path.extension()

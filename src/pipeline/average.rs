@@ -36,6 +36,34 @@ pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
+/// The folder holding all of `images` (their deepest common folder, the
+/// one searched for them, or below it) when [`aligned_images`] of it would
+/// find `out` among them; `None` when it would not.
+fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
+    let folder = |p: &PathBuf| {
+        let p = crate::landmarks::resolved(p);
+        p.parent().map(Path::to_path_buf).unwrap_or(p)
+    };
+    let mut common = folder(images.first()?);
+    for p in &images[1..] {
+        let f = folder(p);
+        while !f.starts_with(&common) {
+            if !common.pop() {
+                return None;
+            }
+        }
+    }
+    let out = crate::landmarks::resolved(out);
+    let hidden = out
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with('.'));
+    let found = matches!(
+        extension(&out).as_deref(),
+        Some("png" | "tif" | "tiff" | "webp" | "jpg" | "jpeg")
+    );
+    (out.starts_with(&common) && found && !hidden).then_some(common)
+}
+
 /// Bits per channel of a composite image.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Depth {
@@ -185,6 +213,14 @@ pub fn average(
     let depth = composite_depth(out, depth)?;
     if images.is_empty() {
         return Err(Error::Invalid("no aligned images to average".into()));
+    }
+    if let Some(folder) = folder_that_finds(images, out) {
+        return Err(Error::Invalid(format!(
+            "the composite {} would lie in {}, among the aligned images it averages, where the next composite of that folder would average it as a face; choose an --out outside {}",
+            out.display(),
+            folder.display(),
+            folder.display()
+        )));
     }
     // Headers only, so that one odd image (even the first by name) cannot
     // set the canvas for all the others; a broken file fails alone.

@@ -370,22 +370,29 @@ pub fn resolve_template(
     })
 }
 
-/// Refuses to run when an output would overwrite an input, or when `--out`
-/// names something other than a folder.
-fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
+/// Refuses to run when an output would overwrite an input (an image or
+/// landmark file of any face, also one skipped while reading), when the
+/// composite would be read back as a face by the next run over the
+/// landmarks folder or the next `composite` of the aligned images, or
+/// when `--out` names something other than a folder.
+fn check_outputs(job: &Job, set: &LandmarkSet) -> Result<()> {
     if job.out.exists() && !job.out.is_dir() {
         return Err(Error::Invalid(format!(
             "--out {} is a file; --out names the folder for the report and the aligned images",
             job.out.display()
         )));
     }
-    let canon = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
-    let mut inputs: HashSet<PathBuf> = faces
+    let canon = |p: &Path| landmarks::resolved(p);
+    let mut inputs: HashSet<PathBuf> = set
+        .faces
         .iter()
         .filter_map(|f| f.image.as_deref())
         .map(canon)
         .collect();
-    inputs.extend(faces.iter().map(|f| canon(&f.source.path)));
+    inputs.extend(set.faces.iter().map(|f| canon(&f.source.path)));
+    // A face skipped now (another point count, a bad row) is still the
+    // user's photo: a fixed landmark file makes it an input next time.
+    inputs.extend(set.skipped.iter().flat_map(|s| s.paths()).map(canon));
     inputs.insert(canon(&job.landmarks));
     // Each output with the option that names it.
     let mut outs = vec![
@@ -408,25 +415,16 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
         }
     }
     if let (Some(c), true) = (&job.composite, job.landmarks.is_dir()) {
-        // A composite and its mean landmarks (a .tem or .pts beside it) in
-        // the landmarks folder itself would be read as a face by the next
-        // run. (Subfolders are left alone: the walk skips an --out holding
-        // a report, and which others it reads depends on what they hold.)
-        let folder = c
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let same = match (
-            std::fs::canonicalize(folder),
-            std::fs::canonicalize(&job.landmarks),
-        ) {
-            (Ok(a), Ok(b)) => a == b,
-            _ => false,
-        };
-        if same {
+        // A composite and its mean landmarks (a .tem or .pts beside it)
+        // anywhere the walk of the landmarks folder goes would be read as a
+        // face by the next run; under --out (whose report makes the walk
+        // skip it) or a hidden folder they are not.
+        if landmarks::walk_would_read(&job.landmarks, c, Some(&job.out)) {
             return Err(Error::Invalid(format!(
-                "the composite {} would lie in the landmarks folder {}, where the next run would read it and its landmarks as a face; choose another --out (or --composite)",
+                "the composite {} would lie inside the landmarks folder {}, where the next run over that folder would read it and its landmarks as a face; put it under --out {} or outside {}",
                 c.display(),
+                job.landmarks.display(),
+                job.out.display(),
                 job.landmarks.display(),
             )));
         }
@@ -437,6 +435,17 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
             return Err(Error::Invalid(format!(
                 "input {} lies under the output folder {}; aligned images could overwrite it: choose another --out",
                 p.display(),
+                aligned.display()
+            )));
+        }
+        if let Some(c) = job
+            .composite
+            .as_ref()
+            .filter(|c| canon(c).starts_with(&aligned))
+        {
+            return Err(Error::Invalid(format!(
+                "the composite {} would lie among the aligned images in {}, where `facenorm composite` of that folder would average it as a face; choose another --composite",
+                c.display(),
                 aligned.display()
             )));
         }
@@ -725,7 +734,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         landmarks::majority_point_count(&mut set);
     }
     set.faces.sort_by(|a, b| a.name.cmp(&b.name));
-    check_outputs(job, &set.faces)?;
+    check_outputs(job, &set)?;
     // Refused before any face is aligned: 16 bits asked of a JPEG.
     let depth = match &job.composite {
         Some(c) => Some(average::composite_depth(c, job.composite_depth)?),
