@@ -949,6 +949,56 @@ fn a_composite_is_refused_anywhere_the_next_read_would_take_it_for_a_face() {
 }
 
 #[test]
+fn folders_that_cannot_be_read_are_failures_of_the_composite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("cmp");
+    std::fs::create_dir(&dir).unwrap();
+    for i in 0..3u8 {
+        flat_png(&dir.join(format!("face{i}.png")), 8, 8, 60 * i);
+    }
+    let locked = dir.join("locked");
+    std::fs::create_dir(&locked).unwrap();
+    flat_png(&locked.join("face9.png"), 8, 8, 255);
+    // A folder among the inputs (as `aligned_images` lists one it could
+    // not read) fails alone, named; the rest is averaged.
+    let mut inputs = pipeline::average::aligned_images(&dir).unwrap();
+    inputs.retain(|p| !p.starts_with(&locked));
+    inputs.push(locked.clone());
+    let bg = facenorm::composite::Background::MeanBorder;
+    let out = tmp.path().join("o.png");
+    let r = pipeline::average::average(&inputs, &out, bg, None, false).unwrap();
+    assert_eq!(r.averaged.len(), 3);
+    assert_eq!(r.failed.len(), 1, "{:?}", r.failed);
+    assert_eq!(r.failed[0].0, locked);
+    assert!(
+        r.failed[0]
+            .1
+            .to_string()
+            .contains("cannot read this folder"),
+        "{}",
+        r.failed[0].1
+    );
+    // A folder the walk cannot read (unless this runs as root, who reads
+    // every folder) is reported, not left out unsaid.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o000)).unwrap();
+        let readable = std::fs::read_dir(&locked).is_ok();
+        let found = pipeline::average::find_aligned(&dir);
+        let images = pipeline::average::aligned_images(&dir);
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
+        if !readable {
+            let found = found.unwrap();
+            assert_eq!(found.images.len(), 3);
+            assert_eq!(found.unreadable.len(), 1, "{:?}", found.unreadable);
+            assert_eq!(found.unreadable[0].0, locked);
+            assert!(images.unwrap().contains(&locked));
+        }
+    }
+}
+
+#[test]
 fn per_point_lambda_files_count_points_not_merged_anchors() {
     let tmp = tempfile::tempdir().unwrap();
     let d = data_dir();

@@ -8,36 +8,83 @@ use rayon::prelude::*;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
+/// Whether `p` has the extension of an aligned image [`find_aligned`] takes.
+fn is_aligned_format(p: &Path) -> bool {
+    matches!(
+        extension(p).as_deref(),
+        Some("png" | "tif" | "tiff" | "webp" | "jpg" | "jpeg")
+    )
+}
+
+/// What [`find_aligned`] found under a folder.
+#[derive(Debug, Default)]
+pub struct Found {
+    /// The aligned images, sorted by path.
+    pub images: Vec<PathBuf>,
+    /// Subfolders (or entries) that could not be read, with why: the
+    /// images in them, if any, are missing from `images`.
+    pub unreadable: Vec<(PathBuf, Error)>,
+}
+
 /// The aligned images under `dir` (PNG, TIFF, WebP, which can carry
-/// alpha = coverage; JPEG counts as fully covered), sorted by path.
-pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
+/// alpha = coverage; JPEG counts as fully covered; hidden files left
+/// out), and the entries of the walk that could not be read. Fails only
+/// when `dir` itself is no readable folder.
+pub fn find_aligned(dir: &Path) -> Result<Found> {
     if !dir.is_dir() {
         return Err(Error::Invalid(format!("{} is not a folder", dir.display())));
     }
-    let mut v: Vec<PathBuf> = walkdir::WalkDir::new(dir)
-        .sort_by_file_name()
-        .into_iter()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_type().is_file())
-        .map(|e| e.into_path())
-        .filter(|p| {
-            let hidden = p
-                .file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with('.'));
-            !hidden
-                && matches!(
-                    extension(p).as_deref(),
-                    Some("png" | "tif" | "tiff" | "webp" | "jpg" | "jpeg")
-                )
-        })
-        .collect();
+    let mut found = Found::default();
+    for entry in walkdir::WalkDir::new(dir).sort_by_file_name() {
+        let e = match entry {
+            Ok(e) => e,
+            Err(e) => {
+                let path = e.path().unwrap_or(dir).to_path_buf();
+                if e.depth() == 0 {
+                    return Err(Error::Invalid(format!(
+                        "{}: cannot read the folder: {e}",
+                        path.display()
+                    )));
+                }
+                let error = match e.into_io_error() {
+                    Some(io) => Error::io(&path, io),
+                    None => Error::Invalid(format!("{}: cannot be read", path.display())),
+                };
+                found.unreadable.push((path, error));
+                continue;
+            }
+        };
+        if !e.file_type().is_file() {
+            continue;
+        }
+        let p = e.into_path();
+        let hidden = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with('.'));
+        if !hidden && is_aligned_format(&p) {
+            found.images.push(p);
+        }
+    }
+    found.images.sort();
+    Ok(found)
+}
+
+/// The inputs of [`average`] for the folder `dir`: its aligned images
+/// ([`find_aligned`]) and, sorted in among them, the entries that could
+/// not be read, which [`average`] then reports as failures (with the
+/// operating system's reason) instead of leaving their images out
+/// unsaid.
+pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
+    let found = find_aligned(dir)?;
+    let mut v = found.images;
+    v.extend(found.unreadable.into_iter().map(|(p, _)| p));
     v.sort();
     Ok(v)
 }
 
 /// The folder holding all of `images` (their deepest common folder, the
-/// one searched for them, or below it) when [`aligned_images`] of it would
+/// one searched for them, or below it) when [`find_aligned`] of it would
 /// find `out` among them; `None` when it would not.
 fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
     let folder = |p: &PathBuf| {
@@ -57,11 +104,23 @@ fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
     let hidden = out
         .file_name()
         .is_some_and(|n| n.to_string_lossy().starts_with('.'));
-    let found = matches!(
-        extension(&out).as_deref(),
-        Some("png" | "tif" | "tiff" | "webp" | "jpg" | "jpeg")
-    );
-    (out.starts_with(&common) && found && !hidden).then_some(common)
+    (out.starts_with(&common) && is_aligned_format(&out) && !hidden).then_some(common)
+}
+
+/// An input of [`average`] that is no file: a folder that
+/// [`aligned_images`] could not read. Its error, read again now.
+fn unreadable_entry(p: &Path) -> Option<Error> {
+    if !std::fs::metadata(p).is_ok_and(|m| m.is_dir()) {
+        return None;
+    }
+    let why = match std::fs::read_dir(p) {
+        Err(e) => e.to_string(),
+        Ok(_) => "it could not be read when the folder was searched".into(),
+    };
+    Some(Error::image(
+        p,
+        format!("cannot read this folder ({why}): the aligned images in it, if any, are left out"),
+    ))
 }
 
 /// Bits per channel of a composite image.
@@ -226,7 +285,10 @@ pub fn average(
     // set the canvas for all the others; a broken file fails alone.
     let headers: Vec<Result<(u32, u32)>> = images
         .par_iter()
-        .map(|p| image_io::dimensions(p, image_io::Exif::Apply))
+        .map(|p| match unreadable_entry(p) {
+            Some(e) => Err(e),
+            None => image_io::dimensions(p, image_io::Exif::Apply),
+        })
         .collect();
     let sizes: Vec<Option<(u32, u32)>> = headers.iter().map(|r| r.as_ref().ok().copied()).collect();
     let Some(((w, h), why, _)) = majority_size(images, &sizes, "the composite's canvas") else {

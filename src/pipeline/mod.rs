@@ -1111,10 +1111,13 @@ pub fn run(job: &Job) -> Result<Summary> {
             .filter_map(|d| aligned_paths.get(&d.name))
             .map(|p| aligned_dir.join(p))
             .collect();
-        let others = average::aligned_images(&aligned_dir)?
-            .into_iter()
-            .filter(|p| !ours.contains(p))
-            .count();
+        let found = average::find_aligned(&aligned_dir)?;
+        for (_, e) in &found.unreadable {
+            set.notes.push(format!(
+                "{e}: not searched for earlier runs' aligned images"
+            ));
+        }
+        let others = found.images.iter().filter(|p| !ours.contains(*p)).count();
         if others > 0 {
             set.notes.push(format!(
                 "{} also holds {others} aligned image(s) this run did not write (an earlier run's?): a composite of that folder would average them too",
