@@ -1027,3 +1027,53 @@ fn per_point_lambda_files_count_points_not_merged_anchors() {
     let s = pipeline::run(&with_lambda(vec![0.0; 23])).unwrap();
     assert_eq!(s.failed, 0, "{:?}", s.rows);
 }
+
+#[test]
+fn an_image_given_twice_has_one_report_row() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    synthetic_in(&dir);
+    let text = std::fs::read_to_string(data_dir().join("landmarks.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    // copy02.png (line 4) again with other points (line 10), copy06.png
+    // (line 8) again on an unreadable row (line 11), and a missing image
+    // named on two bad rows (lines 12 and 13).
+    let moved = |l: &str| {
+        let (name, rest) = l.split_once(',').unwrap();
+        let (x0, rest) = rest.split_once(',').unwrap();
+        format!("{name},{},{rest}", x0.parse::<f64>().unwrap() + 5.0)
+    };
+    lines.push(moved(&lines[3]));
+    let (name, rest) = lines[7].split_once(',').unwrap();
+    lines.push(format!("{name},abc,{}", rest.split_once(',').unwrap().1));
+    let n = lines[1].split(',').count();
+    lines.push(format!("ghost.png,{}", vec!["1"; n - 1].join(",")));
+    lines.push(format!("ghost.png,{}", vec!["x"; n - 1].join(",")));
+    std::fs::write(dir.join("lm.csv"), lines.join("\n") + "\n").unwrap();
+    let s = pipeline::run(&synthetic_job(&dir.join("lm.csv"), &tmp.path().join("out"))).unwrap();
+    let names: Vec<&str> = s.rows.iter().map(|r| r.image.as_str()).collect();
+    assert_eq!(s.rows.len(), 9, "{names:?}");
+    assert_eq!((s.ok, s.failed), (8, 1), "{:?}", s.rows);
+    let row = |n: &str| s.rows.iter().find(|r| r.image == n).unwrap();
+    let dup = row("copy02.png");
+    assert_eq!(dup.status, Status::Ok);
+    assert!(
+        dup.message.contains("warning: ")
+            && dup.message.contains("lm.csv:10")
+            && dup.message.contains("line 4 is used"),
+        "{dup:?}"
+    );
+    let again = row("copy06.png");
+    assert!(
+        again.status == Status::Ok && again.message.contains("lm.csv:11"),
+        "{again:?}"
+    );
+    let ghost = row("ghost.png");
+    assert!(
+        ghost.message.contains("image not found") && ghost.message.contains("lm.csv:13"),
+        "{ghost:?}"
+    );
+    // The report file has the same rows.
+    let report = std::fs::read_to_string(tmp.path().join("out").join("report.csv")).unwrap();
+    assert_eq!(report.lines().count(), 1 + 9, "{report}");
+}

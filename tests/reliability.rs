@@ -687,16 +687,19 @@ fn csv_errors_name_the_file_and_line() {
         again.message.contains("header line appears again"),
         "{again:?}"
     );
-    // The duplicated image: the first row is used, the second reported.
+    // The duplicated image: one row, aligned from the first, the second
+    // row a warning on it naming both lines.
     let dups: Vec<&Rec> = rep.iter().filter(|r| r.image == jpg(5)).collect();
-    assert_eq!(dups.len(), 2, "{rep:#?}");
-    assert!(dups.iter().any(|r| r.status == "ok"));
+    assert_eq!(dups.len(), 1, "{rep:#?}");
+    assert_eq!(dups[0].status, "ok");
     assert!(
-        dups.iter()
-            .any(|r| r.status == "error" && r.message.contains("line 8 is used")),
+        dups[0].message.contains("warning: ")
+            && dups[0].message.contains("lm.csv:9")
+            && dups[0].message.contains("line 8 is used"),
         "{dups:?}"
     );
     assert_eq!(count(&rep, "ok"), 4, "{rep:#?}");
+    assert!(r.stdout.contains("4 aligned, 6 failed"), "{r}");
 }
 
 #[test]

@@ -25,7 +25,7 @@ use crate::template::{self, MeanPlacement, Template};
 use crate::transform::SystemCache;
 use crate::warp::{self, Direction, WarpOptions};
 use rayon::prelude::*;
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Component, Path, PathBuf};
 
 /// Where the template comes from.
@@ -735,6 +735,7 @@ pub fn run(job: &Job) -> Result<Summary> {
     }
     set.faces.sort_by(|a, b| a.name.cmp(&b.name));
     check_outputs(job, &set)?;
+    let repeats = one_row_per_image(&mut set);
     // Refused before any face is aligned: 16 bits asked of a JPEG.
     let depth = match &job.composite {
         Some(c) => Some(average::composite_depth(c, job.composite_depth)?),
@@ -745,7 +746,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         // A mean of no usable face is a data failure: every face is
         // reported, as when each of them fails on its own.
         Err(e) if job.template == TemplateSpec::Mean && !matches!(e, Error::Invalid(_)) => {
-            return without_template(job, set, &e);
+            return without_template(job, set, &repeats, &e);
         }
         Err(e) => return Err(e),
     };
@@ -1056,7 +1057,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         set.faces.iter().map(|f| (f.name.as_str(), f)).collect();
     let mut carried_faces = Vec::new();
     for d in &done {
-        rows.push(d.row());
+        rows.push(with_repeats(d.row(), &repeats));
         let included = d.status == "ok" || (d.status == "outlier" && job.keep_outliers);
         if let (Some(c), Some(face), true) = (d.carried(), by_name.get(d.name.as_str()), included) {
             // Named by its aligned image, which is what the landmarks now
@@ -1148,6 +1149,62 @@ pub fn run(job: &Job) -> Result<Summary> {
     })
 }
 
+/// One report row per image: entries skipped while reading that name the
+/// image of a face read from another row or file (a row repeating it with
+/// other points, an unreadable row before a good one, another spelling of
+/// its path) leave `set.skipped` and come back, keyed by the face's name,
+/// as warnings for its row; the face is aligned from the row it was read
+/// from, as the warning says. Entries of one image that no face was read
+/// for become one entry, their reasons joined. So the report's rows, and
+/// its counts, are the images.
+fn one_row_per_image(set: &mut LandmarkSet) -> HashMap<String, Vec<String>> {
+    let key = |p: &Path| landmarks::resolved(p);
+    let face_of: HashMap<PathBuf, &Face> = set
+        .faces
+        .iter()
+        .filter_map(|f| Some((key(f.image.as_deref()?), f)))
+        .collect();
+    let mut warnings: HashMap<String, Vec<String>> = Default::default();
+    let mut first_skip: HashMap<PathBuf, usize> = Default::default();
+    let mut kept: Vec<landmarks::Skipped> = Vec::with_capacity(set.skipped.len());
+    for s in std::mem::take(&mut set.skipped) {
+        let Some(k) = s.image.as_deref().map(key) else {
+            kept.push(s);
+            continue;
+        };
+        if let Some(face) = face_of.get(&k) {
+            warnings.entry(face.name.clone()).or_default().push(format!(
+                "warning: {} (the image is aligned from {})",
+                s.reason(),
+                face.source
+            ));
+        } else if let Some(&i) = first_skip.get(&k) {
+            let also = format!("; also {}", s.reason());
+            let first = &mut kept[i].error;
+            match first {
+                Error::Parse { msg, .. } | Error::Image { msg, .. } => msg.push_str(&also),
+                e => *e = Error::Invalid(format!("{e}{also}")),
+            }
+        } else {
+            first_skip.insert(k, kept.len());
+            kept.push(s);
+        }
+    }
+    set.skipped = kept;
+    warnings
+}
+
+/// `row` with the warnings of its image's other entries ([`one_row_per_image`]).
+fn with_repeats(mut row: Row, repeats: &HashMap<String, Vec<String>>) -> Row {
+    for w in repeats.get(&row.image).into_iter().flatten() {
+        if !row.message.is_empty() {
+            row.message.push_str("; ");
+        }
+        row.message.push_str(w);
+    }
+    row
+}
+
 /// The report rows of the entries skipped while reading.
 fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
     set.skipped
@@ -1165,10 +1222,16 @@ fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
 
 /// The end of a run whose template could not be built (`why`): every face
 /// read is an error too, the report is written, and nothing else is.
-fn without_template(job: &Job, set: LandmarkSet, why: &Error) -> Result<Summary> {
+fn without_template(
+    job: &Job,
+    set: LandmarkSet,
+    repeats: &HashMap<String, Vec<String>>,
+    why: &Error,
+) -> Result<Summary> {
     let mut rows = skipped_rows(&set);
     for f in &set.faces {
-        rows.push(Done::failed(&f.name, Status::Error, describe(f, why)).row());
+        let row = Done::failed(&f.name, Status::Error, describe(f, why)).row();
+        rows.push(with_repeats(row, repeats));
     }
     let report_path = job.out.join("report.csv");
     report::write(&report_path, &rows)?;
