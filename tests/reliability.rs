@@ -622,6 +622,75 @@ fn exif_orientation_is_applied_and_mismatches_are_warned() {
     assert!(d < 3.0, "ignored tag: aligned face differs by {d}");
 }
 
+#[test]
+fn landmarks_beyond_the_displayed_frame_but_inside_the_stored_one_are_warned() {
+    // A synthetic face stored 220 wide and 256 tall, tagged "rotate 90°
+    // clockwise to view" (displayed 256 × 220), with landmarks found on the
+    // stored pixels: they reach y = 231, beyond the displayed height, but
+    // all lie inside the stored frame. The face is upright in both, so
+    // only the frames tell.
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/synthetic");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    std::fs::create_dir_all(&dir).unwrap();
+    let img = image::open(data.join("copy00.png")).unwrap().to_rgb8();
+    let stored = image::imageops::crop_imm(&img, 10, 0, 220, 256).to_image();
+    let mut plain = Vec::new();
+    stored
+        .write_to(
+            &mut std::io::Cursor::new(&mut plain),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    std::fs::write(dir.join("phone.jpg"), with_exif_orientation(&plain, 6)).unwrap();
+    let text = std::fs::read_to_string(data.join("landmarks.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let row: Vec<f64> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let shifted: Vec<String> = row
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { v - 10.0 } else { *v }.to_string())
+        .collect();
+    assert!(row.iter().skip(1).step_by(2).any(|&y| y > 220.0));
+    std::fs::write(
+        dir.join("lm.csv"),
+        format!("{header}\nphone.jpg,{}\n", shifted.join(",")),
+    )
+    .unwrap();
+    let run = |out: &str, extra: &[&str]| {
+        let mut a: Vec<OsString> = ["-q", "run", "--landmarks"].map(OsString::from).to_vec();
+        a.push(dir.join("lm.csv").into());
+        a.push("--template".into());
+        a.push(data.join("template.csv").into());
+        a.extend(["--size", "256x256", "--mode", "similarity", "--out"].map(OsString::from));
+        a.push(tmp.path().join(out).into());
+        a.extend(extra.iter().map(OsString::from));
+        let r = facenorm(a);
+        assert_eq!(r.code, 0, "{r}");
+        report(&tmp.path().join(out))
+    };
+    let rows = run("applied", &[]);
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    let m = &rows[0].message;
+    assert!(
+        m.contains("warning: ")
+            && m.contains("outside the 256x220 image as displayed")
+            && m.contains("100% inside the 220x256 frame it is stored in")
+            && m.contains("--exif ignore"),
+        "{m}"
+    );
+    // In the stored frame they fit: no warning.
+    let rows = run("ignored", &["--exif", "ignore"]);
+    assert!(!rows[0].message.contains("warning"), "{rows:?}");
+}
+
 // ------------------------------------------------------------ landmarks
 
 #[test]

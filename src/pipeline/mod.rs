@@ -865,21 +865,27 @@ pub fn run(job: &Job) -> Result<Summary> {
                     .into(),
             );
         }
-        let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
-        if inside < 0.6 {
-            let other = checks::fraction_inside(&face.shape, img.height(), img.width());
-            if rotated && other > 0.9 {
-                notes.push(format!(
-                    "warning: only {:.0}% of the landmarks fall inside the EXIF-rotated image but {:.0}% inside the stored one: were they found with the tag ignored? (try --exif ignore)",
-                    100.0 * inside,
-                    100.0 * other
-                ));
-            } else {
-                notes.push(format!(
-                    "warning: only {:.0}% of the landmarks fall inside the image",
-                    100.0 * inside
-                ));
-            }
+        let (iw, ih) = (img.width(), img.height());
+        let inside = checks::fraction_inside(&face.shape, iw, ih);
+        // The stored frame of a tag that turns the image by 90°: the
+        // displayed one transposed (for the other tags they are the same).
+        let stored = checks::fraction_inside(&face.shape, ih, iw);
+        // Landmarks that leave the displayed frame but all fit the stored
+        // one were most likely found with the tag ignored: the face would
+        // come out on its side. Mostly outside yet mostly inside the
+        // stored frame counts too.
+        if rotated && stored > inside && (stored == 1.0 || (inside < 0.6 && stored > 0.9)) {
+            let n = face.shape.len();
+            let out = n - (inside * n as f64).round() as usize;
+            notes.push(format!(
+                "warning: {out} of the {n} landmarks lie outside the {iw}x{ih} image as displayed (its EXIF orientation applied) but {:.0}% inside the {ih}x{iw} frame it is stored in: were they found with the tag ignored? If so, use --exif ignore",
+                100.0 * stored
+            ));
+        } else if inside < 0.6 {
+            notes.push(format!(
+                "warning: only {:.0}% of the landmarks fall inside the image",
+                100.0 * inside
+            ));
         }
         let al = align_face_cached(&face.shape, &template, &cfg, &systems)?;
         notes.extend(al.notes.iter().cloned());
