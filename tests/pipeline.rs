@@ -808,3 +808,272 @@ fn composite_failures_name_their_file_once() {
     }
     assert!(failed[0].contains("cannot decode image"), "{}", failed[0]);
 }
+
+// ------------------------------------------- inputs, outputs and the report
+
+/// The synthetic faces: their images copied into `dir`, their landmarks read.
+fn synthetic_in(dir: &Path) -> Vec<facenorm::landmarks::Face> {
+    let set = read_path(&data_dir().join("landmarks.csv"), &ReadOptions::default()).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    set.faces
+        .into_iter()
+        .map(|mut f| {
+            std::fs::copy(data_dir().join(&f.name), dir.join(&f.name)).unwrap();
+            f.image = Some(dir.join(&f.name));
+            f
+        })
+        .collect()
+}
+
+/// A similarity job on the synthetic template, on its 256×256 canvas.
+fn synthetic_job(landmarks: &Path, out: &Path) -> Job {
+    job(
+        landmarks,
+        TemplateSpec::File(data_dir().join("template.csv")),
+        Some((256, 256)),
+        Model::Similarity,
+        out,
+    )
+}
+
+/// The error of a run that must be refused, as text.
+fn refused(j: &Job) -> String {
+    match pipeline::run(j) {
+        Err(e @ facenorm::Error::Invalid(_)) => e.to_string(),
+        Err(e) => panic!("refused with another variant: {e:?}"),
+        Ok(s) => panic!("not refused: {:?}", s.rows),
+    }
+}
+
+#[test]
+fn a_composite_never_overwrites_the_photo_of_a_skipped_face() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    let faces = synthetic_in(&dir);
+    let photo = std::fs::read(dir.join("copy03.png")).unwrap();
+    // A wide CSV whose copy03.png row has a bad coordinate: the row is
+    // skipped, but the photo is still the user's.
+    let csv = dir.join("lm.csv");
+    facenorm::landmarks::write_faces(&csv, &faces, facenorm::landmarks::Format::CsvWide).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let bad: Vec<String> = text
+        .lines()
+        .map(|l| match l.strip_prefix("copy03.png,") {
+            Some(rest) => format!("copy03.png,abc,{}", rest.split_once(',').unwrap().1),
+            None => l.to_string(),
+        })
+        .collect();
+    std::fs::write(&csv, bad.join("\n") + "\n").unwrap();
+    let mut j = synthetic_job(&csv, &tmp.path().join("out"));
+    let s = pipeline::run(&j).unwrap();
+    assert_eq!((s.ok, s.failed), (7, 1), "{:?}", s.rows);
+    j.composite = Some(dir.join("copy03.png"));
+    let e = refused(&j);
+    assert!(
+        e.contains("copy03.png would overwrite an input") && e.contains("--composite"),
+        "{e}"
+    );
+
+    // A long CSV where copy05.png has one point fewer: `--template mean`
+    // skips it for its point count.
+    let long = dir.join("long.csv");
+    let mut short = faces.clone();
+    short[5].shape.points.pop();
+    facenorm::landmarks::write_faces(&long, &short, facenorm::landmarks::Format::CsvLong).unwrap();
+    let mut j = synthetic_job(&long, &tmp.path().join("out_mean"));
+    j.template = TemplateSpec::Mean;
+    let s = pipeline::run(&j).unwrap();
+    let row = s.rows.iter().find(|r| r.image == "copy05.png").unwrap();
+    assert!(
+        row.status == Status::Error && row.message.contains("24 points"),
+        "{row:?}"
+    );
+    j.composite = Some(dir.join("copy05.png"));
+    let e = refused(&j);
+    assert!(e.contains("copy05.png would overwrite an input"), "{e}");
+    assert_eq!(std::fs::read(dir.join("copy03.png")).unwrap(), photo);
+}
+
+#[test]
+fn a_composite_is_refused_anywhere_the_next_read_would_take_it_for_a_face() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s3 = tmp.path().join("s3");
+    for f in synthetic_in(&s3) {
+        let pts = s3.join(&f.name).with_extension("pts");
+        facenorm::landmarks::write_faces(&pts, &[f], facenorm::landmarks::Format::Pts).unwrap();
+    }
+    // Below the landmarks folder, in a folder that does not exist yet.
+    let mut j = synthetic_job(&s3, &tmp.path().join("out"));
+    j.composite = Some(s3.join("aligned").join("comp.png"));
+    let e = refused(&j);
+    assert!(
+        e.contains("inside the landmarks folder") && e.contains("comp.png"),
+        "{e}"
+    );
+    assert!(!s3.join("aligned").exists());
+    // Under --out inside it: the report there makes the next walk skip it.
+    let mut j = synthetic_job(&s3, &s3.join("out"));
+    j.composite = Some(s3.join("out").join("sub").join("comp.png"));
+    std::fs::create_dir_all(s3.join("out").join("sub")).unwrap();
+    assert_eq!(pipeline::run(&j).unwrap().ok, 8);
+    let again = pipeline::run(&synthetic_job(&s3, &tmp.path().join("again"))).unwrap();
+    assert_eq!((again.ok, again.rows.len()), (8, 8), "{:?}", again.rows);
+
+    // `composite` of aligned images into their own folder, at any depth.
+    let mut j = synthetic_job(&s3, &tmp.path().join("al"));
+    j.write_aligned = true;
+    pipeline::run(&j).unwrap();
+    let aligned = tmp.path().join("al").join("aligned");
+    let images = pipeline::average::aligned_images(&aligned).unwrap();
+    assert_eq!(images.len(), 8);
+    let bg = facenorm::composite::Background::MeanBorder;
+    for out in [
+        aligned.join("mean.png"),
+        aligned.join("deeper").join("m.png"),
+    ] {
+        let e = pipeline::average::average(&images, &out, bg, None, false).unwrap_err();
+        assert!(
+            matches!(e, facenorm::Error::Invalid(_))
+                && e.to_string().contains("among the aligned images"),
+            "{e}"
+        );
+        assert!(!out.exists());
+    }
+    let beside = tmp.path().join("al").join("mean.png");
+    let r = pipeline::average::average(&images, &beside, bg, None, false).unwrap();
+    assert_eq!(r.averaged.len(), 8);
+    // `run` does not put one among its own aligned images either.
+    j.composite = Some(aligned.join("c.png"));
+    let e = refused(&j);
+    assert!(e.contains("among the aligned images"), "{e}");
+}
+
+#[test]
+fn folders_that_cannot_be_read_are_failures_of_the_composite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("cmp");
+    std::fs::create_dir(&dir).unwrap();
+    for i in 0..3u8 {
+        flat_png(&dir.join(format!("face{i}.png")), 8, 8, 60 * i);
+    }
+    let locked = dir.join("locked");
+    std::fs::create_dir(&locked).unwrap();
+    flat_png(&locked.join("face9.png"), 8, 8, 255);
+    // A folder among the inputs (as `aligned_images` lists one it could
+    // not read) fails alone, named; the rest is averaged.
+    let mut inputs = pipeline::average::aligned_images(&dir).unwrap();
+    inputs.retain(|p| !p.starts_with(&locked));
+    inputs.push(locked.clone());
+    let bg = facenorm::composite::Background::MeanBorder;
+    let out = tmp.path().join("o.png");
+    let r = pipeline::average::average(&inputs, &out, bg, None, false).unwrap();
+    assert_eq!(r.averaged.len(), 3);
+    assert_eq!(r.failed.len(), 1, "{:?}", r.failed);
+    assert_eq!(r.failed[0].0, locked);
+    assert!(
+        r.failed[0]
+            .1
+            .to_string()
+            .contains("cannot read this folder"),
+        "{}",
+        r.failed[0].1
+    );
+    // A folder the walk cannot read (unless this runs as root, who reads
+    // every folder) is reported, not left out unsaid.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o000)).unwrap();
+        let readable = std::fs::read_dir(&locked).is_ok();
+        let found = pipeline::average::find_aligned(&dir);
+        let images = pipeline::average::aligned_images(&dir);
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
+        if !readable {
+            let found = found.unwrap();
+            assert_eq!(found.images.len(), 3);
+            assert_eq!(found.unreadable.len(), 1, "{:?}", found.unreadable);
+            assert_eq!(found.unreadable[0].0, locked);
+            assert!(images.unwrap().contains(&locked));
+        }
+    }
+}
+
+#[test]
+fn per_point_lambda_files_count_points_not_merged_anchors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data_dir();
+    let with_lambda = |v: Vec<f64>| {
+        let mut j = synthetic_job(&d.join("landmarks.csv"), tmp.path());
+        j.model = Model::Rbf(RbfParams {
+            kernel: Kernel::ThinPlate,
+            sigma: PerAnchor::Global(0.1),
+            lambda: PerAnchor::Each(v),
+            units: Units::Normalized { w: 1.0, h: 1.0 },
+        });
+        // Anchors within 8 px of each other are merged: 23 anchors for
+        // the 25 points.
+        j.merge_distance = 8.0;
+        j
+    };
+    let e = refused(&with_lambda(vec![0.0; 5]));
+    assert!(
+        e.contains("5 values") && e.contains("25 points") && e.contains("23 anchors once"),
+        "{e}"
+    );
+    // One value per point is the form that does not depend on the merge.
+    let s = pipeline::run(&with_lambda(vec![0.0; 25])).unwrap();
+    assert_eq!(s.failed, 0, "{:?}", s.rows);
+    // One per merged anchor is still taken.
+    let s = pipeline::run(&with_lambda(vec![0.0; 23])).unwrap();
+    assert_eq!(s.failed, 0, "{:?}", s.rows);
+}
+
+#[test]
+fn an_image_given_twice_has_one_report_row() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("in");
+    synthetic_in(&dir);
+    let text = std::fs::read_to_string(data_dir().join("landmarks.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    // copy02.png (line 4) again with other points (line 10), copy06.png
+    // (line 8) again on an unreadable row (line 11), and a missing image
+    // named on two bad rows (lines 12 and 13).
+    let moved = |l: &str| {
+        let (name, rest) = l.split_once(',').unwrap();
+        let (x0, rest) = rest.split_once(',').unwrap();
+        format!("{name},{},{rest}", x0.parse::<f64>().unwrap() + 5.0)
+    };
+    lines.push(moved(&lines[3]));
+    let (name, rest) = lines[7].split_once(',').unwrap();
+    lines.push(format!("{name},abc,{}", rest.split_once(',').unwrap().1));
+    let n = lines[1].split(',').count();
+    lines.push(format!("ghost.png,{}", vec!["1"; n - 1].join(",")));
+    lines.push(format!("ghost.png,{}", vec!["x"; n - 1].join(",")));
+    std::fs::write(dir.join("lm.csv"), lines.join("\n") + "\n").unwrap();
+    let s = pipeline::run(&synthetic_job(&dir.join("lm.csv"), &tmp.path().join("out"))).unwrap();
+    let names: Vec<&str> = s.rows.iter().map(|r| r.image.as_str()).collect();
+    assert_eq!(s.rows.len(), 9, "{names:?}");
+    assert_eq!((s.ok, s.failed), (8, 1), "{:?}", s.rows);
+    let row = |n: &str| s.rows.iter().find(|r| r.image == n).unwrap();
+    let dup = row("copy02.png");
+    assert_eq!(dup.status, Status::Ok);
+    assert!(
+        dup.message.contains("warning: ")
+            && dup.message.contains("lm.csv:10")
+            && dup.message.contains("line 4 is used"),
+        "{dup:?}"
+    );
+    let again = row("copy06.png");
+    assert!(
+        again.status == Status::Ok && again.message.contains("lm.csv:11"),
+        "{again:?}"
+    );
+    let ghost = row("ghost.png");
+    assert!(
+        ghost.message.contains("image not found") && ghost.message.contains("lm.csv:13"),
+        "{ghost:?}"
+    );
+    // The report file has the same rows.
+    let report = std::fs::read_to_string(tmp.path().join("out").join("report.csv")).unwrap();
+    assert_eq!(report.lines().count(), 1 + 9, "{report}");
+}

@@ -25,7 +25,7 @@ use crate::template::{self, MeanPlacement, Template};
 use crate::transform::SystemCache;
 use crate::warp::{self, Direction, WarpOptions};
 use rayon::prelude::*;
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Component, Path, PathBuf};
 
 /// Where the template comes from.
@@ -370,22 +370,29 @@ pub fn resolve_template(
     })
 }
 
-/// Refuses to run when an output would overwrite an input, or when `--out`
-/// names something other than a folder.
-fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
+/// Refuses to run when an output would overwrite an input (an image or
+/// landmark file of any face, also one skipped while reading), when the
+/// composite would be read back as a face by the next run over the
+/// landmarks folder or the next `composite` of the aligned images, or
+/// when `--out` names something other than a folder.
+fn check_outputs(job: &Job, set: &LandmarkSet) -> Result<()> {
     if job.out.exists() && !job.out.is_dir() {
         return Err(Error::Invalid(format!(
             "--out {} is a file; --out names the folder for the report and the aligned images",
             job.out.display()
         )));
     }
-    let canon = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
-    let mut inputs: HashSet<PathBuf> = faces
+    let canon = |p: &Path| landmarks::resolved(p);
+    let mut inputs: HashSet<PathBuf> = set
+        .faces
         .iter()
         .filter_map(|f| f.image.as_deref())
         .map(canon)
         .collect();
-    inputs.extend(faces.iter().map(|f| canon(&f.source.path)));
+    inputs.extend(set.faces.iter().map(|f| canon(&f.source.path)));
+    // A face skipped now (another point count, a bad row) is still the
+    // user's photo: a fixed landmark file makes it an input next time.
+    inputs.extend(set.skipped.iter().flat_map(|s| s.paths()).map(canon));
     inputs.insert(canon(&job.landmarks));
     // Each output with the option that names it.
     let mut outs = vec![
@@ -408,25 +415,16 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
         }
     }
     if let (Some(c), true) = (&job.composite, job.landmarks.is_dir()) {
-        // A composite and its mean landmarks (a .tem or .pts beside it) in
-        // the landmarks folder itself would be read as a face by the next
-        // run. (Subfolders are left alone: the walk skips an --out holding
-        // a report, and which others it reads depends on what they hold.)
-        let folder = c
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let same = match (
-            std::fs::canonicalize(folder),
-            std::fs::canonicalize(&job.landmarks),
-        ) {
-            (Ok(a), Ok(b)) => a == b,
-            _ => false,
-        };
-        if same {
+        // A composite and its mean landmarks (a .tem or .pts beside it)
+        // anywhere the walk of the landmarks folder goes would be read as a
+        // face by the next run; under --out (whose report makes the walk
+        // skip it) or a hidden folder they are not.
+        if landmarks::walk_would_read(&job.landmarks, c, Some(&job.out)) {
             return Err(Error::Invalid(format!(
-                "the composite {} would lie in the landmarks folder {}, where the next run would read it and its landmarks as a face; choose another --out (or --composite)",
+                "the composite {} would lie inside the landmarks folder {}, where the next run over that folder would read it and its landmarks as a face; put it under --out {} or outside {}",
                 c.display(),
+                job.landmarks.display(),
+                job.out.display(),
                 job.landmarks.display(),
             )));
         }
@@ -437,6 +435,17 @@ fn check_outputs(job: &Job, faces: &[Face]) -> Result<()> {
             return Err(Error::Invalid(format!(
                 "input {} lies under the output folder {}; aligned images could overwrite it: choose another --out",
                 p.display(),
+                aligned.display()
+            )));
+        }
+        if let Some(c) = job
+            .composite
+            .as_ref()
+            .filter(|c| canon(c).starts_with(&aligned))
+        {
+            return Err(Error::Invalid(format!(
+                "the composite {} would lie among the aligned images in {}, where `facenorm composite` of that folder would average it as a face; choose another --composite",
+                c.display(),
                 aligned.display()
             )));
         }
@@ -725,7 +734,8 @@ pub fn run(job: &Job) -> Result<Summary> {
         landmarks::majority_point_count(&mut set);
     }
     set.faces.sort_by(|a, b| a.name.cmp(&b.name));
-    check_outputs(job, &set.faces)?;
+    check_outputs(job, &set)?;
+    let repeats = one_row_per_image(&mut set);
     // Refused before any face is aligned: 16 bits asked of a JPEG.
     let depth = match &job.composite {
         Some(c) => Some(average::composite_depth(c, job.composite_depth)?),
@@ -736,7 +746,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         // A mean of no usable face is a data failure: every face is
         // reported, as when each of them fails on its own.
         Err(e) if job.template == TemplateSpec::Mean && !matches!(e, Error::Invalid(_)) => {
-            return without_template(job, set, &e);
+            return without_template(job, set, &repeats, &e);
         }
         Err(e) => return Err(e),
     };
@@ -855,21 +865,27 @@ pub fn run(job: &Job) -> Result<Summary> {
                     .into(),
             );
         }
-        let inside = checks::fraction_inside(&face.shape, img.width(), img.height());
-        if inside < 0.6 {
-            let other = checks::fraction_inside(&face.shape, img.height(), img.width());
-            if rotated && other > 0.9 {
-                notes.push(format!(
-                    "warning: only {:.0}% of the landmarks fall inside the EXIF-rotated image but {:.0}% inside the stored one: were they found with the tag ignored? (try --exif ignore)",
-                    100.0 * inside,
-                    100.0 * other
-                ));
-            } else {
-                notes.push(format!(
-                    "warning: only {:.0}% of the landmarks fall inside the image",
-                    100.0 * inside
-                ));
-            }
+        let (iw, ih) = (img.width(), img.height());
+        let inside = checks::fraction_inside(&face.shape, iw, ih);
+        // The stored frame of a tag that turns the image by 90°: the
+        // displayed one transposed (for the other tags they are the same).
+        let stored = checks::fraction_inside(&face.shape, ih, iw);
+        // Landmarks that leave the displayed frame but all fit the stored
+        // one were most likely found with the tag ignored: the face would
+        // come out on its side. Mostly outside yet mostly inside the
+        // stored frame counts too.
+        if rotated && stored > inside && (stored == 1.0 || (inside < 0.6 && stored > 0.9)) {
+            let n = face.shape.len();
+            let out = n - (inside * n as f64).round() as usize;
+            notes.push(format!(
+                "warning: {out} of the {n} landmarks lie outside the {iw}x{ih} image as displayed (its EXIF orientation applied) but {:.0}% inside the {ih}x{iw} frame it is stored in: were they found with the tag ignored? If so, use --exif ignore",
+                100.0 * stored
+            ));
+        } else if inside < 0.6 {
+            notes.push(format!(
+                "warning: only {:.0}% of the landmarks fall inside the image",
+                100.0 * inside
+            ));
         }
         let al = align_face_cached(&face.shape, &template, &cfg, &systems)?;
         notes.extend(al.notes.iter().cloned());
@@ -1047,7 +1063,7 @@ pub fn run(job: &Job) -> Result<Summary> {
         set.faces.iter().map(|f| (f.name.as_str(), f)).collect();
     let mut carried_faces = Vec::new();
     for d in &done {
-        rows.push(d.row());
+        rows.push(with_repeats(d.row(), &repeats));
         let included = d.status == "ok" || (d.status == "outlier" && job.keep_outliers);
         if let (Some(c), Some(face), true) = (d.carried(), by_name.get(d.name.as_str()), included) {
             // Named by its aligned image, which is what the landmarks now
@@ -1102,10 +1118,13 @@ pub fn run(job: &Job) -> Result<Summary> {
             .filter_map(|d| aligned_paths.get(&d.name))
             .map(|p| aligned_dir.join(p))
             .collect();
-        let others = average::aligned_images(&aligned_dir)?
-            .into_iter()
-            .filter(|p| !ours.contains(p))
-            .count();
+        let found = average::find_aligned(&aligned_dir)?;
+        for (_, e) in &found.unreadable {
+            set.notes.push(format!(
+                "{e}: not searched for earlier runs' aligned images"
+            ));
+        }
+        let others = found.images.iter().filter(|p| !ours.contains(*p)).count();
         if others > 0 {
             set.notes.push(format!(
                 "{} also holds {others} aligned image(s) this run did not write (an earlier run's?): a composite of that folder would average them too",
@@ -1136,6 +1155,62 @@ pub fn run(job: &Job) -> Result<Summary> {
     })
 }
 
+/// One report row per image: entries skipped while reading that name the
+/// image of a face read from another row or file (a row repeating it with
+/// other points, an unreadable row before a good one, another spelling of
+/// its path) leave `set.skipped` and come back, keyed by the face's name,
+/// as warnings for its row; the face is aligned from the row it was read
+/// from, as the warning says. Entries of one image that no face was read
+/// for become one entry, their reasons joined. So the report's rows, and
+/// its counts, are the images.
+fn one_row_per_image(set: &mut LandmarkSet) -> HashMap<String, Vec<String>> {
+    let key = |p: &Path| landmarks::resolved(p);
+    let face_of: HashMap<PathBuf, &Face> = set
+        .faces
+        .iter()
+        .filter_map(|f| Some((key(f.image.as_deref()?), f)))
+        .collect();
+    let mut warnings: HashMap<String, Vec<String>> = Default::default();
+    let mut first_skip: HashMap<PathBuf, usize> = Default::default();
+    let mut kept: Vec<landmarks::Skipped> = Vec::with_capacity(set.skipped.len());
+    for s in std::mem::take(&mut set.skipped) {
+        let Some(k) = s.image.as_deref().map(key) else {
+            kept.push(s);
+            continue;
+        };
+        if let Some(face) = face_of.get(&k) {
+            warnings.entry(face.name.clone()).or_default().push(format!(
+                "warning: {} (the image is aligned from {})",
+                s.reason(),
+                face.source
+            ));
+        } else if let Some(&i) = first_skip.get(&k) {
+            let also = format!("; also {}", s.reason());
+            let first = &mut kept[i].error;
+            match first {
+                Error::Parse { msg, .. } | Error::Image { msg, .. } => msg.push_str(&also),
+                e => *e = Error::Invalid(format!("{e}{also}")),
+            }
+        } else {
+            first_skip.insert(k, kept.len());
+            kept.push(s);
+        }
+    }
+    set.skipped = kept;
+    warnings
+}
+
+/// `row` with the warnings of its image's other entries ([`one_row_per_image`]).
+fn with_repeats(mut row: Row, repeats: &HashMap<String, Vec<String>>) -> Row {
+    for w in repeats.get(&row.image).into_iter().flatten() {
+        if !row.message.is_empty() {
+            row.message.push_str("; ");
+        }
+        row.message.push_str(w);
+    }
+    row
+}
+
 /// The report rows of the entries skipped while reading.
 fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
     set.skipped
@@ -1153,10 +1228,16 @@ fn skipped_rows(set: &LandmarkSet) -> Vec<Row> {
 
 /// The end of a run whose template could not be built (`why`): every face
 /// read is an error too, the report is written, and nothing else is.
-fn without_template(job: &Job, set: LandmarkSet, why: &Error) -> Result<Summary> {
+fn without_template(
+    job: &Job,
+    set: LandmarkSet,
+    repeats: &HashMap<String, Vec<String>>,
+    why: &Error,
+) -> Result<Summary> {
     let mut rows = skipped_rows(&set);
     for f in &set.faces {
-        rows.push(Done::failed(&f.name, Status::Error, describe(f, why)).row());
+        let row = Done::failed(&f.name, Status::Error, describe(f, why)).row();
+        rows.push(with_repeats(row, repeats));
     }
     let report_path = job.out.join("report.csv");
     report::write(&report_path, &rows)?;
