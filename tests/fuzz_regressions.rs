@@ -290,7 +290,7 @@ fn csv_huge_point_indices_and_counts() {
     only_skip(
         "l.csv",
         b"image,point,x,y\na.jpg,0,1,2\na.jpg,18446744073709551615,1,2\n",
-        "point 1 is missing",
+        "l.csv:3: a.jpg: point 18446744073709551615 skips over 1-18446744073709551614",
     );
     // Column x<huge>: not a point column, so the header has a gap.
     read_err(

@@ -181,7 +181,7 @@ fn job(
         let canon = |p: &std::path::Path| std::fs::canonicalize(p).ok();
         if canon(&a.out).is_some() && canon(&a.out) == canon(&a.landmarks) {
             return Err(usage(format!(
-                "--out {}: the report{} would lie in the landmarks folder {}, among the faces the next run reads; choose another --out (a subfolder is fine)",
+                "--out {}: the report{} would lie inside the landmarks folder {}, among the faces the next run reads; choose another --out (a subfolder is fine)",
                 a.out.display(),
                 if write_aligned { " and aligned images" } else { "" },
                 a.landmarks.display()

@@ -39,7 +39,7 @@ pub enum UnitsArg {
 /// Kernel parameters.
 #[derive(Args, Debug, Clone)]
 pub struct KernelArgs {
-    /// Regularisation λ (0 = exact): a number, or a file with one number per anchor.
+    /// Regularisation λ (0 = exact): a number, or a file with one number per point (or per merged anchor).
     #[arg(
         long,
         value_name = "L|FILE",
@@ -47,7 +47,7 @@ pub struct KernelArgs {
         allow_hyphen_values = true
     )]
     pub lambda: String,
-    /// Gaussian σ: a number, or a file with one per anchor [default: 0.1 normalized, 100 raw].
+    /// Gaussian σ: a number, or a file with one per point (or per merged anchor) [default: 0.1 normalized, 100 raw].
     #[arg(long, value_name = "S|FILE", allow_hyphen_values = true)]
     pub sigma: Option<String>,
     /// Exponent α of the multiquadric (0 < α < 1) [default 0.5] or power (1 < α < 2) [default 1.5] kernel.

@@ -29,10 +29,7 @@ pub struct CompositeArgs {
 
 pub fn run(a: CompositeArgs, progress: bool) -> Result<Outcome> {
     // Bad options first, before the folder is read.
-    average::composite_depth(&a.out, a.depth).map_err(|e| match e {
-        facenorm::Error::Invalid(m) => super::usage(m),
-        e => e.into(),
-    })?;
+    average::composite_depth(&a.out, a.depth).map_err(super::invalid_is_usage)?;
     let images = average::aligned_images(&a.dir)?;
     let canon = |p: &Path| std::fs::canonicalize(p).ok();
     if images
@@ -53,7 +50,10 @@ pub fn run(a: CompositeArgs, progress: bool) -> Result<Outcome> {
             lm.display()
         )));
     }
-    let r = average::average(&images, &a.out, a.background, a.depth, progress)?;
+    // Its refusals (no images, an --out where the next composite of the
+    // folder would read it) are about the options, as in `run`: exit 2.
+    let r = average::average(&images, &a.out, a.background, a.depth, progress)
+        .map_err(super::invalid_is_usage)?;
     // Each error names its image already.
     for (_, e) in &r.failed {
         eprintln!("failed: {e}");
