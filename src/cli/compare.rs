@@ -7,8 +7,7 @@ use anyhow::Result;
 use clap::Args;
 use facenorm::compare::{self, CompareJob, HeldOut, Mode};
 use facenorm::composite::Background;
-use facenorm::landmarks::{read_path, ReadOptions};
-use facenorm::pipeline::{resolve_template, LoadOptions, TemplateSpec};
+use facenorm::pipeline::{LoadOptions, TemplateSpec};
 use facenorm::transform::{Kernel, Model};
 use facenorm::warp::WarpOptions;
 use std::path::PathBuf;
@@ -112,9 +111,6 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
         .map_err(|e| usage(e.to_string()))?;
     if let Some(m) = &modes {
         note_ignored(m);
-    }
-    if let Some(split) = &a.split {
-        check_split(&a, split, modes.as_deref())?;
     }
     let held_out = match (a.split, a.folds) {
         (Some(s), _) => HeldOut::Split(s),
@@ -233,63 +229,4 @@ fn note_ignored(modes: &[Mode]) {
             }
         }
     }
-}
-
-/// Refuses, before any work, a `--split` with fewer points than a mode that
-/// fits on it needs (2 for similarity, 3 for the others): each face of that
-/// mode failed on its own, e.g. every mode but `similarity:eyes` with
-/// `--split eyes`. Where the template or the split cannot be resolved here,
-/// the comparison reports that itself.
-fn check_split(a: &CompareArgs, split: &str, modes: Option<&[Mode]>) -> Result<()> {
-    let spec = TemplateSpec::parse(&a.template);
-    // Only a mean template is made from the faces (and takes their scheme's
-    // named sets); the others need none read.
-    let faces = if matches!(spec, TemplateSpec::Mean) {
-        let read = ReadOptions {
-            images_dir: a.images.clone(),
-            check_images: true,
-        };
-        match read_path(&a.landmarks, &read) {
-            Ok(set) => set.faces,
-            Err(_) => return Ok(()),
-        }
-    } else {
-        Vec::new()
-    };
-    let Ok(template) = resolve_template(&spec, a.size, &faces) else {
-        return Ok(());
-    };
-    let Ok(sel) = template.selection(split) else {
-        return Ok(());
-    };
-    let n = sel.items.len();
-    let defaults;
-    let modes = match modes {
-        Some(m) => m,
-        None => {
-            let has_eyes = template.sets.iter().any(|(s, _)| s == "eyes");
-            defaults = compare::default_modes(has_eyes).0;
-            &defaults
-        }
-    };
-    // Modes with a point set of their own fit on that, not on the split.
-    let short: Vec<&str> = modes
-        .iter()
-        .filter(|m| m.points.is_none())
-        .filter(|m| {
-            n < if matches!(m.model, Model::Similarity) {
-                2
-            } else {
-                3
-            }
-        })
-        .map(|m| m.label.as_str())
-        .collect();
-    if short.is_empty() {
-        return Ok(());
-    }
-    Err(usage(format!(
-        "--split {split} gives {n} point(s) to fit on, too few for mode(s) {} (similarity needs 2, the others 3): every face would fail there; choose a larger split (eyes-mouth, say) or use --folds",
-        short.join(", ")
-    )))
 }

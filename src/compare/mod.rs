@@ -247,6 +247,16 @@ fn indices(sel: &Selection) -> BTreeSet<usize> {
     sel.items.iter().flat_map(|i| i.0.iter().copied()).collect()
 }
 
+/// The fewest points a map of `model` is fitted to: 2 for a similarity,
+/// 3 for the others (an affine part).
+fn min_points(model: &Model) -> usize {
+    if matches!(model, Model::Similarity) {
+        2
+    } else {
+        3
+    }
+}
+
 fn plan(
     job: &CompareJob,
     modes: &[Mode],
@@ -269,6 +279,21 @@ fn plan(
                         )));
                     }
                 }
+            }
+            // Modes without points of their own fit on the split: one too
+            // small for them would fail every face, each with its own error.
+            let short: Vec<&str> = modes
+                .iter()
+                .zip(own)
+                .filter(|(m, o)| o.is_none() && s.items.len() < min_points(&m.model))
+                .map(|(m, _)| m.label.as_str())
+                .collect();
+            if !short.is_empty() {
+                return Err(Error::Invalid(format!(
+                    "--split {name} gives {} point(s) to fit on, too few for mode(s) {} (similarity needs 2, the others 3): every face would fail there; choose a larger split (eyes-mouth, say) or use --folds",
+                    s.items.len(),
+                    short.join(", ")
+                )));
             }
             let held: Vec<usize> = (0..n).filter(|i| !used.contains(i)).collect();
             if held.is_empty() {
