@@ -1507,3 +1507,52 @@ fn compare_notes_unread_mode_parameters_and_refuses_a_split_too_small() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn warp_warns_when_its_points_lie_off_their_frames() {
+    // DST given in the photograph's pixels with a small --size: the face
+    // warped out of view, and a blank canvas was written without a word.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    let pairs = tmp.path().join("p.csv");
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,400,400\n216,40,2160,400\n40,216,400,2160\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("o.png");
+    let o = bin()
+        .arg("warp")
+        .arg(d.join("face.png"))
+        .arg("--pairs")
+        .arg(&pairs)
+        .args(["--kernel", "affine", "--size", "64x64", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning: the target points (DST, the output's pixels)")
+            && err.contains("64x64"),
+        "{err}"
+    );
+    assert!(!err.contains("source points"), "{err}");
+    // Points on their frames: no warning.
+    std::fs::write(
+        &pairs,
+        "x,y,u,v\n40,40,40,40\n216,40,216,40\n40,216,40,216\n",
+    )
+    .unwrap();
+    let o = bin()
+        .arg("warp")
+        .arg(d.join("face.png"))
+        .arg("--pairs")
+        .arg(&pairs)
+        .args(["--kernel", "affine", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+}

@@ -7,6 +7,8 @@ use super::{usage, Outcome};
 use anyhow::{Context, Result};
 use clap::Args;
 use facenorm::composite::Background;
+use facenorm::landmarks::Shape;
+use facenorm::pipeline::checks::far_outside_message;
 use facenorm::pipeline::image_io::{load, save, LoadOptions};
 use facenorm::tools::{flatten, warp_image, Anchors, WarpSpec};
 use facenorm::transform::Units;
@@ -220,6 +222,26 @@ pub fn run(a: WarpArgs) -> Result<Outcome> {
     let anchors = a.anchors.read()?;
     let img = load_image(&a.image)?;
     let (w, h) = a.size.unwrap_or((img.width(), img.height()));
+    // Points off their frame (DST in the output's pixels, SRC in the
+    // image's) warp the face out of view: the output was a blank canvas
+    // without a word.
+    let frames = [
+        (
+            "target points (DST, the output's pixels)",
+            &anchors.dst,
+            (w, h),
+        ),
+        (
+            "source points (SRC, the image's pixels)",
+            &anchors.src,
+            (img.width(), img.height()),
+        ),
+    ];
+    for (what, pts, (fw, fh)) in frames {
+        if let Some(m) = far_outside_message(&Shape::new(pts.clone()), fw, fh) {
+            eprintln!("warning: the {what}: {m}");
+        }
+    }
     let spec = a.map.spec(w, h)?;
     let out = warp_image(&img, &anchors, &spec)
         .with_context(|| format!("warping {}", a.image.display()))?;

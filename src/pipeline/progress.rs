@@ -10,9 +10,9 @@ pub fn bar(len: u64, enabled: bool, what: &str) -> ProgressBar {
         return ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden());
     }
     let pb = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template(
-        "{prefix} [{bar:40}] {pos}/{len} {rate} eta {eta} {wide_msg}",
-    ) {
+    if let Ok(style) =
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} {rate} eta {eta} {wide_msg}")
+    {
         // indicatif's own {per_sec} prints four decimals and a thousands
         // separator ("6,329.0104/s"): one decimal is what a rate needs.
         let rate = |s: &ProgressState, w: &mut dyn std::fmt::Write| {
