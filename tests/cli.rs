@@ -1445,7 +1445,7 @@ fn align_refuses_the_landmarks_folder_as_out_as_run_does() {
             2,
         );
         assert!(
-            err.contains("would lie in the landmarks folder"),
+            err.contains("would lie inside the landmarks folder"),
             "{cmd}: {err}"
         );
         let mut names: Vec<_> = std::fs::read_dir(&inp)
