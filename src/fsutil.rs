@@ -1,5 +1,5 @@
 //! File-system helpers: atomic writes, so that a killed run never leaves a
-//! half-written file under its final name.
+//! half-written file under its final name, and the errors of folder walks.
 
 use crate::error::{Error, Result};
 use std::fs::{self, File};
@@ -46,4 +46,26 @@ pub fn write_atomic_with(
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// An error of a folder walk rooted at `root`, as the entry it names and
+/// an error a user can act on; `Err` when it is the root itself, which
+/// leaves nothing of the folder to read. The walks of landmark folders and
+/// of aligned images report the other entries and go on.
+pub fn walk_error(e: walkdir::Error, root: &Path) -> Result<(PathBuf, Error)> {
+    let path = e.path().unwrap_or(root).to_path_buf();
+    if e.depth() == 0 {
+        return Err(Error::Invalid(format!(
+            "{}: cannot read the folder: {e}",
+            path.display()
+        )));
+    }
+    let error = match e.into_io_error() {
+        Some(io) => Error::io(&path, io),
+        None => Error::Invalid(format!(
+            "{}: cannot be read (a symlink loop?)",
+            path.display()
+        )),
+    };
+    Ok((path, error))
 }

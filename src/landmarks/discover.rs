@@ -93,22 +93,7 @@ pub(crate) fn walk(dir: &Path) -> Result<LandmarkSet> {
         let entry = match item {
             Ok(e) => e,
             Err(e) => {
-                let path = e
-                    .path()
-                    .map(Path::to_path_buf)
-                    .unwrap_or_else(|| dir.to_path_buf());
-                if e.depth() == 0 {
-                    return Err(Error::Invalid(format!(
-                        "{}: cannot walk: {e}",
-                        path.display()
-                    )));
-                }
-                let error = match e.into_io_error() {
-                    Some(io) => Error::io(&path, io),
-                    None => {
-                        Error::Invalid(format!("{}: cannot walk (symlink loop?)", path.display()))
-                    }
-                };
+                let (_, error) = crate::fsutil::walk_error(e, dir)?;
                 set.skipped.push(Skipped {
                     name: None,
                     image: None,

@@ -39,18 +39,7 @@ pub fn find_aligned(dir: &Path) -> Result<Found> {
         let e = match entry {
             Ok(e) => e,
             Err(e) => {
-                let path = e.path().unwrap_or(dir).to_path_buf();
-                if e.depth() == 0 {
-                    return Err(Error::Invalid(format!(
-                        "{}: cannot read the folder: {e}",
-                        path.display()
-                    )));
-                }
-                let error = match e.into_io_error() {
-                    Some(io) => Error::io(&path, io),
-                    None => Error::Invalid(format!("{}: cannot be read", path.display())),
-                };
-                found.unreadable.push((path, error));
+                found.unreadable.push(crate::fsutil::walk_error(e, dir)?);
                 continue;
             }
         };
