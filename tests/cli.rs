@@ -1556,3 +1556,28 @@ fn warp_warns_when_its_points_lie_off_their_frames() {
     common::assert_exit(&o, 0);
     assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
 }
+
+#[test]
+fn images_that_name_a_file_or_nothing_are_refused_once() {
+    // A file as --images gave one "image not found" per row.
+    let d = synthetic();
+    let tmp = tempfile::tempdir().unwrap();
+    for images in [d.join("face.png"), tmp.path().join("nowhere")] {
+        let out = tmp.path().join("out");
+        let err = common::stderr_of(
+            on_synthetic("run")
+                .args(["--size", "64x64", "--images"])
+                .arg(&images)
+                .arg("--out")
+                .arg(&out),
+            2,
+        );
+        assert!(
+            err.contains(&format!("--images {}", images.display()))
+                && err.contains("it names the folder the images are found in")
+                && err.matches("--images").count() == 1,
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+}

@@ -266,6 +266,18 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
 /// derives its points from): the vote would drop the faces that fit the
 /// template when most of the batch does not.
 pub fn read_batch(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
+    // Said once, not as "image not found" for every row.
+    if let Some(dir) = opts.images_dir.as_deref().filter(|d| !d.is_dir()) {
+        return Err(Error::Invalid(format!(
+            "--images {}: {}; it names the folder the images are found in",
+            dir.display(),
+            if dir.exists() {
+                "not a folder"
+            } else {
+                "no such folder"
+            }
+        )));
+    }
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     if meta.is_dir() {
         return discover::walk(path);
