@@ -1581,3 +1581,33 @@ fn images_that_name_a_file_or_nothing_are_refused_once() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn composite_refuses_an_out_in_the_folder_it_searches() {
+    // The images lie in o8/aligned/, their common folder: a composite in
+    // o8 itself passed, and the next composite of o8 averaged it.
+    let tmp = tempfile::tempdir().unwrap();
+    let o8 = tmp.path().join("o8");
+    let o = on_synthetic("align")
+        .args(["--size", "64x64", "--out"])
+        .arg(&o8)
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+    let c = o8.join("c.png");
+    let err = common::stderr_of(bin().arg("composite").arg(&o8).arg("--out").arg(&c), 2);
+    assert!(
+        err.contains("among the aligned images it averages"),
+        "{err}"
+    );
+    assert!(!c.exists());
+    // Beside the folder is fine.
+    let o = bin()
+        .arg("composite")
+        .arg(&o8)
+        .arg("--out")
+        .arg(tmp.path().join("c.png"))
+        .output()
+        .unwrap();
+    common::assert_exit(&o, 0);
+}

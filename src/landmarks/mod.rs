@@ -500,10 +500,12 @@ fn output_name(name: &str, ext: &str) -> PathBuf {
 
 /// `path` as the file system will resolve it, also where it does not
 /// exist yet: its deepest existing folder canonicalised (links followed),
-/// the missing rest appended. Two spellings of one place compare equal,
-/// which an output check needs before anything is written. (A `..` below
-/// a missing folder leaves the path as written.)
+/// the missing rest appended, a `..` there taking off the name before it
+/// (below a missing folder there is no link to follow). Two spellings of
+/// one place compare equal, which an output check needs before anything is
+/// written.
 pub(crate) fn resolved(path: &Path) -> PathBuf {
+    use std::path::Component;
     let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let mut base = abs.as_path();
     let mut rest = Vec::new();
@@ -511,18 +513,29 @@ pub(crate) fn resolved(path: &Path) -> PathBuf {
         if let Ok(c) = std::fs::canonicalize(base) {
             break c;
         }
-        match (base.parent(), base.file_name()) {
-            (Some(p), Some(n)) => {
-                rest.push(n.to_os_string());
+        match (base.parent(), base.components().next_back()) {
+            (Some(p), Some(Component::Normal(n))) => {
+                rest.push(Some(n.to_os_string()));
                 base = p;
             }
-            // `..` last, or the root itself unreadable: as written.
+            // `faces/o3/..` with o3 missing: `faces`, once o3 is known.
+            (Some(p), Some(Component::ParentDir)) => {
+                rest.push(None);
+                base = p;
+            }
+            // The root itself unreadable: as written.
             _ => return abs,
         }
     };
-    // File names only (never `.` or `..`): appended as they are.
     let mut out = canon;
-    out.extend(rest.iter().rev());
+    for name in rest.into_iter().rev() {
+        match name {
+            Some(n) => out.push(n),
+            None => {
+                out.pop();
+            }
+        }
+    }
     out
 }
 
@@ -687,6 +700,29 @@ pub fn majority_point_count(set: &mut LandmarkSet) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resolved_takes_a_parent_step_below_a_missing_folder() {
+        // `faces/o3/../c.png` with o3 missing is `faces/c.png`, which the
+        // next walk of faces reads: it was left as written, and the
+        // composite guard took `..` for a hidden folder.
+        let tmp = tempfile::tempdir().unwrap();
+        let faces = tmp.path().join("faces");
+        std::fs::create_dir(&faces).unwrap();
+        let canon = std::fs::canonicalize(&faces).unwrap();
+        let sneaky = faces.join("o3").join("..").join("c.png");
+        assert_eq!(resolved(&sneaky), canon.join("c.png"));
+        assert_eq!(
+            resolved(&faces.join("a/b/../../c.png")),
+            canon.join("c.png")
+        );
+        assert!(walk_would_read(&faces, &sneaky, Some(&faces.join("o3"))));
+        assert!(!walk_would_read(
+            &faces,
+            &faces.join("o3/c.png"),
+            Some(&faces.join("o3"))
+        ));
+    }
 
     #[test]
     fn an_image_named_twice_in_other_spellings_is_read_once() {

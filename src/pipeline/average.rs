@@ -72,6 +72,17 @@ pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
+/// Whether [`find_aligned`] of `dir` would find `out` (an aligned image
+/// format, below `dir`, not hidden): a composite written there would be
+/// averaged as a face by the next composite of `dir`.
+pub fn finds(dir: &Path, out: &Path) -> bool {
+    let out = crate::landmarks::resolved(out);
+    let hidden = out
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with('.'));
+    out.starts_with(crate::landmarks::resolved(dir)) && is_aligned_format(&out) && !hidden
+}
+
 /// The folder holding all of `images` (their deepest common folder, the
 /// one searched for them, or below it) when [`find_aligned`] of it would
 /// find `out` among them; `None` when it would not.
@@ -89,11 +100,7 @@ fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
             }
         }
     }
-    let out = crate::landmarks::resolved(out);
-    let hidden = out
-        .file_name()
-        .is_some_and(|n| n.to_string_lossy().starts_with('.'));
-    (out.starts_with(&common) && is_aligned_format(&out) && !hidden).then_some(common)
+    finds(&common, out).then_some(common)
 }
 
 /// An input of [`average`] that is no file: a folder that

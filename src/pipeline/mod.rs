@@ -874,6 +874,8 @@ pub fn run(job: &Job) -> Result<Summary> {
         // one were most likely found with the tag ignored: the face would
         // come out on its side. Mostly outside yet mostly inside the
         // stored frame counts too.
+        // (An ear past the edge of a tight portrait fits this too, hence
+        // a question, not an instruction.)
         if rotated && stored > inside && (stored == 1.0 || (inside < 0.6 && stored > 0.9)) {
             let n = face.shape.len();
             let out = n - (inside * n as f64).round() as usize;

@@ -179,7 +179,7 @@ fn parse_range(tok: &str, whole: &str) -> Result<Vec<usize>> {
             return Err(Error::Invalid(format!(
                 "point selection '{whole}': the range '{tok}' has {} points; \
                  no landmark scheme has more than {MAX_RANGE}",
-                b - a + 1
+                (b - a).saturating_add(1)
             )));
         }
         Ok((a..=b).collect())
