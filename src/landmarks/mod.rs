@@ -266,8 +266,10 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
 /// derives its points from): the vote would drop the faces that fit the
 /// template when most of the batch does not.
 pub fn read_batch(path: &Path, opts: &ReadOptions) -> Result<LandmarkSet> {
-    // Said once, not as "image not found" for every row.
-    if let Some(dir) = opts.images_dir.as_deref().filter(|d| !d.is_dir()) {
+    // Said once, not as "image not found" for every row; a folder not
+    // there is fine where the images are not looked for.
+    let wrong = |d: &&Path| !d.is_dir() && (d.exists() || opts.check_images);
+    if let Some(dir) = opts.images_dir.as_deref().filter(wrong) {
         return Err(Error::Invalid(format!(
             "--images {}: {}; it names the folder the images are found in",
             dir.display(),
