@@ -37,13 +37,40 @@ fn is_facenorm_output(dir: &Path) -> bool {
 /// itself, is hidden or a facenorm job's output folder. `out`, where given,
 /// counts as an output folder (a job about to write its report there).
 pub(crate) fn walk_reaches(root: &Path, file: &Path, out: Option<&Path>) -> bool {
-    let root = super::resolved(root);
-    let file = super::resolved(file);
-    let out = out.map(super::resolved);
-    let Ok(rel) = file.strip_prefix(&root) else {
+    // Resolved (links followed), and as written: the walk follows links,
+    // so `root/ext/c.png` with `ext` a link to a folder elsewhere is
+    // visited although its resolved path lies outside `root`.
+    let resolved = reaches_below(
+        &super::resolved(root),
+        &super::resolved(file),
+        out.map(super::resolved).as_deref(),
+    );
+    resolved || reaches_below(&lexical(root), &lexical(file), out.map(lexical).as_deref())
+}
+
+/// `path` made absolute, `.` and `..` taken lexically (links not followed).
+fn lexical(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut out = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::ParentDir => {
+                out.pop();
+            }
+            Component::CurDir => {}
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// [`walk_reaches`] for paths already made comparable.
+fn reaches_below(root: &Path, file: &Path, out: Option<&Path>) -> bool {
+    let Ok(rel) = file.strip_prefix(root) else {
         return false;
     };
-    let mut dir = root.clone();
+    let mut dir = root.to_path_buf();
     for c in rel.components() {
         if c.as_os_str().to_string_lossy().starts_with('.') {
             return false;
@@ -52,7 +79,7 @@ pub(crate) fn walk_reaches(root: &Path, file: &Path, out: Option<&Path>) -> bool
         if dir == file {
             break;
         }
-        if out.as_ref() == Some(&dir) || is_facenorm_output(&dir) {
+        if out == Some(dir.as_path()) || is_facenorm_output(&dir) {
             return false;
         }
     }

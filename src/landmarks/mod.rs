@@ -704,7 +704,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn resolved_takes_a_parent_step_below_a_missing_folder() {
+    fn walks_reach_below_missing_folders_and_through_links() {
         // `faces/o3/../c.png` with o3 missing is `faces/c.png`, which the
         // next walk of faces reads: it was left as written, and the
         // composite guard took `..` for a hidden folder.
@@ -724,6 +724,15 @@ mod tests {
             &faces.join("o3/c.png"),
             Some(&faces.join("o3"))
         ));
+        // Through a link to a folder elsewhere, which the walk follows.
+        #[cfg(unix)]
+        {
+            let elsewhere = tmp.path().join("elsewhere");
+            std::fs::create_dir(&elsewhere).unwrap();
+            std::os::unix::fs::symlink(&elsewhere, faces.join("ext")).unwrap();
+            assert!(walk_would_read(&faces, &faces.join("ext/c.png"), None));
+            assert!(!walk_would_read(&faces, &elsewhere.join("c.png"), None));
+        }
     }
 
     #[test]
