@@ -5,10 +5,9 @@ use super::args::{background, size};
 use super::{usage, Outcome};
 use anyhow::Result;
 use clap::Args;
-use facenorm::compare::{self, CompareJob, HeldOut, Mode};
+use facenorm::compare::{self, CompareJob, HeldOut};
 use facenorm::composite::Background;
 use facenorm::pipeline::{LoadOptions, TemplateSpec};
-use facenorm::transform::{Kernel, Model};
 use facenorm::warp::WarpOptions;
 use std::path::PathBuf;
 
@@ -109,8 +108,8 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
         .map(compare::parse_modes)
         .transpose()
         .map_err(|e| usage(e.to_string()))?;
-    if let Some(m) = &modes {
-        note_ignored(m);
+    for n in modes.iter().flatten().flat_map(|m| &m.notes) {
+        eprintln!("note: {n}");
     }
     let held_out = match (a.split, a.folds) {
         (Some(s), _) => HeldOut::Split(s),
@@ -186,47 +185,4 @@ pub fn run(a: CompareArgs, progress: bool) -> Result<Outcome> {
     } else {
         Outcome::Failed
     })
-}
-
-/// Notes the parameters a mode was given that its map does not read
-/// (`tps:sigma=0.1`), as `run` notes `--sigma` with `--mode tps`: the
-/// parser takes them, and a silent no-op reads as if it had worked.
-fn note_ignored(modes: &[Mode]) {
-    for m in modes {
-        let (reads, what): (&[&str], &str) = match &m.model {
-            Model::Rbf(p) => match p.kernel {
-                Kernel::ThinPlate => (&["lambda"], "a thin-plate map takes lambda only"),
-                Kernel::Gaussian => (
-                    &["lambda", "sigma"],
-                    "a gaussian map takes lambda and sigma",
-                ),
-                Kernel::Multiquadric { .. } => (
-                    &["lambda", "alpha", "c"],
-                    "a multiquadric map takes lambda, alpha and c",
-                ),
-                Kernel::ShiftedLog { .. } => {
-                    (&["lambda", "c"], "a shifted-log map takes lambda and c")
-                }
-                Kernel::Power { .. } => {
-                    (&["lambda", "alpha"], "a power map takes lambda and alpha")
-                }
-            },
-            // The parser refuses λ, σ, α and c here; units= is all that passes.
-            _ => (&[], "only tps and rbf modes have parameters"),
-        };
-        for tok in m.label.split(':').skip(1) {
-            let Some((k, _)) = tok.split_once('=') else {
-                continue;
-            };
-            let k = k.trim().to_ascii_lowercase();
-            let ignored = match k.as_str() {
-                "units" => reads.is_empty(),
-                "lambda" | "sigma" | "alpha" | "c" => !reads.contains(&k.as_str()),
-                _ => false,
-            };
-            if ignored {
-                eprintln!("note: {k}= has no effect in mode '{}': {what}", m.label);
-            }
-        }
-    }
 }

@@ -22,6 +22,9 @@ pub struct Mode {
     pub model: Model,
     /// The mode's own point set, replacing the run's `--points`.
     pub points: Option<String>,
+    /// Parameters the mode was given that its map does not read
+    /// (`tps:sigma=0.1`), in words: a silent no-op reads as if it worked.
+    pub notes: Vec<String>,
 }
 
 impl Mode {
@@ -159,6 +162,8 @@ pub fn parse_mode(text: &str) -> Result<Mode> {
     let mut c: Option<f64> = None;
     let mut raw = false;
     let mut points: Option<String> = None;
+    // The parameters given, for the notes on those the map does not read.
+    let mut given: Vec<String> = Vec::new();
     let radial = matches!(family.as_str(), "tps" | "rbf");
     if !matches!(
         family.as_str(),
@@ -181,6 +186,7 @@ pub fn parse_mode(text: &str) -> Result<Mode> {
                     _ => Err(bad(format!("{k}={v} is not a finite number"))),
                 }
             };
+            given.push(k.clone());
             match k.as_str() {
                 "points" => points = Some(v.to_string()),
                 "units" => {
@@ -272,16 +278,76 @@ pub fn parse_mode(text: &str) -> Result<Mode> {
             })
         }
     };
+    let label = text.trim().to_string();
+    let notes = unread(&label, &model, &given);
     Ok(Mode {
-        label: text.trim().to_string(),
+        label,
         model,
         points,
+        notes,
     })
+}
+
+/// Notes on the parameters `given` to the mode `label` that its `model`
+/// does not read (`sigma` of a thin-plate map; `units` of a similarity,
+/// affine or piecewise-affine map).
+fn unread(label: &str, model: &Model, given: &[String]) -> Vec<String> {
+    let (reads, what) = match model {
+        Model::Rbf(p) => {
+            let reads: Vec<&str> = ["lambda", "units"]
+                .into_iter()
+                .chain(p.kernel.parameters().iter().copied())
+                .collect();
+            let takes = match p.kernel.parameters() {
+                [] => "lambda only".to_string(),
+                [one] => format!("lambda and {one}"),
+                more => format!("lambda, {}", more.join(" and ")),
+            };
+            (reads, format!("a {} map takes {takes}", p.kernel.name()))
+        }
+        // The parser refuses λ, σ, α and c here; units= is all that passes.
+        _ => (
+            vec!["points"],
+            "only tps and rbf modes have parameters".to_string(),
+        ),
+    };
+    given
+        .iter()
+        .filter(|k| k.as_str() != "points" && !reads.contains(&k.as_str()))
+        .map(|k| format!("{k}= has no effect in mode '{label}': {what}"))
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parameters_a_map_does_not_read_are_noted() {
+        let notes = |t: &str| parse_mode(t).unwrap().notes;
+        assert_eq!(
+            notes("tps:sigma=0.1:c=2"),
+            [
+                "sigma= has no effect in mode 'tps:sigma=0.1:c=2': a thin-plate map takes lambda only",
+                "c= has no effect in mode 'tps:sigma=0.1:c=2': a thin-plate map takes lambda only"
+            ]
+        );
+        assert_eq!(
+            notes("rbf:multiquadric:sigma=1"),
+            ["sigma= has no effect in mode 'rbf:multiquadric:sigma=1': a multiquadric map takes lambda, alpha and c"]
+        );
+        assert_eq!(
+            notes("similarity:units=raw"),
+            ["units= has no effect in mode 'similarity:units=raw': only tps and rbf modes have parameters"]
+        );
+        for read in [
+            "rbf:sigma=0.2:lambda=0.1:units=raw",
+            "tps:eyes:lambda=1",
+            "affine:points=eyes",
+        ] {
+            assert!(notes(read).is_empty(), "{read}");
+        }
+    }
 
     #[test]
     fn parses_the_default_list() {

@@ -115,6 +115,18 @@ impl Kernel {
         }
     }
 
+    /// The parameters the kernel reads besides λ, as options and mode
+    /// texts name them: `sigma` (Gaussian), `alpha` and `c`.
+    pub fn parameters(&self) -> &'static [&'static str] {
+        match self {
+            Kernel::ThinPlate => &[],
+            Kernel::Gaussian => &["sigma"],
+            Kernel::Multiquadric { .. } => &["alpha", "c"],
+            Kernel::ShiftedLog { .. } => &["c"],
+            Kernel::Power { .. } => &["alpha"],
+        }
+    }
+
     /// Checks the kernel's own parameters, with lengths in raw pixels:
     /// multiquadric `0 < α < 1`, `c > 0`; shifted log `c² ≥ 1` (so that
     /// `g ≥ 0`, as the paper requires); power `1 < α < 2`; all finite.
