@@ -21,7 +21,7 @@ pub struct WarpSpec {
     pub size: Option<(u32, u32)>,
     /// Radial-basis anchors closer than this (px, in the map's domain) are
     /// merged into one at their mean, their targets averaged and their
-    /// λ and σ as [`crate::transform::Merged::params`] gives them; 0 merges
+    /// λ and σ as [`crate::transform::Merged::checked_params`] gives them; 0 merges
     /// exact duplicates only, a negative distance nothing (coincident
     /// anchors are then an error).
     pub merge_distance: f64,

@@ -690,7 +690,8 @@ impl Merged {
         self.groups.iter().map(group).collect::<Vec<_>>().join(", ")
     }
 
-    /// [`Merged::params`], refusing a per-anchor λ or σ list that has
+    /// `p` for the surviving anchors (a merged anchor's λ combined as
+    /// `1 / Σ 1/λᵢ`, its σ its first member's), refusing a per-anchor λ or σ list that has
     /// neither one value per original point (the primary form, which does
     /// not change with the merge distance or the canvas) nor one per
     /// surviving anchor (also accepted, as before): the error gives both
@@ -730,7 +731,7 @@ impl Merged {
     /// per-anchor σ keeps the value of each survivor's first member.
     /// Values per anchor for another number of anchors (which the fit
     /// then reports) are left as they are.
-    pub fn params(&self, p: &RbfParams) -> RbfParams {
+    fn params(&self, p: &RbfParams) -> RbfParams {
         if self.groups.is_empty() {
             return p.clone();
         }
