@@ -32,14 +32,7 @@ pub fn run(a: CompositeArgs, progress: bool) -> Result<Outcome> {
     average::composite_depth(&a.out, a.depth).map_err(super::invalid_is_usage)?;
     // The folder searched, not only the images' common folder (which may
     // lie deeper, in aligned/): the next composite of it would find this one.
-    if average::finds(&a.dir, &a.out) {
-        return Err(super::usage(format!(
-            "the composite {} would lie in {}, among the aligned images it averages, where the next composite of that folder would average it as a face; choose an --out outside {}",
-            a.out.display(),
-            a.dir.display(),
-            a.dir.display()
-        )));
-    }
+    average::outside_of(&a.dir, &a.out).map_err(super::invalid_is_usage)?;
     let images = average::aligned_images(&a.dir)?;
     let canon = |p: &Path| std::fs::canonicalize(p).ok();
     if images

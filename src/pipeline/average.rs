@@ -72,21 +72,28 @@ pub fn aligned_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Whether [`find_aligned`] of `dir` would find `out` (an aligned image
-/// format, below `dir`, not hidden): a composite written there would be
-/// averaged as a face by the next composite of `dir`.
-pub fn finds(dir: &Path, out: &Path) -> bool {
-    let out = crate::landmarks::resolved(out);
-    let hidden = out
+/// Refuses `out` where [`find_aligned`] of `dir` would find it (an
+/// aligned image format, below `dir`, not hidden): a composite written
+/// there would be averaged as a face by the next composite of `dir`.
+pub fn outside_of(dir: &Path, out: &Path) -> Result<()> {
+    let o = crate::landmarks::resolved(out);
+    let hidden = o
         .file_name()
         .is_some_and(|n| n.to_string_lossy().starts_with('.'));
-    out.starts_with(crate::landmarks::resolved(dir)) && is_aligned_format(&out) && !hidden
+    if o.starts_with(crate::landmarks::resolved(dir)) && is_aligned_format(&o) && !hidden {
+        return Err(Error::Invalid(format!(
+            "the composite {} would lie in {}, among the aligned images it averages, where the next composite of that folder would average it as a face; choose an --out outside {}",
+            out.display(),
+            dir.display(),
+            dir.display()
+        )));
+    }
+    Ok(())
 }
 
-/// The folder holding all of `images` (their deepest common folder, the
-/// one searched for them, or below it) when [`find_aligned`] of it would
-/// find `out` among them; `None` when it would not.
-fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
+/// The deepest folder holding all of `images` (the one searched for them,
+/// or below it).
+fn common_folder(images: &[PathBuf]) -> Option<PathBuf> {
     let folder = |p: &PathBuf| {
         let p = crate::landmarks::resolved(p);
         p.parent().map(Path::to_path_buf).unwrap_or(p)
@@ -100,7 +107,7 @@ fn folder_that_finds(images: &[PathBuf], out: &Path) -> Option<PathBuf> {
             }
         }
     }
-    finds(&common, out).then_some(common)
+    Some(common)
 }
 
 /// An input of [`average`] that is no file: a folder that
@@ -269,13 +276,8 @@ pub fn average(
     if images.is_empty() {
         return Err(Error::Invalid("no aligned images to average".into()));
     }
-    if let Some(folder) = folder_that_finds(images, out) {
-        return Err(Error::Invalid(format!(
-            "the composite {} would lie in {}, among the aligned images it averages, where the next composite of that folder would average it as a face; choose an --out outside {}",
-            out.display(),
-            folder.display(),
-            folder.display()
-        )));
+    if let Some(folder) = common_folder(images) {
+        outside_of(&folder, out)?;
     }
     // Headers only, so that one odd image (even the first by name) cannot
     // set the canvas for all the others; a broken file fails alone.
