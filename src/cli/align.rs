@@ -174,20 +174,6 @@ fn job(
     if !(a.merge_distance >= 0.0 && a.merge_distance.is_finite()) {
         return Err(usage("--merge-distance must be a number ≥ 0"));
     }
-    // The library refuses a composite there (run's default one included),
-    // but align wrote report.csv and aligned/ among the faces, where the
-    // next run over the folder read them back.
-    if a.landmarks.is_dir() {
-        let canon = |p: &std::path::Path| std::fs::canonicalize(p).ok();
-        if canon(&a.out).is_some() && canon(&a.out) == canon(&a.landmarks) {
-            return Err(usage(format!(
-                "--out {}: the report{} would lie inside the landmarks folder {}, among the faces the next run reads; choose another --out (a subfolder is fine)",
-                a.out.display(),
-                if write_aligned { " and aligned images" } else { "" },
-                a.landmarks.display()
-            )));
-        }
-    }
     // It was clamped to 0 (a checkpoint after every chunk), so -1 passed
     // for a valid value, and NaN too.
     if !(a.checkpoint >= 0.0 && a.checkpoint.is_finite()) {

@@ -383,6 +383,16 @@ fn check_outputs(job: &Job, set: &LandmarkSet) -> Result<()> {
         )));
     }
     let canon = |p: &Path| landmarks::resolved(p);
+    // report.csv and aligned/ among the faces: the next run over the
+    // folder would read them back.
+    if job.landmarks.is_dir() && canon(&job.out) == canon(&job.landmarks) {
+        return Err(Error::Invalid(format!(
+            "--out {}: the report{} would lie inside the landmarks folder {}, among the faces the next run reads; choose another --out (a subfolder is fine)",
+            job.out.display(),
+            if job.write_aligned { " and aligned images" } else { "" },
+            job.landmarks.display()
+        )));
+    }
     let mut inputs: HashSet<PathBuf> = set
         .faces
         .iter()
